@@ -1,0 +1,59 @@
+# uav-soil: `make test` builds everything the tests need from a fresh clone, then runs them.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q -U pip
+	$(PY) -m pip install -q -e '.[test]'
+	# MAVProxy's wheel pulls opencv-python (which breaks opencv-python-headless) and VTK:
+	# install it without them; the router needs only these.
+	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
+	$(PY) -m pip install -q pyserial pynmeagps defusedxml
+	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt"
+	touch $(STAMP)
+
+# mosquitto for the MQTT tests: installed where we are root; elsewhere the tests fall back to
+# an in-process amqtt broker.
+broker:
+	@if ! command -v mosquitto >/dev/null && [ ! -x /usr/sbin/mosquitto ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mosquitto >/dev/null) \
+	      || echo "mosquitto could not be installed: MQTT tests use the amqtt fallback"; \
+	  else echo "not root: MQTT tests use the amqtt fallback broker"; fi; \
+	fi
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+pytest: $(STAMP) broker
+	$(VENV)/bin/pytest -q
+
+test: lint typecheck pytest
+
+fly: $(STAMP)
+	$(VENV)/bin/uav-soil fly --sim
+
+demo: $(STAMP)
+	$(VENV)/bin/uav-soil demo --seed 1 --out runs/demo
+
+experiment: $(STAMP)
+	$(VENV)/bin/uav-soil experiment --out runs/experiment
+
+fidelity: $(STAMP)
+	$(VENV)/bin/uav-soil experiment --trials 5000 --out runs/paper && \
+	$(VENV)/bin/uav-soil fidelity runs/paper --out docs/paper-fidelity.md
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,14 @@
+"""Placeholder until the agent subcommands land (owned by the agent work)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    del sub
+
+
+def _unused(args: argparse.Namespace) -> int:
+    return 2

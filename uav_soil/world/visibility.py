@@ -1,0 +1,89 @@
+"""The visibility model (Eq. 8, Fig. 5): soil fades into noise as the camera climbs.
+
+``alpha = sigmoid(zh / theta) + nu`` (clipped to [0, 1]) is the weight of a noise image that is
+mostly 0; ``blended = (1 - alpha) * view + alpha * noise`` is thresholded at ``t``. The literal
+constants hide all soil (NOTES.md "Visibility"), so the calibrated ones are the default and the
+paper's ``variance 0.15`` is the ``paper`` preset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from uav_soil.errors import ConfigError
+from uav_soil.world.camera import level_to_zh
+
+__all__ = ["VisibilityModel", "sigmoid"]
+
+
+def sigmoid(v: float) -> float:
+    return 1.0 / (1.0 + math.exp(-v))
+
+
+@dataclass(frozen=True, kw_only=True)
+class VisibilityModel:
+    """How a true view becomes the binary image the agent sees."""
+
+    theta: float = 0.7
+    """Visibility factor: 0.7 high, 0.2 low. Must be > 0."""
+    threshold: int = 40
+    """Binary threshold t on the blended grey image (feasible about 35-45)."""
+    noise_fraction: float = 0.015
+    """Share of noise pixels at 255 (the rest are 0), redrawn every observation."""
+    nu_sd: float = 0.02
+    """Standard deviation of the scalar nu added to alpha; the paper's variance 0.15 is 0.387."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.theta) and self.theta > 0):
+            raise ConfigError(f"theta must be a number > 0, got {self.theta}")
+        if not 0 < self.threshold <= 255:
+            raise ConfigError(f"threshold must be in (0, 255], got {self.threshold}")
+        if not 0.0 <= self.noise_fraction <= 1.0:
+            raise ConfigError(f"noise_fraction must be in [0, 1], got {self.noise_fraction}")
+        if not (math.isfinite(self.nu_sd) and self.nu_sd >= 0):
+            raise ConfigError(f"nu_sd must be >= 0, got {self.nu_sd}")
+
+    @classmethod
+    def preset(cls, name: Literal["calibrated", "paper"], theta: float) -> VisibilityModel:
+        """``calibrated`` (default, reproduces the Fig. 5 caption) or ``paper`` (sd 0.387)."""
+        if name == "calibrated":
+            return cls(theta=theta)
+        if name == "paper":
+            return cls(theta=theta, nu_sd=math.sqrt(0.15))
+        raise ConfigError(f"unknown visibility preset {name!r}; use 'calibrated' or 'paper'")
+
+    def with_theta(self, theta: float) -> VisibilityModel:
+        return replace(self, theta=theta)
+
+    def base_alpha(self, level: int) -> float:
+        """sigmoid(zh / theta), the noise weight before nu."""
+        return sigmoid(level_to_zh(level) / self.theta)
+
+    def decision_probability(self, level: int) -> float:
+        """f(zh, theta) of Eq. 5: the same sigmoid, used by the heuristic's dive/explore draw."""
+        return self.base_alpha(level)
+
+    def observe(self, view: np.ndarray, level: int, rng: np.random.Generator) -> np.ndarray:
+        """The binary image (bool) the agent sees for a true grey view (uint8, 0..255)."""
+        alpha = self.base_alpha(level) + float(rng.normal(0.0, self.nu_sd))
+        alpha = min(1.0, max(0.0, alpha))
+        noise_on = rng.random(view.shape) < self.noise_fraction
+        # addWeighted(view, 1-a, noise, a, 0) rounds half to even, as np.rint does.
+        blended = np.rint(view * (1.0 - alpha) + np.where(noise_on, 255.0 * alpha, 0.0))
+        return blended >= self.threshold
+
+    def error_rates(self, level: int, rng: np.random.Generator, *, trials: int = 2000
+                    ) -> tuple[float, float]:
+        """(false-negative, false-positive) pixel rates at a level, by simulation (Fig. 5)."""
+        side = 25
+        soil = np.full((side, side), 255, np.uint8)
+        ground = np.zeros((side, side), np.uint8)
+        fn = fp = 0.0
+        for _ in range(trials):
+            fn += 1.0 - float(self.observe(soil, level, rng).mean())
+            fp += float(self.observe(ground, level, rng).mean())
+        return fn / trials, fp / trials
