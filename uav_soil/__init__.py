@@ -16,6 +16,15 @@ from uav_soil.errors import (
 
 __version__ = "0.1.0"
 
+
+def _register() -> None:
+    from uav_soil.env import register_envs
+
+    register_envs()
+
+
+_register()
+
 __all__ = [
     "CommandError",
     "ConfigError",

@@ -1,0 +1,91 @@
+"""``uav-soil demo``: one episode drawn over its map (the paper's Figure 1)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uav_soil.errors import ConfigError
+from uav_soil.search.episode import EpisodeConfig, EpisodeResult, run_episode
+from uav_soil.search.policy import HeuristicConfig, MethodSpec
+from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map, load_map_png
+from uav_soil.world.visibility import VisibilityModel
+
+__all__ = ["draw_episode", "register", "run"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("demo", help="run one search episode and draw it over its map",
+                       description="Run one simulated search episode and draw its track, "
+                       "scans, start and found point over the soil map (the paper's Fig. 1).")
+    p.add_argument("--seed", type=int, default=1, help="seed of the map and the episode")
+    p.add_argument("--method", default="ours+lissajous",
+                   help="search method, e.g. heuristic+lissajous (default: ours+lissajous)")
+    p.add_argument("--theta", type=float, default=0.7, help="visibility factor (0.7 high, 0.2 low)")
+    p.add_argument("--abundance", type=float, default=None,
+                   help="target soil fraction (default: drawn from U(0.05, 0.5))")
+    p.add_argument("--map", type=Path, default=None, help="use a PNG soil mask instead")
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    spec = MethodSpec.parse(args.method)
+    vis = VisibilityModel(theta=args.theta)  # rejects theta <= 0
+    if args.abundance is not None and not 0.0 < args.abundance < 1.0:
+        raise ConfigError(f"--abundance must be in (0, 1), got {args.abundance}")
+    map_rng, obs_rng, policy_rng = (np.random.default_rng(s)
+                                    for s in np.random.SeedSequence(args.seed).spawn(3))
+    world = (load_map_png(args.map) if args.map is not None
+             else generate_map(map_rng, config=MapConfig(), abundance=args.abundance))
+    cfg = EpisodeConfig(visibility=vis)
+    result = run_episode(world, spec, config=cfg, obs_rng=obs_rng, policy_rng=policy_rng,
+                         record=True, heuristic=HeuristicConfig(theta=args.theta))
+    args.out.mkdir(parents=True, exist_ok=True)
+    png = args.out / "demo.png"
+    draw_episode(world, result, cfg, png, title=f"{spec.name}, θ = {args.theta}, "
+                 f"seed {args.seed}: {result.status} in {result.steps} steps")
+    summary = {"seed": args.seed, "method": spec.name, "theta": args.theta,
+               "abundance": world.abundance, "status": result.status, "steps": result.steps,
+               "distance_px": round(result.distance_px, 2), "final_x": result.final_x,
+               "final_y": result.final_y, "picture": str(png)}
+    (args.out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary))
+    return 0 if result.status == "found" else 1
+
+
+def draw_episode(world: SoilMap, result: EpisodeResult, cfg: EpisodeConfig, path: Path, *,
+                 title: str = "") -> None:
+    """Draw a recorded episode: soil, footprints of the scans, track, start and end."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    assert result.track is not None, "draw_episode needs a result recorded with record=True"
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    ax.imshow(world.mask, cmap="Greys", vmin=0, vmax=400, interpolation="nearest")
+    track = result.track
+    for x, y, level in track:
+        side = cfg.footprint.crop_px(int(level))
+        ax.add_patch(Rectangle((x - side / 2, y - side / 2), side, side, fill=False,
+                               lw=0.5, ec="tab:blue", alpha=0.5))
+    ax.plot(track[:, 0], track[:, 1], "-", color="tab:red", lw=1.2, label="track")
+    ax.plot(track[0, 0], track[0, 1], "o", ms=10, mfc="none", mec="black", mew=2, label="start")
+    end_style = "*" if result.status == "found" else "X"
+    ax.plot(track[-1, 0], track[-1, 1], end_style, ms=16, color="gold", mec="black",
+            label=result.status)
+    ax.set_xlim(0, world.width_px)
+    ax.set_ylim(world.height_px, 0)
+    ax.set_xlabel("x (px, east)")
+    ax.set_ylabel("y (px, south)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
