@@ -1,14 +1,186 @@
-"""Placeholder until the campaign subcommands land (owned by the campaign work)."""
+"""``uav-soil experiment`` (the Monte Carlo campaign) and ``uav-soil fidelity`` (the paper
+fidelity report generated from a campaign directory)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
 from typing import Any
+
+from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
+from uav_soil.errors import ConfigError
+from uav_soil.search.policy import DEFAULT_METHODS
+
+__all__ = ["register", "run", "run_fidelity"]
+
+
+def _positive_int(name: str) -> Any:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {v}")
+        return v
+    return parse
+
+
+def _theta(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"theta must be a number, got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"theta must be a finite number > 0, got {text}")
+    return v
+
+
+def _method(text: str) -> str:
+    from uav_soil.search.policy import MethodSpec
+
+    try:
+        return MethodSpec.parse(text).name
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {v}")
+    return v
 
 
 def register(sub: Any) -> None:
-    del sub
+    p = sub.add_parser(
+        "experiment", help="run the paper's Monte Carlo campaign",
+        description="Run methods x visibilities x trials with common random numbers and write "
+        "results.csv, summary.json, summary.md, config.json and PNG figures into --out.")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=5000,
+                   help="number of maps (default 5000, as the paper)")
+    p.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/experiment"),
+                   help="output directory (default runs/experiment)")
+    p.add_argument("--methods", nargs="+", type=_method, default=list(DEFAULT_METHODS),
+                   metavar="METHOD",
+                   help="PATTERN or KIND+PATTERN (default: the paper's four and "
+                   "ours+lissajous)")
+    p.add_argument("--thetas", nargs="+", type=_theta, default=list(PAPER_THETAS),
+                   metavar="THETA", help="visibility factors (default 0.7 0.2)")
+    p.add_argument("--workers", type=_positive_int("--workers"), default=None,
+                   help="processes (default: the usable CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes (default) or a Ray cluster")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=None,
+                   help="trials per task (default: about 16 tasks per worker)")
+    p.add_argument("--generator", choices=("fast", "literal"), default="fast",
+                   help="soil map generator (literal = the paper's full-resolution pipeline)")
+    p.add_argument("--visibility", choices=("calibrated", "paper"), default="calibrated",
+                   help="visibility constants (paper = variance 0.15)")
+    p.add_argument("--on-sighting", choices=("descend", "ascend"), default="descend",
+                   help="height change on a sighting (Algorithm 1 literally: ascend)")
+    p.add_argument("--f-means", choices=("dive", "explore"), default="dive",
+                   help="the action of probability f (Eq. 4 literally: explore)")
+    p.add_argument("--max-steps", type=_positive_int("--max-steps"), default=300,
+                   help="actions before truncation (default 300)")
+    p.add_argument("--lissajous-ratio", choices=("3:4", "golden"), default="3:4",
+                   help="Lissajous frequencies (golden = the irrational ratio near 0.8)")
+    p.add_argument("--only-trial", type=int, action="append", default=[], metavar="I",
+                   help="re-run only trial I (repeatable); the CSV's seed column is SEED/I")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+    f = sub.add_parser(
+        "fidelity", help="write the paper-fidelity report from a campaign directory",
+        description="Check the paper's claims C1-C7 against a campaign's results and list the "
+        "ambiguities with the defaults chosen; copies the figures next to the report.")
+    f.add_argument("run_dir", type=Path, help="a directory written by `uav-soil experiment`")
+    f.add_argument("--out", type=Path, default=Path("docs/paper-fidelity.md"),
+                   help="Markdown file to write (figures go to its folder's figures/)")
+    f.set_defaults(func=run_fidelity)
 
 
-def _unused(args: argparse.Namespace) -> int:
-    return 2
+def _versions() -> dict[str, str]:
+    import cv2
+    import matplotlib
+    import numpy
+
+    import uav_soil
+
+    return {"uav_soil": uav_soil.__version__, "python": platform.python_version(),
+            "numpy": numpy.__version__, "opencv": cv2.__version__,
+            "matplotlib": matplotlib.__version__, "platform": platform.platform()}
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from uav_soil.campaign.figures import write_figures
+    from uav_soil.campaign.runner import default_workers, run_campaign
+    from uav_soil.campaign.summary import summarize, write_rows, write_summary
+
+    cfg = CampaignConfig(
+        trials=args.trials, seed=args.seed, methods=tuple(args.methods),
+        thetas=tuple(args.thetas), generator=args.generator, visibility=args.visibility,
+        on_sighting=args.on_sighting, f_means=args.f_means, max_steps=args.max_steps,
+        lissajous_ratio=args.lissajous_ratio, only_trials=tuple(args.only_trial))
+    workers = args.workers or default_workers()
+    if args.backend == "ray":
+        from uav_soil.campaign.runner import _import_ray
+
+        _import_ray()  # fail before any work when Ray is missing
+    out: Path = args.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create output directory {out}: {exc}") from exc
+    meta: dict[str, Any] = {
+        "config": cfg.to_json(), "workers": workers, "backend": args.backend,
+        "address": args.address, "versions": _versions(),
+        "command": " ".join(sys.argv), "started_utc": time.strftime(
+            "%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
+    n_trials = len(cfg.trial_indices)
+    bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
+               disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
+    t0 = time.perf_counter()
+    try:
+        rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
+                            batch_size=args.batch_size, progress=bar.update)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    write_rows(out / "results.csv", rows)
+    summary = summarize(rows, cfg)
+    summary["wall_s"] = wall
+    write_summary(out, summary, cfg)
+    if not args.no_figures:
+        write_figures(out, rows, cfg)
+    meta["wall_s"] = wall
+    meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None
+    (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
+    if not args.quiet:
+        print(f"{len(rows)} episodes ({n_trials} trials) in {wall:.1f} s "
+              f"({len(rows) / max(wall, 1e-9):.0f} episodes/s, {workers} workers) -> {out}",
+              file=sys.stderr)
+    return 0
+
+
+def run_fidelity(args: argparse.Namespace) -> int:
+    from uav_soil.campaign.fidelity import write_fidelity
+
+    write_fidelity(args.run_dir, args.out)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0

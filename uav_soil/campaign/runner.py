@@ -1,0 +1,246 @@
+"""Run a campaign: every method × visibility on the same maps and noise (common random numbers).
+
+Trial ``i`` owns ``SeedSequence(seed, spawn_key=(i,))``, spawned into three streams: the map,
+the observation noise and the policy's decisions. Each method × theta episode of a trial gets
+fresh Generators from the same three child seeds, so all of them see the same map and the
+same noise draws, and a trial can be re-run alone from its ``seed`` column (``S/i``). Results
+do not depend on the worker count or the backend: batches are pure functions of the config
+and the trial indices, and rows are sorted before they are written.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from uav_soil.campaign.config import CampaignConfig
+from uav_soil.errors import ConfigError
+from uav_soil.search.episode import EpisodeConfig, run_episode
+from uav_soil.search.patterns import PatternConfig, make_pattern
+from uav_soil.search.policy import HeuristicConfig, MethodSpec
+from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map
+from uav_soil.world.visibility import VisibilityModel
+
+__all__ = ["COLUMNS", "TrialStreams", "batches", "run_batch", "run_campaign", "run_trial",
+           "trial_streams"]
+
+COLUMNS = ("trial", "seed", "method", "theta", "abundance", "target_abundance", "map_draws",
+           "status", "steps", "distance", "final_x", "final_y", "final_level")
+"""The CSV columns, one row per episode. ``distance`` is in map px (height as footprint
+side); ``seed`` is ``ROOT/TRIAL``: ``SeedSequence(ROOT, spawn_key=(TRIAL,))``."""
+
+Row = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class TrialStreams:
+    """The three independent seed streams of one trial."""
+
+    map: np.random.SeedSequence
+    """Draws the soil map (abundance, noise field, redraws)."""
+    observation: np.random.SeedSequence
+    """Draws the visibility noise of every observation."""
+    policy: np.random.SeedSequence
+    """Draws the heuristic's dive/explore decisions."""
+
+
+def trial_streams(seed: int, trial: int) -> TrialStreams:
+    """The seed streams of trial ``trial`` under the root seed ``seed``."""
+    child = np.random.SeedSequence(seed, spawn_key=(trial,))
+    m, o, p = child.spawn(3)
+    return TrialStreams(m, o, p)
+
+
+class _Setup:
+    """Per-process objects derived from a config (patterns are costly to build per episode)."""
+
+    def __init__(self, cfg: CampaignConfig) -> None:
+        self.cfg = cfg
+        self.map_config = MapConfig(generator=cfg.generator)
+        if cfg.lissajous_ratio == "golden":
+            self.patterns = PatternConfig.irrational()
+        else:
+            self.patterns = PatternConfig()
+        self.specs = [MethodSpec.parse(m) for m in cfg.methods]
+        self.episode_configs = {
+            t: EpisodeConfig(max_steps=cfg.max_steps,
+                             visibility=VisibilityModel.preset(cfg.visibility, t))
+            for t in cfg.thetas
+        }
+        self.heuristics = {
+            t: HeuristicConfig(theta=t, on_sighting=cfg.on_sighting, f_means=cfg.f_means)
+            for t in cfg.thetas
+        }
+        self._waypoints: dict[tuple[str, int, int], np.ndarray] = {}
+
+    def waypoints(self, spec: MethodSpec, world: SoilMap) -> np.ndarray:
+        key = (spec.pattern, world.width_px, world.height_px)
+        wp = self._waypoints.get(key)
+        if wp is None:
+            bounds = (0.0, 0.0, float(world.width_px - 1), float(world.height_px - 1))
+            wp = make_pattern(spec.pattern, self.patterns, world.center_px, bounds)
+            wp.flags.writeable = False
+            self._waypoints[key] = wp
+        return wp
+
+
+_SETUPS: dict[str, _Setup] = {}
+
+
+def _setup(cfg: CampaignConfig) -> _Setup:
+    key = repr(cfg)
+    s = _SETUPS.get(key)
+    if s is None:
+        _SETUPS.clear()
+        s = _SETUPS[key] = _Setup(cfg)
+    return s
+
+
+def run_trial(cfg: CampaignConfig, trial: int) -> list[Row]:
+    """All method × theta episodes of one trial, in config order (theta outer)."""
+    s = _setup(cfg)
+    streams = trial_streams(cfg.seed, trial)
+    world = generate_map(np.random.default_rng(streams.map), config=s.map_config)
+    rows: list[Row] = []
+    for theta in cfg.thetas:
+        for spec in s.specs:
+            r = run_episode(world, spec, config=s.episode_configs[theta],
+                            obs_rng=np.random.default_rng(streams.observation),
+                            policy_rng=np.random.default_rng(streams.policy),
+                            heuristic=s.heuristics[theta], waypoints=s.waypoints(spec, world))
+            rows.append({
+                "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
+                "theta": theta, "abundance": world.abundance,
+                "target_abundance": world.target_abundance, "map_draws": world.draws,
+                "status": r.status, "steps": r.steps, "distance": r.distance_px,
+                "final_x": r.final_x, "final_y": r.final_y, "final_level": r.final_level,
+            })
+    return rows
+
+
+def run_batch(cfg_json: dict[str, Any], trials: Sequence[int]) -> list[Row]:
+    """One task: a batch of trials (the config travels as JSON so any backend can ship it)."""
+    cfg = CampaignConfig.from_json(cfg_json)
+    rows: list[Row] = []
+    for t in trials:
+        rows.extend(run_trial(cfg, t))
+    return rows
+
+
+def batches(indices: Sequence[int], workers: int, batch_size: int | None = None
+            ) -> list[tuple[int, ...]]:
+    """Split trial indices into batches: about 16 per worker, 1..64 trials each."""
+    if batch_size is None:
+        batch_size = max(1, min(64, math.ceil(len(indices) / (16 * workers))))
+    if batch_size < 1:
+        raise ConfigError(f"batch size must be >= 1, got {batch_size}")
+    return [tuple(indices[i:i + batch_size]) for i in range(0, len(indices), batch_size)]
+
+
+def _init_worker() -> None:
+    # One OpenCV thread per process: the processes already fill the cores.
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int
+                ) -> Iterator[tuple[int, list[Row]]]:
+    if workers == 1:
+        for part in parts:
+            yield len(part), run_batch(cfg_json, part)
+        return
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+        pending: set[Future[list[Row]]] = set()
+        sizes: dict[Future[list[Row]], int] = {}
+        todo = iter(parts)
+        # Keep a bounded queue in flight so a Ctrl-C does not leave thousands of tasks queued.
+        for part in todo:
+            f = pool.submit(run_batch, cfg_json, part)
+            pending.add(f)
+            sizes[f] = len(part)
+            if len(pending) >= 4 * workers:
+                break
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                yield sizes.pop(f), f.result()
+                nxt = next(todo, None)
+                if nxt is not None:
+                    g = pool.submit(run_batch, cfg_json, nxt)
+                    pending.add(g)
+                    sizes[g] = len(nxt)
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigError("--backend ray needs Ray: pip install 'uav-soil[ray]'") from exc
+    return ray
+
+
+def _iter_ray(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int,
+              address: str | None) -> Iterator[tuple[int, list[Row]]]:
+    ray = _import_ray()
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(run_batch)
+        refs = {remote.remote(cfg_json, part): len(part) for part in parts}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield refs[ref], ray.get(ref)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_campaign(cfg: CampaignConfig, *, workers: int = 1, backend: str = "local",
+                 address: str | None = None, batch_size: int | None = None,
+                 progress: Callable[[int], None] | None = None) -> list[Row]:
+    """Run the campaign and return its rows sorted by (trial, theta, method) in config order.
+
+    ``progress(n)`` is called with the number of trials each finished batch held.
+    """
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"--backend must be 'local' or 'ray', got {backend!r}")
+    cfg_json = cfg.to_json()
+    parts = batches(cfg.trial_indices, workers, batch_size)
+    it: Iterable[tuple[int, list[Row]]]
+    if backend == "ray":
+        it = _iter_ray(cfg_json, parts, workers, address)
+    else:
+        it = _iter_local(cfg_json, parts, workers)
+    rows: list[Row] = []
+    for n, part_rows in it:
+        rows.extend(part_rows)
+        if progress is not None:
+            progress(n)
+    return sort_rows(rows, cfg)
+
+
+def sort_rows(rows: list[Row], cfg: CampaignConfig) -> list[Row]:
+    m_order = {m: i for i, m in enumerate(cfg.method_names)}
+    t_order = {t: i for i, t in enumerate(cfg.thetas)}
+    return sorted(rows, key=lambda r: (r["trial"], t_order[r["theta"]], m_order[r["method"]]))
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+               else (os.cpu_count() or 1))
