@@ -9,6 +9,7 @@ footprint side in pixels (one level = 6.25 px).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -16,6 +17,7 @@ from typing import Literal
 import numpy as np
 
 from uav_soil.errors import ConfigError
+from uav_soil.search.patterns import PatternConfig, PatternName, make_pattern
 from uav_soil.search.policy import Action, MethodSpec, Observation, SearchPolicy
 from uav_soil.world.camera import LEVELS, Footprint
 from uav_soil.world.soilmap import SoilMap
@@ -71,6 +73,41 @@ class EpisodeResult:
     """(steps + 1, 3) array of x, y, level when recorded (the start is row 0)."""
 
 
+@dataclass(frozen=True)
+class _Geometry:
+    """Per-level constants of a footprint, computed once instead of every step."""
+
+    crop: tuple[int, ...]
+    side: tuple[float, ...]
+    image_px: int
+    found_fraction: float
+
+    def found_count(self, size: int) -> int:
+        return _found_count(self.found_fraction, size)
+
+
+@functools.lru_cache(maxsize=64)
+def _found_count(fraction: float, size: int) -> int:
+    # The smallest soil count k with k / size > fraction, with the same float division as
+    # binary.mean() > fraction.
+    return next(k for k in range(size + 1) if k / size > fraction) if fraction < 1 else size + 1
+
+
+@functools.lru_cache(maxsize=64)
+def _geometry(fp: Footprint, found_fraction: float) -> _Geometry:
+    levels = range(LEVELS + 1)
+    return _Geometry(tuple(fp.crop_px(lv) for lv in levels), tuple(fp.side_px(lv) for lv in levels),
+                     fp.image_px, found_fraction)
+
+
+@functools.lru_cache(maxsize=64)
+def _waypoints(pattern: PatternName, cfg: PatternConfig, center: tuple[float, float],
+               bounds: tuple[float, float, float, float]) -> np.ndarray:
+    wp = make_pattern(pattern, cfg, center, bounds)
+    wp.flags.writeable = False
+    return wp
+
+
 class Episode:
     """The world side of an episode: position, height, counters and observations.
 
@@ -82,6 +119,8 @@ class Episode:
         self.world = world
         self.config = config
         self.rng = rng
+        self._geo = _geometry(config.footprint, config.found_soil_fraction)
+        self._x_max, self._y_max = world.width_px - 1, world.height_px - 1
         self.x, self.y = start if start is not None else world.center_px
         self.level = config.start_level
         self.steps = 0
@@ -90,9 +129,8 @@ class Episode:
         self.last_observation = self.observe()
 
     def observe(self) -> Observation:
-        fp = self.config.footprint
-        view = render_view(self.world.mask, self.x, self.y, fp.crop_px(self.level),
-                           out_px=fp.image_px)
+        view = render_view(self.world.mask, self.x, self.y, self._geo.crop[self.level],
+                           out_px=self._geo.image_px)
         binary = self.config.visibility.observe(view, self.level, self.rng)
         return Observation(self.x, self.y, self.level, binary)
 
@@ -105,18 +143,19 @@ class Episode:
             raise ConfigError(f"non-finite action ({action.dx}, {action.dy})")
         self.steps += 1
         nx, ny = self.x + action.dx, self.y + action.dy
-        if not self.world.contains(nx, ny):
+        if not (0.0 <= nx <= self._x_max and 0.0 <= ny <= self._y_max):  # SoilMap.contains
             self.status = "out_of_bounds"
             return self.last_observation
         new_level = min(LEVELS, max(0, self.level + int(action.dlevel)))
-        fp = self.config.footprint
-        dz = fp.side_px(new_level) - fp.side_px(self.level)
+        side = self._geo.side
+        dz = side[new_level] - side[self.level]
         self.distance_px += math.sqrt(action.dx * action.dx + action.dy * action.dy + dz * dz)
         self.x, self.y, self.level = nx, ny, new_level
         obs = self.observe()
         self.last_observation = obs
         cfg = self.config
-        if obs.level <= cfg.found_max_level and float(obs.binary.mean()) > cfg.found_soil_fraction:
+        if (obs.level <= cfg.found_max_level
+                and np.count_nonzero(obs.binary) >= self._geo.found_count(obs.binary.size)):
             self.status = "found"
         elif self.steps >= cfg.max_steps:
             self.status = "truncated"
@@ -139,6 +178,12 @@ def run_episode(world: SoilMap, method: MethodSpec | SearchPolicy, *,
         policy.reset()
     else:
         bounds = (0.0, 0.0, float(world.width_px - 1), float(world.height_px - 1))
+        if policy_kw.get("waypoints") is None:
+            # Building a pattern costs ~1 ms (the expanding square): share it between episodes.
+            patterns = policy_kw.pop("patterns", None) or PatternConfig()
+            if not isinstance(patterns, PatternConfig):
+                raise ConfigError(f"patterns must be a PatternConfig, got {patterns!r}")
+            policy_kw["waypoints"] = _waypoints(method.pattern, patterns, (ep.x, ep.y), bounds)
         policy = SearchPolicy(method, center=(ep.x, ep.y), bounds=bounds,
                               footprint=cfg.footprint, **policy_kw)  # type: ignore[arg-type]
     track = [(ep.x, ep.y, float(ep.level))] if record else None

@@ -19,6 +19,8 @@ from uav_soil.world.camera import level_to_zh
 
 __all__ = ["VisibilityModel", "sigmoid"]
 
+_GREYS = np.arange(256, dtype=np.float64)
+
 
 def sigmoid(v: float) -> float:
     return 1.0 / (1.0 + math.exp(-v))
@@ -72,9 +74,22 @@ class VisibilityModel:
         alpha = self.base_alpha(level) + float(rng.normal(0.0, self.nu_sd))
         alpha = min(1.0, max(0.0, alpha))
         noise_on = rng.random(view.shape) < self.noise_fraction
+        if view.dtype != np.uint8:
+            return self._observe_literal(view, alpha, noise_on)
+        # The view has 256 grey levels: evaluate the blend once per level (same float ops as
+        # the literal formula, so bit-identical) and look the pixels up.
+        base = _GREYS * (1.0 - alpha)
+        lut = np.concatenate((np.rint(base) >= self.threshold,
+                              np.rint(base + 255.0 * alpha) >= self.threshold))
+        index = view.astype(np.intp)
+        index[noise_on] += 256
+        return lut[index]
+
+    def _observe_literal(self, view: np.ndarray, alpha: float, noise_on: np.ndarray
+                         ) -> np.ndarray:
         # addWeighted(view, 1-a, noise, a, 0) rounds half to even, as np.rint does.
         blended = np.rint(view * (1.0 - alpha) + np.where(noise_on, 255.0 * alpha, 0.0))
-        return blended >= self.threshold
+        return np.asarray(blended >= self.threshold)
 
     def error_rates(self, level: int, rng: np.random.Generator, *, trials: int = 2000
                     ) -> tuple[float, float]:

@@ -1,0 +1,225 @@
+"""Benchmark: the campaign against a straightforward implementation of the paper.
+
+The reference below is what a careful first implementation looks like: one trial at a time,
+the paper's literal map pipeline at full resolution (float32 blur at sigma 25, normalise,
+quantile threshold, closing, redraw while the centre is soil), and per step a padded crop,
+cv2.resize, cv2.addWeighted with a fresh noise image, a threshold, findContours and moments,
+with each episode building its own pattern. It runs the paper's four methods at both
+visibilities. It is a different random stream, so only its speed is compared, never results.
+
+    .venv/bin/python bench/bench_campaign.py [--trials N] [--workers W] [--full N]
+
+prints episodes/s, µs per step and ms per map for both, and the wall time of the full default
+campaign (``--full`` trials, 5 methods × 2 thetas, all workers) through ``run_campaign``.
+Figures, not a test: nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import cv2
+import numpy as np
+
+from uav_soil.campaign.config import CampaignConfig
+from uav_soil.campaign.runner import run_campaign, trial_streams
+from uav_soil.search.policy import PAPER_METHODS
+from uav_soil.world.soilmap import MapConfig, generate_map
+
+THETAS = (0.7, 0.2)
+
+# -- the straightforward reference ----------------------------------------------------------
+
+
+def ref_map(rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    a = rng.uniform(0.05, 0.50)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15))
+    draws = 0
+    while True:
+        draws += 1
+        noise = rng.integers(0, 256, size=(1000, 1000), dtype=np.uint8).astype(np.float32)
+        blur = cv2.GaussianBlur(noise, (0, 0), 25)
+        blur = cv2.normalize(blur, None, 0, 255, cv2.NORM_MINMAX)
+        level = np.quantile(blur, 1 - a)
+        mask = np.where(blur > level, 255, 0).astype(np.uint8)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+        if mask[500, 500] == 0:
+            return mask, draws
+
+
+def ref_expanding_square(d: float) -> list[tuple[float, float]]:
+    pts, x, y, k = [], 500.0, 500.0, 1
+    dirs = ((1, 0), (0, 1), (-1, 0), (0, -1))
+    while True:
+        n = (k + 1) // 2
+        dx, dy = dirs[(k - 1) % 4]
+        for _ in range(n):
+            x += dx * d
+            y += dy * d
+            pts.append((x, y))
+        if n * d > 2 * 500 + d:
+            return pts
+        k += 1
+
+
+def ref_lissajous() -> list[tuple[float, float]]:
+    return [(500 + 480 * math.sin(3 * t), 500 + 480 * math.sin(4 * t))
+            for t in np.linspace(0, 2 * math.pi, 409)[1:]]
+
+
+def ref_observe(mask: np.ndarray, x: float, y: float, level: int, theta: float,
+                rng: np.random.Generator) -> np.ndarray:
+    side = int(math.floor(25 * (1 + 2.5 * level / 10) + 0.5))
+    cx, cy = int(round(x)), int(round(y))
+    x0, y0 = cx - side // 2, cy - side // 2
+    crop = np.zeros((side, side), np.uint8)
+    sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x0 + side, 1000), min(y0 + side, 1000)
+    if sx0 < sx1 and sy0 < sy1:
+        crop[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = mask[sy0:sy1, sx0:sx1]
+    view = cv2.resize(crop, (25, 25), interpolation=cv2.INTER_AREA)
+    alpha = 1 / (1 + math.exp(-(level / 10) / theta)) + rng.normal(0, 0.02)
+    alpha = min(1.0, max(0.0, alpha))
+    noise = np.where(rng.random((25, 25)) < 0.015, 255, 0).astype(np.uint8)
+    blended = cv2.addWeighted(view, 1 - alpha, noise, alpha, 0)
+    _, binary = cv2.threshold(blended, 39, 255, cv2.THRESH_BINARY)
+    return binary
+
+
+def ref_episode(mask: np.ndarray, method: str, theta: float, obs_rng: np.random.Generator,
+                pol_rng: np.random.Generator) -> int:
+    heuristic = method.startswith("heuristic+")
+    pattern = method.split("+")[-1]
+    wps = ref_expanding_square(25.0) if pattern == "expanding_square" else ref_lissajous()
+    x, y, level, wi, steps = 500.0, 500.0, 5, 0, 0
+    binary = ref_observe(mask, x, y, level, theta, obs_rng)
+    while steps < 300:
+        steps += 1
+        dlevel = 0
+        if not heuristic:
+            wx, wy = wps[wi % len(wps)]
+            wi += 1
+            dx, dy, dlevel = wx - x, wy - y, (-1 if level > 0 else 0)
+        else:
+            contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            best, best_a = None, 0.0
+            for c in contours:
+                a = cv2.contourArea(c)
+                if a > best_a:
+                    best, best_a = c, a
+            gamma = int(math.floor(25 * (1 + 2.5 * level / 10) + 0.5)) / 25
+            if best is not None:
+                m = cv2.moments(best)
+                dx = gamma * (m["m10"] / m["m00"] - 12)
+                dy = gamma * (m["m01"] / m["m00"] - 12)
+                dlevel = -1 if level > 0 else 0
+            elif pol_rng.random() < 1 / (1 + math.exp(-(level / 10) / theta)):
+                dx = dy = 0.0
+                dlevel = -1 if level > 0 else 0
+            else:
+                wx, wy = wps[wi % len(wps)]
+                dx, dy = wx - x, wy - y
+                reach = 25 * (1 + 2.5 * level / 10)
+                dist = math.hypot(dx, dy)
+                if dist <= reach:
+                    wi += 1
+                else:
+                    dx, dy = dx * reach / dist, dy * reach / dist
+                dlevel = 1 if level < 10 else 0
+        nx, ny = x + dx, y + dy
+        if not (0 <= nx <= 999 and 0 <= ny <= 999):
+            return steps
+        x, y, level = nx, ny, min(10, max(0, level + dlevel))
+        binary = ref_observe(mask, x, y, level, theta, obs_rng)
+        if level == 0 and np.count_nonzero(binary) / binary.size > 0.95:
+            return steps
+    return steps
+
+
+def ref_trials(trials: range) -> tuple[int, int, float, int]:
+    """(episodes, steps, map seconds, map count) over the trials."""
+    cv2.setNumThreads(1)
+    episodes = steps = maps = 0
+    map_s = 0.0
+    for t in trials:
+        ss = np.random.SeedSequence(12345, spawn_key=(t,))
+        m_seq, o_seq, p_seq = ss.spawn(3)
+        t0 = time.perf_counter()
+        mask, _ = ref_map(np.random.default_rng(m_seq))
+        map_s += time.perf_counter() - t0
+        maps += 1
+        for theta in THETAS:
+            for method in PAPER_METHODS:
+                steps += ref_episode(mask, method, theta, np.random.default_rng(o_seq),
+                                     np.random.default_rng(p_seq))
+                episodes += 1
+    return episodes, steps, map_s, maps
+
+
+# -- ours ------------------------------------------------------------------------------------
+
+
+def ours_maps(n: int, generator: str) -> float:
+    cv2.setNumThreads(1)
+    cfg = MapConfig(generator=generator)  # type: ignore[arg-type]
+    t0 = time.perf_counter()
+    for t in range(n):
+        generate_map(np.random.default_rng(trial_streams(1, t).map), config=cfg)
+    return (time.perf_counter() - t0) / n
+
+
+def _split(n: int, workers: int) -> list[range]:
+    k = math.ceil(n / workers)
+    return [range(i, min(n, i + k)) for i in range(0, n, k)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=60, help="trials for the side-by-side")
+    ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
+    ap.add_argument("--full", type=int, default=5000,
+                    help="trials of the full default campaign (0 to skip)")
+    args = ap.parse_args()
+    w = args.workers
+    print(f"{w} workers, {args.trials} trials side by side (the paper's 4 methods x 2 thetas)")
+
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(w) as pool:
+        parts = list(pool.map(ref_trials, _split(args.trials, w)))
+    ref_wall = time.perf_counter() - t0
+    r_ep, r_steps, r_map_s, r_maps = (sum(p[i] for p in parts) for i in range(4))
+    r_step_us = (ref_wall * w - r_map_s) / r_steps * 1e6
+
+    cfg = CampaignConfig(trials=args.trials, seed=12345, methods=PAPER_METHODS)
+    t0 = time.perf_counter()
+    rows = run_campaign(cfg, workers=w)
+    ours_wall = time.perf_counter() - t0
+    o_ep = len(rows)
+    o_steps = sum(r["steps"] for r in rows)
+    o_map_s = ours_maps(max(20, args.trials // 2), "fast")
+    o_step_us = (ours_wall * w - o_map_s * args.trials) / o_steps * 1e6
+
+    print(f"{'':12s} {'episodes/s':>11s} {'us/step':>9s} {'ms/map':>8s} {'steps/ep':>9s}")
+    print(f"{'reference':12s} {r_ep / ref_wall:11.0f} {r_step_us:9.1f} "
+          f"{r_map_s / r_maps * 1e3:8.1f} {r_steps / r_ep:9.1f}")
+    print(f"{'ours':12s} {o_ep / ours_wall:11.0f} {o_step_us:9.1f} {o_map_s * 1e3:8.1f} "
+          f"{o_steps / o_ep:9.1f}")
+    print(f"speed-up: {o_ep / ours_wall / (r_ep / ref_wall):.1f}x episodes/s "
+          "(us/step and ms/map are per core)")
+    print(f"ours, literal generator: {ours_maps(10, 'literal') * 1e3:.1f} ms/map")
+
+    if args.full:
+        cfg = CampaignConfig(trials=args.full, seed=0)
+        t0 = time.perf_counter()
+        rows = run_campaign(cfg, workers=w)
+        wall = time.perf_counter() - t0
+        print(f"full default campaign: {args.full} trials, {len(rows)} episodes "
+              f"({sum(r['method'] != 'ours+lissajous' for r in rows)} paper episodes + ours) "
+              f"in {wall:.1f} s wall, {len(rows) / wall:.0f} episodes/s, {w} workers")
+
+
+if __name__ == "__main__":
+    main()
