@@ -1,14 +1,190 @@
-"""Placeholder until the agent subcommands land (owned by the agent work)."""
+"""``uav-soil fly``: the mission agent's command line.
+
+Exit codes: 0 found, 1 not found (or aborted), 2 bad input, 3 vehicle/link failure, 4 pilot
+override, 130 interrupted (after hold → RTL).
+"""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
 from typing import Any
+
+from uav_soil.errors import ConfigError, MissionError
+
+__all__ = ["DEFAULT_MISSION", "register", "run"]
+
+_REPO = Path(__file__).resolve().parents[2]
+DEFAULT_MISSION = "missions/paper-high-visibility.toml"
+
+
+def _resolve_mission(text: str) -> Path:
+    p = Path(text)
+    if p.exists() or p.is_absolute():
+        return p
+    alt = _REPO / p
+    return alt if alt.exists() else p
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
+    return v
 
 
 def register(sub: Any) -> None:
-    del sub
+    p = sub.add_parser(
+        "fly", help="fly the soil search over MAVLink (simulator, SITL or a real autopilot)",
+        description="Take off, search for soil with the paper's method or ours, stop over the "
+                    "centre of the soil and report where it is. See docs/flying.md.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input, 3 vehicle or link "
+               "failure, 4 pilot override, 130 interrupted")
+    p.add_argument("--mission", default=DEFAULT_MISSION, metavar="FILE",
+                   help=f"mission TOML (default {DEFAULT_MISSION})")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true",
+                       help="start sim-vehicle as a child process with a matching world")
+    where.add_argument("--connect", metavar="URL",
+                       help="MAVSDK-style URL: udpin://HOST:PORT, udpout://HOST:PORT, "
+                            "tcpout://HOST:PORT, serial:///dev/ttyUSB0:57600")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
+    p.add_argument("--allow-arm", action="store_true",
+                   help="allow arming a vehicle this agent did not start (--connect)")
+    p.add_argument("--seed", type=int, default=1, help="simulator world seed (default 1)")
+    p.add_argument("--speedup", type=_float, default=None, metavar="F",
+                   help="simulation speed-up (default: the mission's [sim] speedup)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="simulator flavour (default px4)")
+    p.add_argument("--loss", type=_float, default=0.0, metavar="P",
+                   help="simulated packet loss probability, both ways (default 0)")
+    p.add_argument("--method", default=None,
+                   help="override the mission's method, e.g. heuristic+lissajous")
+    p.add_argument("--camera", default=None, metavar="SOURCE",
+                   help="OpenCV source instead of the MAVLink camera: rtsp://..., "
+                        "/dev/video0 or 'frames/*.png' (colour-segmented)")
+    p.add_argument("--mqtt", default=None, metavar="URL", help="mqtt://HOST:PORT telemetry "
+                   "and commands (see docs/mqtt.md)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="artefact directory (default runs/<UTC time>)")
+    p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
+                   help="one-line live status on stderr (default: when stderr is a terminal)")
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.set_defaults(func=run)
 
 
-def _unused(args: argparse.Namespace) -> int:
-    return 2
+def _print_plan(plan: dict[str, Any]) -> None:
+    alt = plan["altitude_m"]
+    area = plan["area_m"]
+    fp = plan["footprint_m"]
+    lines = [
+        f"mission      {plan['mission']}  ({plan['file']})",
+        f"method       {plan['method']}  (visibility belief θ = {plan['theta']})",
+        f"area         north {area['north'][0]:+.1f}..{area['north'][1]:+.1f} m, east "
+        f"{area['east'][0]:+.1f}..{area['east'][1]:+.1f} m"
+        + (f", polygon of {area['polygon_vertices']} vertices" if area["polygon_vertices"]
+           else "") + f", margin {area['geofence_margin_m']} m",
+        f"altitudes    h_min {alt['h_min']:.2f} m, h_max {alt['h_max']:.2f} m, start "
+        f"{alt['start']:.2f} m (11 levels)",
+        f"footprint    {fp['h_min']:.2f} m at h_min, {fp['h_max']:.2f} m at h_max; virtual "
+        f"pixel {plan['virtual_pixel_m']:.4f} m",
+        f"spacing      {plan['spacing_m']:.2f} m between scans at h_min",
+        f"pattern      {plan['pattern']['name']}: {plan['pattern']['waypoints']} waypoints, "
+        f"{plan['pattern']['length_m']:.0f} m",
+        f"max steps    {plan['max_steps']}; found: > {100 * plan['found']['soil_fraction']:.0f}"
+        f" % soil at level <= {plan['found']['max_level']}; then {plan['on_found']}",
+        f"worst case   {plan['worst_case_time_s']:.0f} s, {plan['worst_case_energy_wh']:.1f} "
+        f"Wh; endurance {plan['endurance_s']:.0f} s, {plan['endurance_energy_wh']:.1f} Wh -> "
+        + ("fits" if plan["fits_endurance"] else "DOES NOT FIT"),
+    ]
+    print("\n".join(lines))
+
+
+def _report(summary: dict[str, Any], run_dir: Path) -> None:
+    st = summary.get("status")
+    print(f"status       {st} (exit {summary.get('exit_code')})"
+          + (f": {summary['error']}" if summary.get("error") else ""))
+    print(f"steps        {summary.get('steps')}, distance {summary.get('distance_m', 0):.1f} m, "
+          f"wall {summary.get('duration_wall_s', 0):.1f} s"
+          + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
+             if summary.get("duration_vehicle_s") is not None else ""))
+    f = summary.get("found")
+    if f:
+        print(f"found        N {f['north_m']:+.2f} m, E {f['east_m']:+.2f} m"
+              + (f"  ({f['lat_deg']:.7f}, {f['lon_deg']:.7f})" if "lat_deg" in f else "")
+              + f", soil {100 * summary.get('soil_fraction_end', 0):.0f} % of the image")
+    sim = summary.get("sim")
+    if sim and "found_in_soil" in sim:
+        print(f"simulator    found point {'IS' if sim['found_in_soil'] else 'is NOT'} in soil "
+              f"(true soil {100 * sim['soil_fraction_true']:.0f} % under the footprint)")
+    print(f"artefacts    {run_dir}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uav_soil.agent._agent import fly_mission
+    from uav_soil.agent._mission import load_mission
+    from uav_soil.agent._planner import plan_summary
+    from uav_soil.agent._sim import SimProcess
+    from uav_soil.search.policy import MethodSpec
+
+    mission = load_mission(_resolve_mission(args.mission))
+    if args.method:
+        try:
+            MethodSpec.parse(args.method)
+        except ConfigError as exc:
+            raise ConfigError(f"--method: {exc}") from exc
+        mission = dataclasses.replace(
+            mission, search=dataclasses.replace(mission.search, method=args.method))
+    if not 0.0 <= args.loss < 1.0:
+        raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
+    plan = plan_summary(mission)
+    if args.dry_run:
+        if args.json:
+            print(json.dumps(plan, indent=2))
+        else:
+            _print_plan(plan)
+        return 0
+    if not plan["fits_endurance"]:
+        raise MissionError(mission.path, "vehicle.endurance_s",
+                           f"the worst case ({plan['worst_case_time_s']:.0f} s) exceeds the "
+                           f"endurance ({mission.vehicle.endurance_s:.0f} s); lower "
+                           "search.max_steps or raise the endurance")
+    if not args.sim and not args.connect:
+        raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
+    speedup = args.speedup if args.speedup is not None else mission.sim.speedup
+    if not 0.05 <= speedup <= 1000:
+        raise ConfigError(f"--speedup must be in [0.05, 1000], got {speedup}")
+    run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
+        "%Y%m%dT%H%M%SZ", time.gmtime())
+    if args.out is None and run_dir.exists():
+        run_dir = run_dir.with_name(run_dir.name + f"-{time.monotonic_ns() % 10**6}")
+    live = args.live if args.live is not None else sys.stderr.isatty()
+    factory = None
+    if args.sim:
+        url = "udpin://127.0.0.1:0"
+
+        def factory(port: int) -> SimProcess:
+            return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
+                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir)
+    else:
+        from uav_soil.agent._link import parse_url
+        parse_url(args.connect)  # bad URL -> ConfigError before anything starts
+        url = args.connect
+    result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
+                                     allow_arm=args.allow_arm, camera_source=args.camera,
+                                     mqtt_url=args.mqtt, live=live, sim_factory=factory))
+    if args.json:
+        print(json.dumps(result.summary, indent=2))
+    else:
+        _report(result.summary, result.run_dir)
+    return result.exit_code

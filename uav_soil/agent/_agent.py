@@ -1,0 +1,426 @@
+"""The mission agent: connect, take off, search with the one policy, end, write artefacts.
+
+The decision loop is the only writer of setpoints; everything else (heartbeat, setpoint
+stream, link monitor, telemetry recorder, status line, MQTT) runs beside it in one
+asyncio.TaskGroup with named tasks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
+from uav_soil.agent._events import EventLog, TrackWriter
+from uav_soil.agent._link import MavLink
+from uav_soil.agent._mission import Mission
+from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
+from uav_soil.agent._sim import SimProcess
+from uav_soil.agent._vehicle import InterruptRequested, Vehicle
+from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
+
+__all__ = ["Control", "FlightResult", "fly_mission"]
+
+EXIT_FOUND, EXIT_NOT_FOUND, EXIT_INPUT, EXIT_VEHICLE, EXIT_OVERRIDE, EXIT_INTERRUPTED = (
+    0, 1, 2, 3, 4, 130)
+
+
+@dataclass
+class Control:
+    """Requests from outside the decision loop (MQTT, signals)."""
+
+    abort: asyncio.Event = field(default_factory=asyncio.Event)
+    """Abort the search: return to launch."""
+    interrupt: asyncio.Event = field(default_factory=asyncio.Event)
+    """Ctrl-C / SIGTERM: hold, then return to launch."""
+    paused: bool = False
+    """Hold position between steps until resumed."""
+
+
+@dataclass
+class FlightResult:
+    """How a flight ended."""
+
+    status: str
+    exit_code: int
+    summary: dict[str, Any]
+    run_dir: Path
+
+
+@dataclass
+class _Stats:
+    steps: int = 0
+    clamped: int = 0
+    distance_m: float = 0.0
+    last_pos: tuple[float, float, float] | None = None
+    t0_wall: float = field(default_factory=time.monotonic)
+    t0_boot_ms: int | None = None
+    t_boot_ms: int = 0
+    last_decision: Decision | None = None
+    last_capture: Capture | None = None
+    captures: list[dict[str, float]] = field(default_factory=list)
+
+
+class _Flight:
+    def __init__(self, mission: Mission, vehicle: Vehicle, camera: MavlinkCamera | OpenCvCamera,
+                 planner: FlightPlanner, events: EventLog, track: TrackWriter,
+                 control: Control, live: bool) -> None:
+        self.m = mission
+        self.v = vehicle
+        self.cam = camera
+        self.pl = planner
+        self.events = events
+        self.track = track
+        self.control = control
+        self.live = live
+        self.stats = _Stats()
+        self.phase = "connecting"
+
+    # -- beside the decision loop ----------------------------------------------------------
+
+    async def recorder(self) -> None:
+        """Telemetry → track.csv and path length, 5 Hz."""
+        tel = self.v.tel
+        while True:
+            await asyncio.sleep(0.2)
+            if not math.isfinite(tel.north_m):
+                continue
+            p = (tel.north_m, tel.east_m, tel.down_m)
+            st = self.stats
+            if st.t0_boot_ms is None and tel.time_boot_ms:
+                st.t0_boot_ms = tel.time_boot_ms
+            st.t_boot_ms = tel.time_boot_ms
+            if st.last_pos is not None and tel.armed:
+                st.distance_m += math.dist(p, st.last_pos)
+            st.last_pos = p
+            self.track.write(t_rel_s=time.monotonic() - st.t0_wall, north_m=p[0], east_m=p[1],
+                             down_m=p[2], height_m=-p[2], yaw_deg=tel.yaw_deg,
+                             lat_deg=tel.lat_deg, lon_deg=tel.lon_deg,
+                             alt_amsl_m=tel.alt_amsl_m, mode=tel.mode.value, step=st.steps)
+
+    async def status_line(self) -> None:
+        while True:
+            await asyncio.sleep(0.5)
+            tel = self.v.tel
+            d = self.stats.last_decision
+            soil = f"{100 * d.soil_fraction:4.0f}%" if d else "   -"
+            line = (f"\r[{self.phase:>9}] step {self.stats.steps:3d}/{self.m.search.max_steps} "
+                    f"{tel.mode.value:>8} N{tel.north_m:+7.1f} E{tel.east_m:+7.1f} "
+                    f"h{tel.height_m:5.1f} soil {soil} dist {self.stats.distance_m:6.1f} m ")
+            sys.stderr.write(line)
+            sys.stderr.flush()
+
+    # -- the decision loop -----------------------------------------------------------------
+
+    async def move_to(self, sp: Setpoint) -> bool:
+        """Command a setpoint and wait (kicking the streamer) until it is reached."""
+        sp, clamped = self.pl.clamp(sp)
+        if clamped:
+            self.stats.clamped += 1
+            self.events.emit("clamped", setpoint=_sp(sp))
+        self.v.set_target(sp)
+        tol = self.m.speeds.arrive_tolerance_m
+        end = time.monotonic() + self.m.safety.step_timeout_s
+        tel = self.v.tel
+        while True:
+            await self.v.guard()
+            self._check_control()
+            err = math.dist((tel.north_m, tel.east_m, tel.down_m),
+                            (sp.north_m, sp.east_m, sp.down_m))
+            speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
+            if err <= tol and speed < 0.5:
+                return True
+            if time.monotonic() > end:
+                self.events.emit("arrive_timeout", error_m=err, setpoint=_sp(sp))
+                return False
+            await asyncio.sleep(0.02)
+
+    def _check_control(self) -> None:
+        if self.control.interrupt.is_set():
+            raise _Interrupted()
+        if self.control.abort.is_set():
+            raise _Aborted()
+
+    async def _paused(self) -> None:
+        if not self.control.paused:
+            return
+        self.events.emit("paused", step=self.stats.steps)
+        self.phase = "paused"
+        tel = self.v.tel
+        self.v.set_target(self.pl.clamp(Setpoint(tel.north_m, tel.east_m, tel.down_m,
+                                                 self.m.search.yaw_deg))[0])
+        while self.control.paused:
+            self._check_control()
+            await self.v.sleep(0.05)
+        self.events.emit("resumed", step=self.stats.steps)
+        self.phase = "searching"
+
+    async def run(self) -> str:
+        m, v = self.m, self.v
+        await v.connect()
+        self.phase = "preflight"
+        await v.wait_ready()
+        await self.cam.wait_present(m.safety.connect_timeout_s)
+        start = self.pl.start_setpoint()
+        self.phase = "takeoff"
+        await v.arm_and_takeoff(-start.down_m, m.vehicle.takeoff_timeout_s)
+        tel = v.tel
+        here = self.pl.clamp(Setpoint(tel.north_m, tel.east_m, start.down_m, start.yaw_deg))[0]
+        await v.start_setpoints(here)
+        self.phase = "searching"
+        await self.move_to(start)
+        for _ in range(m.search.max_steps):
+            await self._paused()
+            self._check_control()
+            cap = await self.cam.capture()
+            t0 = time.perf_counter()
+            d = self.pl.decide(cap)
+            decide_ms = (time.perf_counter() - t0) * 1e3
+            self.stats.steps += 1
+            self.stats.last_decision, self.stats.last_capture = d, cap
+            self.stats.captures.append({"north_m": cap.north_m, "east_m": cap.east_m,
+                                        "height_m": cap.height_m, "yaw_deg": cap.yaw_deg,
+                                        "level": d.level})
+            self.events.emit(
+                "step", step=self.stats.steps, found=d.found, soil_fraction=d.soil_fraction,
+                level=d.level, reason=d.action.reason if d.action else "found",
+                capture={"north_m": cap.north_m, "east_m": cap.east_m,
+                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg, "index": cap.index},
+                action=({"dx_px": d.action.dx, "dy_px": d.action.dy,
+                         "dlevel": d.action.dlevel} if d.action else None),
+                setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms)
+            if d.found:
+                return "found"
+            await self.move_to(d.setpoint)
+        return "not_found"
+
+
+_Interrupted = InterruptRequested
+
+
+class _Aborted(Exception):
+    pass
+
+
+def _sp(sp: Setpoint) -> dict[str, float]:
+    return {"north_m": sp.north_m, "east_m": sp.east_m, "down_m": sp.down_m,
+            "yaw_deg": sp.yaw_deg}
+
+
+@contextlib.asynccontextmanager
+async def _signals(control: Control) -> AsyncIterator[None]:
+    loop = asyncio.get_running_loop()
+    installed: list[signal.Signals] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, control.interrupt.set)
+            installed.append(sig)
+        except (NotImplementedError, RuntimeError, ValueError):
+            pass
+    try:
+        yield
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
+async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_us: bool,
+                      allow_arm: bool = False, camera_source: str | None = None,
+                      mqtt_url: str | None = None, live: bool = False,
+                      control: Control | None = None,
+                      sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
+    """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
+    link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
+    port."""
+    sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
+    run_dir.mkdir(parents=True, exist_ok=True)
+    control = control or Control()
+    events = EventLog(run_dir / "events.jsonl")
+    track = TrackWriter(run_dir / "track.csv")
+    planner = FlightPlanner(mission)
+    status, code, error = "error", EXIT_VEHICLE, ""
+    flight: _Flight | None = None
+    vehicle: Vehicle | None = None
+    events.emit("start", mission=mission.name, file=mission.path, url=url,
+                method=mission.search.spec.name)
+    try:
+        async with contextlib.AsyncExitStack() as stack:
+            await stack.enter_async_context(_signals(control))
+            link = await stack.enter_async_context(MavLink(url, tlog=run_dir / "flight.tlog"))
+            if sim_factory is not None and sim_context is not None:
+                sim = await stack.enter_async_context(sim_factory(link.local_port))
+                url = f"udpin://127.0.0.1:{link.local_port}"
+                sim_context.update(pid=sim.pid, seed=sim.seed, speedup=sim.speedup,
+                                   autopilot=sim.autopilot, loss=sim.loss,
+                                   ready=sim.ready, world=sim.world())
+                w = sim_context["world"]
+                sim_context["world_matches"] = bool(
+                    abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
+                        "abundance", -1))) < 1e-4)
+                events.emit("sim_started", pid=sim.pid, ready=sim.ready)
+            vehicle = await stack.enter_async_context(
+                Vehicle(link, mission.safety, events, started_by_us=started_by_us,
+                        allow_arm=allow_arm))
+            vehicle.interrupt = control.interrupt
+            camera: MavlinkCamera | OpenCvCamera
+            if camera_source:
+                camera = OpenCvCamera(vehicle, camera_source, segmenter=ColourSegmenter())
+                stack.callback(camera.close)
+            else:
+                camera = MavlinkCamera(vehicle)
+            flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+            bridge = None
+            if mqtt_url:
+                from uav_soil.agent._mqtt import MqttBridge
+                bridge = await stack.enter_async_context(
+                    MqttBridge(mqtt_url, mission.vehicle.name, events, vehicle, control))
+            async with asyncio.TaskGroup() as tg:
+                side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
+                if live:
+                    side.append(tg.create_task(flight.status_line(), name="status-line"))
+                if bridge is not None:
+                    side.append(tg.create_task(bridge.telemetry_loop(), name="mqtt-telemetry"))
+                try:
+                    status = await flight.run()
+                    if status == "found":
+                        code = EXIT_FOUND
+                        flight.phase = "ending"
+                        await vehicle.end(mission.on_found)
+                    else:
+                        code = EXIT_NOT_FOUND
+                        flight.phase = "ending"
+                        await vehicle.end("rtl")
+                except _Aborted:
+                    status, code = "aborted", EXIT_NOT_FOUND
+                    events.emit("abort_requested")
+                    await vehicle.end("rtl")
+                except _Interrupted:
+                    status, code = "interrupted", EXIT_INTERRUPTED
+                    events.emit("interrupted")
+                    await vehicle.hold_then_rtl()
+                except (LinkLostError, PilotOverrideError):
+                    raise  # nobody to command / not ours to command
+                except VehicleError as exc:
+                    # The link still answers: return home rather than leave it to the
+                    # offboard-loss failsafe (bounded; errors here are only logged).
+                    events.emit("vehicle_error", error=str(exc))
+                    with contextlib.suppress(Exception):
+                        async with asyncio.timeout(8.0):
+                            await vehicle.end("rtl")
+                    raise
+                finally:
+                    for t in side:
+                        t.cancel()
+    except BaseException as exc:
+        leaf = _leaf(exc)
+        if isinstance(leaf, PilotOverrideError):
+            status, code, error = "pilot_override", EXIT_OVERRIDE, str(leaf)
+        elif isinstance(leaf, LinkLostError):
+            status, code, error = "link_lost", EXIT_VEHICLE, str(leaf)
+        elif isinstance(leaf, VehicleError):
+            status, code, error = "vehicle_error", EXIT_VEHICLE, str(leaf)
+        else:
+            status, error = "error", f"{type(leaf).__name__}: {leaf}"
+            _finish(run_dir, mission, status, 2, error, flight, vehicle, url, sim_context,
+                    events, track, live)
+            raise leaf from None
+    result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
+                     events, track, live)
+    return result
+
+
+def _leaf(exc: BaseException) -> BaseException:
+    while isinstance(exc, BaseExceptionGroup) and exc.exceptions:
+        exc = exc.exceptions[0]
+    return exc
+
+
+def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
+            flight: _Flight | None, vehicle: Vehicle | None, url: str,
+            sim_context: dict[str, Any] | None, events: EventLog, track: TrackWriter,
+            live: bool) -> FlightResult:
+    track.close()
+    summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
+    events.emit("end", status=status, exit_code=code, error=error)
+    events.close()
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default)
+                                          + "\n")
+    try:
+        from uav_soil.agent._plot import plot_trajectory
+        plot_trajectory(run_dir / "trajectory.png", mission, track, flight.stats.captures
+                        if flight else [], summary, sim_context)
+    except Exception as exc:  # a plot must never turn a flight result into a crash
+        summary["plot_error"] = str(exc)
+    if live:
+        sys.stderr.write("\n")
+    return FlightResult(status, code, summary, run_dir)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    return v
+
+
+def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flight | None,
+             vehicle: Vehicle | None, url: str, sim_context: dict[str, Any] | None
+             ) -> dict[str, Any]:
+    st = flight.stats if flight else _Stats()
+    out: dict[str, Any] = {
+        "status": status, "exit_code": code, "error": error or None,
+        "mission": mission.name, "mission_file": mission.path, "method":
+            mission.search.spec.name, "url": url,
+        "autopilot": vehicle.autopilot if vehicle else None,
+        "steps": st.steps, "clamped_setpoints": st.clamped,
+        "distance_m": st.distance_m,
+        "duration_wall_s": time.monotonic() - st.t0_wall,
+        "duration_vehicle_s": ((st.t_boot_ms - st.t0_boot_ms) / 1000.0
+                               if st.t0_boot_ms is not None else None),
+    }
+    d, cap = st.last_decision, st.last_capture
+    if cap is not None and d is not None:
+        out["soil_fraction_end"] = d.soil_fraction
+        out["level_end"] = d.level
+        pos = {"north_m": cap.north_m, "east_m": cap.east_m, "height_m": cap.height_m}
+        if vehicle is not None and vehicle.home is not None:
+            g = vehicle.home.to_geodetic(cap.north_m, cap.east_m, 0.0)
+            pos.update(lat_deg=g.lat_deg, lon_deg=g.lon_deg)
+        out["found" if status == "found" else "last_capture"] = pos
+    if vehicle is not None:
+        out["link"] = {"received": vehicle.link.received, "sent": vehicle.link.sent,
+                       "bad": vehicle.link.bad, "commands": vehicle.commands_sent,
+                       "command_retries": vehicle.command_retries_used,
+                       "setpoints_streamed": vehicle.streamer.sent,
+                       "stream_stopped": vehicle.streamer.stopped_reason}
+        if vehicle.home is not None:
+            h = vehicle.home.home
+            out["home"] = {"lat_deg": h.lat_deg, "lon_deg": h.lon_deg, "alt_m": h.alt_m}
+    if flight is not None and isinstance(flight.cam, MavlinkCamera):
+        out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries}
+    if sim_context is not None:
+        out["sim"] = {k: v for k, v in sim_context.items() if k != "world"}
+        world = sim_context.get("world")
+        if world is not None and status == "found" and cap is not None:
+            out["sim"]["found_in_soil"] = world.is_soil_ne(cap.north_m, cap.east_m)
+            out["sim"]["soil_fraction_true"] = world.soil_fraction_ne(
+                cap.north_m, cap.east_m, mission.camera.model.footprint_m(cap.height_m))
+    return _clean(out)

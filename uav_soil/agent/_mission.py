@@ -1,0 +1,607 @@
+"""Mission files: TOML read with tomllib, validated on load into frozen dataclasses.
+
+Every problem is a :class:`~uav_soil.errors.MissionError` naming the file and the field
+(``section.key``); nothing is flown from a mission that did not load. See missions/*.toml for
+commented examples and docs/flying.md for the reference.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from uav_soil.errors import ConfigError, MissionError
+from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.search.policy import MethodSpec
+from uav_soil.world.camera import LEVELS, CameraModel
+
+__all__ = [
+    "AltitudeBand",
+    "Area",
+    "CameraSpec",
+    "FoundCriteria",
+    "Mission",
+    "SafetySpec",
+    "SearchSpec",
+    "SimSpec",
+    "SpeedSpec",
+    "VehicleSpec",
+    "load_mission",
+    "parse_mission",
+]
+
+EndAction = Literal["hover", "land", "rtl"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Area:
+    """The search area in local NED metres around home (a polygon is converted on load)."""
+
+    north_min_m: float
+    """Southern edge, metres north of home (negative = south)."""
+    north_max_m: float
+    """Northern edge, metres north of home."""
+    east_min_m: float
+    """Western edge, metres east of home."""
+    east_max_m: float
+    """Eastern edge, metres east of home."""
+    polygon_ne: tuple[tuple[float, float], ...] = ()
+    """The polygon's vertices in (north, east) metres when the area was given as lat/lon;
+    empty for a box. The box above is then its bounding box."""
+    geofence_margin_m: float = 1.0
+    """Setpoints are kept this far inside the area."""
+
+    def contains(self, north: float, east: float, margin: float = 0.0) -> bool:
+        if not (self.north_min_m + margin <= north <= self.north_max_m - margin
+                and self.east_min_m + margin <= east <= self.east_max_m - margin):
+            return False
+        if self.polygon_ne:
+            return _point_in_polygon(north, east, self.polygon_ne) and (
+                margin <= 0 or _distance_to_polygon(north, east, self.polygon_ne) >= margin)
+        return True
+
+    def clamp(self, north: float, east: float) -> tuple[float, float]:
+        """The nearest point at least ``geofence_margin_m`` inside the area."""
+        m = self.geofence_margin_m
+        n = min(max(north, self.north_min_m + m), self.north_max_m - m)
+        e = min(max(east, self.east_min_m + m), self.east_max_m - m)
+        if self.polygon_ne and not self.contains(n, e, m):
+            n, e = _project_inside(n, e, self.polygon_ne, m)
+        return n, e
+
+    @property
+    def width_m(self) -> float:
+        return self.east_max_m - self.east_min_m
+
+    @property
+    def height_m(self) -> float:
+        return self.north_max_m - self.north_min_m
+
+
+def _point_in_polygon(n: float, e: float, poly: tuple[tuple[float, float], ...]) -> bool:
+    inside = False
+    k = len(poly)
+    for i in range(k):
+        n1, e1 = poly[i]
+        n2, e2 = poly[(i + 1) % k]
+        if (n1 > n) != (n2 > n):
+            e_cross = e1 + (n - n1) * (e2 - e1) / (n2 - n1)
+            if e < e_cross:
+                inside = not inside
+    return inside
+
+
+def _nearest_on_segment(n: float, e: float, a: tuple[float, float], b: tuple[float, float]
+                        ) -> tuple[float, float]:
+    an, ae = a
+    bn, be = b
+    dn, de = bn - an, be - ae
+    ll = dn * dn + de * de
+    t = 0.0 if ll == 0 else max(0.0, min(1.0, ((n - an) * dn + (e - ae) * de) / ll))
+    return an + t * dn, ae + t * de
+
+
+def _distance_to_polygon(n: float, e: float, poly: tuple[tuple[float, float], ...]) -> float:
+    best = math.inf
+    for i in range(len(poly)):
+        pn, pe = _nearest_on_segment(n, e, poly[i], poly[(i + 1) % len(poly)])
+        best = min(best, math.hypot(n - pn, e - pe))
+    return best
+
+
+def _project_inside(n: float, e: float, poly: tuple[tuple[float, float], ...], margin: float
+                    ) -> tuple[float, float]:
+    # Walk from the point toward the polygon's centroid until it is `margin` inside: robust
+    # for the convex and mildly concave fields a mission describes.
+    cn = sum(p[0] for p in poly) / len(poly)
+    ce = sum(p[1] for p in poly) / len(poly)
+    for i in range(1, 201):
+        t = i / 200.0
+        qn, qe = n + (cn - n) * t, e + (ce - e) * t
+        if _point_in_polygon(qn, qe, poly) and _distance_to_polygon(qn, qe, poly) >= margin:
+            return qn, qe
+    return cn, ce
+
+
+@dataclass(frozen=True, kw_only=True)
+class AltitudeBand:
+    """Heights above home; the policy's levels 0..10 map linearly onto [h_min, h_max]."""
+
+    h_min_m: float
+    """Height of level 0 (zh = 0), metres; its footprint defines the virtual pixel."""
+    h_max_m: float
+    """Height of level 10 (zh = 1), metres; the paper's geometry has h_max = 3.5 · h_min."""
+    start_level: int = 5
+    """Level the search starts at (the paper: zh = 0.5)."""
+
+    def altitude(self, level: int) -> float:
+        level = min(LEVELS, max(0, int(level)))
+        return self.h_min_m + (self.h_max_m - self.h_min_m) * level / LEVELS
+
+    def level(self, altitude_m: float) -> int:
+        """The nearest level of a height (clamped to 0..10)."""
+        if not math.isfinite(altitude_m):
+            return 0
+        z = (altitude_m - self.h_min_m) / (self.h_max_m - self.h_min_m)
+        return min(LEVELS, max(0, int(round(z * LEVELS))))
+
+    def clamp(self, altitude_m: float) -> float:
+        return min(self.h_max_m, max(self.h_min_m, altitude_m))
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraSpec:
+    """The nadir camera."""
+
+    hfov_deg: float = 60.0
+    """Horizontal (= vertical, the image is square) field of view, degrees."""
+    image_px: int = 25
+    """Side of the image the policy sees, pixels."""
+
+    @property
+    def model(self) -> CameraModel:
+        return CameraModel(hfov_deg=self.hfov_deg, image_px=self.image_px)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchSpec:
+    """The method and its parameters."""
+
+    method: str = "ours+lissajous"
+    """PATTERN or KIND+PATTERN (naive, heuristic = the paper's, ours); see MethodSpec.parse."""
+    theta: float = 0.7
+    """The agent's visibility belief θ used in f(zh, θ) (0.7 high, 0.2 low)."""
+    max_steps: int = 300
+    """Search steps (images) before giving up."""
+    on_sighting: Literal["descend", "ascend"] = "descend"
+    """Height change on a sighting (the paper's text: descend; Algorithm 1: ascend)."""
+    f_means: Literal["dive", "explore"] = "dive"
+    """Which action has probability f with nothing in view."""
+    lissajous_a: float = 3.0
+    """Lissajous x frequency."""
+    lissajous_b: float = 4.0
+    """Lissajous y frequency."""
+    lissajous_amplitude_m: float = 0.0
+    """Lissajous amplitude, metres; 0 = 96 % of the distance from home to the nearest edge."""
+    lissajous_points: int = 0
+    """Scan points per period; 0 = about one footprint at h_min between points."""
+    yaw_deg: float = 0.0
+    """Heading flown during the search, degrees clockwise from north."""
+    seed: int = 0
+    """Seed of the policy's own random stream (dive/explore draws)."""
+
+    @property
+    def spec(self) -> MethodSpec:
+        return MethodSpec.parse(self.method)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FoundCriteria:
+    """When the soil counts as found (checked on each image)."""
+
+    soil_fraction: float = 0.95
+    """The image must hold strictly more than this share of soil pixels..."""
+    height_fraction: float = 0.0
+    """...taken at a normalised height zh no higher than this (0 = the lowest level)."""
+
+    @property
+    def max_level(self) -> int:
+        return int(math.floor(self.height_fraction * LEVELS + 1e-9))
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpeedSpec:
+    """Speeds and arrival tolerances."""
+
+    horizontal_m_s: float = 4.0
+    """Horizontal cruise speed used for time estimates and arrival timeouts, m/s."""
+    vertical_m_s: float = 1.5
+    """Vertical speed, m/s."""
+    arrive_tolerance_m: float = 0.25
+    """A setpoint is reached when the vehicle is this close (3-D), metres."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleSpec:
+    """The vehicle, for planning and naming."""
+
+    name: str = "uav1"
+    """Name used in MQTT topics (uav-soil/<name>/...)."""
+    endurance_s: float = 1200.0
+    """Flight time on a full battery, seconds."""
+    power_w: float = 250.0
+    """Mean electrical power in flight, watts (energy = time × power)."""
+    takeoff_timeout_s: float = 60.0
+    """Time allowed from arming to reaching the start height, seconds."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetySpec:
+    """The agent's own safety limits."""
+
+    setpoint_rate_hz: float = 20.0
+    """Rate of the setpoint stream (≥ 10 Hz)."""
+    stall_timeout_s: float = 1.0
+    """The setpoint stream stops when the decision loop has not checked in for this long,
+    so the autopilot's offboard-loss failsafe takes over."""
+    heartbeat_timeout_s: float = 3.0
+    """No heartbeat for this long means the link is lost."""
+    link_loss_wait_s: float = 10.0
+    """After a link loss, wait this long for it to come back, then end (exit 3)."""
+    connect_timeout_s: float = 30.0
+    """Time allowed for the first heartbeat and the readiness checks, seconds."""
+    step_timeout_s: float = 60.0
+    """Upper bound of the time to reach one setpoint, seconds (wall)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimSpec:
+    """The simulated world for ``fly --sim`` (passed to sim-vehicle)."""
+
+    resolution_m_px: float = 0.1
+    """Ground size of a map pixel, metres."""
+    size_px: int = 1000
+    """Side of the square generated map, pixels."""
+    abundance: float = 0.0
+    """Soil fraction of the generated map; 0 = drawn by the simulator from its seed."""
+    theta: float = 0.7
+    """The true visibility θ of the simulated camera."""
+    home_lat_deg: float = 47.397742
+    """Home latitude of the simulator."""
+    home_lon_deg: float = 8.545594
+    """Home longitude."""
+    home_alt_m: float = 488.0
+    """Home altitude AMSL."""
+    speedup: float = 10.0
+    """Default simulation speed-up."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mission:
+    """A whole mission."""
+
+    path: str
+    """The file it came from (for messages)."""
+    name: str
+    """A short name."""
+    description: str
+    """Free text."""
+    area: Area
+    """Where to search."""
+    altitude: AltitudeBand
+    """The height band."""
+    camera: CameraSpec
+    """The camera."""
+    search: SearchSpec
+    """The method."""
+    found: FoundCriteria
+    """Found criteria."""
+    on_found: EndAction
+    """What to do when found: hover (hold), land (to sample) or rtl."""
+    speeds: SpeedSpec
+    """Speeds."""
+    vehicle: VehicleSpec
+    """The vehicle."""
+    safety: SafetySpec
+    """The agent's safety limits."""
+    sim: SimSpec = field(default_factory=SimSpec)
+    """The world used by ``fly --sim``."""
+    home: GeoPoint | None = None
+    """Home given in the file (needed for a lat/lon polygon); None = the vehicle's."""
+
+    @property
+    def res_m(self) -> float:
+        """Size of the policy's virtual pixel: footprint at h_min / image side."""
+        return self.camera.model.footprint_m(self.altitude.h_min_m) / self.camera.image_px
+
+
+# -- loading -------------------------------------------------------------------------------
+
+_SECTIONS = ("mission", "area", "altitude", "camera", "search", "found", "on_found", "speeds",
+             "vehicle", "safety", "sim")
+
+
+class _Reader:
+    def __init__(self, path: str, data: dict[str, Any]) -> None:
+        self.path = path
+        self.data = data
+
+    def fail(self, where: str, msg: str) -> MissionError:
+        return MissionError(self.path, where, msg)
+
+    def section(self, name: str, required: bool = False) -> dict[str, Any]:
+        sec = self.data.get(name)
+        if sec is None:
+            if required:
+                raise self.fail(name, "missing section")
+            return {}
+        if not isinstance(sec, dict):
+            raise self.fail(name, f"must be a table, got {type(sec).__name__}")
+        return sec
+
+    def check_keys(self, name: str, sec: dict[str, Any], allowed: tuple[str, ...]) -> None:
+        for key in sec:
+            if key not in allowed:
+                raise self.fail(f"{name}.{key}", f"unknown key (allowed: {', '.join(allowed)})")
+
+    def num(self, name: str, sec: dict[str, Any], key: str, default: float | None, *,
+            lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> float:
+        where = f"{name}.{key}"
+        if key not in sec:
+            if default is None:
+                raise self.fail(where, "missing (required)")
+            return default
+        v = sec[key]
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.fail(where, f"must be a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(where, f"must be finite, got {v}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise self.fail(where, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.fail(where, f"must be <= {hi}, got {v}")
+        return v
+
+    def int_(self, name: str, sec: dict[str, Any], key: str, default: int, *,
+             lo: int | None = None, hi: int | None = None) -> int:
+        where = f"{name}.{key}"
+        if key not in sec:
+            return default
+        v = sec[key]
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(where, f"must be an integer, got {v!r}")
+        if lo is not None and v < lo:
+            raise self.fail(where, f"must be >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.fail(where, f"must be <= {hi}, got {v}")
+        return v
+
+    def str_(self, name: str, sec: dict[str, Any], key: str, default: str,
+             choices: tuple[str, ...] | None = None) -> str:
+        where = f"{name}.{key}"
+        if key not in sec:
+            return default
+        v = sec[key]
+        if not isinstance(v, str):
+            raise self.fail(where, f"must be a string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise self.fail(where, f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+
+def _home(r: _Reader, sec: dict[str, Any]) -> GeoPoint | None:
+    if "home" not in sec:
+        return None
+    v = sec["home"]
+    if (not isinstance(v, list) or len(v) != 3
+            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)):
+        raise r.fail("area.home", f"must be [lat_deg, lon_deg, alt_m], got {v!r}")
+    try:
+        return LocalFrame(GeoPoint(float(v[0]), float(v[1]), float(v[2]))).home
+    except ConfigError as exc:
+        raise r.fail("area.home", str(exc)) from exc
+
+
+def _area(r: _Reader) -> tuple[Area, GeoPoint | None]:
+    sec = r.section("area", required=True)
+    r.check_keys("area", sec, ("north_min_m", "north_max_m", "east_min_m", "east_max_m",
+                               "polygon", "home", "geofence_margin_m"))
+    margin = r.num("area", sec, "geofence_margin_m", 1.0, lo=0.0)
+    home = _home(r, sec)
+    if "polygon" in sec:
+        if any(k in sec for k in ("north_min_m", "north_max_m", "east_min_m", "east_max_m")):
+            raise r.fail("area.polygon", "give either a polygon or a north/east box, not both")
+        if home is None:
+            raise r.fail("area.home", "a lat/lon polygon needs home = [lat, lon, alt]")
+        pts = sec["polygon"]
+        if not isinstance(pts, list) or len(pts) < 3:
+            raise r.fail("area.polygon", "must be a list of at least 3 [lat, lon] points")
+        frame = LocalFrame(home)
+        poly: list[tuple[float, float]] = []
+        for i, p in enumerate(pts):
+            if (not isinstance(p, list) or len(p) != 2
+                    or not all(isinstance(c, int | float) and not isinstance(c, bool)
+                               for c in p)
+                    or not all(math.isfinite(float(c)) for c in p)
+                    or not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180)):
+                raise r.fail(f"area.polygon[{i}]", f"must be [lat_deg, lon_deg], got {p!r}")
+            n, e, _ = frame.to_ned(GeoPoint(float(p[0]), float(p[1]), home.alt_m))
+            poly.append((n, e))
+        ns = [p[0] for p in poly]
+        es = [p[1] for p in poly]
+        poly_t = tuple(poly)
+        if _polygon_area(poly_t) < 1.0:
+            raise r.fail("area.polygon", "encloses less than 1 m²")
+        if not _point_in_polygon(0.0, 0.0, poly_t):
+            raise r.fail("area.polygon", "home must lie inside the polygon")
+        area = Area(north_min_m=min(ns), north_max_m=max(ns), east_min_m=min(es),
+                    east_max_m=max(es), polygon_ne=poly_t, geofence_margin_m=margin)
+    else:
+        vals = {k: r.num("area", sec, k, None) for k in
+                ("north_min_m", "north_max_m", "east_min_m", "east_max_m")}
+        if not vals["north_min_m"] < 0.0 < vals["north_max_m"]:
+            raise r.fail("area.north_min_m", "the box must contain home: north_min_m < 0 < "
+                         f"north_max_m, got {vals['north_min_m']}, {vals['north_max_m']}")
+        if not vals["east_min_m"] < 0.0 < vals["east_max_m"]:
+            raise r.fail("area.east_min_m", "the box must contain home: east_min_m < 0 < "
+                         f"east_max_m, got {vals['east_min_m']}, {vals['east_max_m']}")
+        area = Area(north_min_m=vals["north_min_m"], north_max_m=vals["north_max_m"],
+                    east_min_m=vals["east_min_m"], east_max_m=vals["east_max_m"],
+                    geofence_margin_m=margin)
+    if 2 * margin >= min(area.width_m, area.height_m):
+        raise r.fail("area.geofence_margin_m", f"margin {margin} m leaves no room in a "
+                     f"{area.width_m:.1f} × {area.height_m:.1f} m area")
+    return area, home
+
+
+def _polygon_area(poly: tuple[tuple[float, float], ...]) -> float:
+    s = 0.0
+    for i in range(len(poly)):
+        n1, e1 = poly[i]
+        n2, e2 = poly[(i + 1) % len(poly)]
+        s += n1 * e2 - n2 * e1
+    return abs(s) / 2.0
+
+
+def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
+    """Validate a parsed TOML document into a :class:`Mission`."""
+    r = _Reader(path, data)
+    for key in data:
+        if key not in _SECTIONS:
+            raise r.fail(key, f"unknown section (allowed: {', '.join(_SECTIONS)})")
+
+    m = r.section("mission")
+    r.check_keys("mission", m, ("name", "description"))
+    name = r.str_("mission", m, "name", Path(path).stem)
+    description = r.str_("mission", m, "description", "")
+
+    area, home = _area(r)
+
+    a = r.section("altitude", required=True)
+    r.check_keys("altitude", a, ("h_min_m", "h_max_m", "start_level"))
+    h_min = r.num("altitude", a, "h_min_m", None, lo=0.5)
+    h_max = r.num("altitude", a, "h_max_m", None, hi=500.0)
+    if not h_max > h_min:
+        raise r.fail("altitude.h_max_m", f"must be > h_min_m ({h_min}), got {h_max}")
+    altitude = AltitudeBand(h_min_m=h_min, h_max_m=h_max,
+                            start_level=r.int_("altitude", a, "start_level", 5, lo=0, hi=LEVELS))
+
+    c = r.section("camera")
+    r.check_keys("camera", c, ("hfov_deg", "image_px"))
+    camera = CameraSpec(hfov_deg=r.num("camera", c, "hfov_deg", 60.0, lo=1.0, hi=170.0),
+                        image_px=r.int_("camera", c, "image_px", 25, lo=3, hi=4096))
+
+    s = r.section("search")
+    r.check_keys("search", s, ("method", "theta", "max_steps", "on_sighting", "f_means",
+                               "lissajous_a", "lissajous_b", "lissajous_amplitude_m",
+                               "lissajous_points", "yaw_deg", "seed"))
+    method = r.str_("search", s, "method", "ours+lissajous")
+    try:
+        MethodSpec.parse(method)
+    except ConfigError as exc:
+        raise r.fail("search.method", str(exc)) from exc
+    search = SearchSpec(
+        method=method,
+        theta=r.num("search", s, "theta", 0.7, lo=0.0, lo_open=True, hi=100.0),
+        max_steps=r.int_("search", s, "max_steps", 300, lo=1, hi=100_000),
+        on_sighting=r.str_("search", s, "on_sighting", "descend",  # type: ignore[arg-type]
+                           ("descend", "ascend")),
+        f_means=r.str_("search", s, "f_means", "dive", ("dive", "explore")),  # type: ignore[arg-type]
+        lissajous_a=r.num("search", s, "lissajous_a", 3.0, lo=0.0, lo_open=True),
+        lissajous_b=r.num("search", s, "lissajous_b", 4.0, lo=0.0, lo_open=True),
+        lissajous_amplitude_m=r.num("search", s, "lissajous_amplitude_m", 0.0, lo=0.0),
+        lissajous_points=r.int_("search", s, "lissajous_points", 0, lo=0, hi=100_000),
+        yaw_deg=r.num("search", s, "yaw_deg", 0.0, lo=-360.0, hi=360.0),
+        seed=r.int_("search", s, "seed", 0, lo=0),
+    )
+    if search.lissajous_points == 1:
+        raise r.fail("search.lissajous_points", "must be 0 (auto) or >= 2")
+    half = min(-area.north_min_m, area.north_max_m, -area.east_min_m, area.east_max_m)
+    if search.lissajous_amplitude_m > half:
+        raise r.fail("search.lissajous_amplitude_m", f"{search.lissajous_amplitude_m} m leaves "
+                     f"the area (at most {half:.1f} m from home)")
+
+    f = r.section("found")
+    r.check_keys("found", f, ("soil_fraction", "height_fraction"))
+    found = FoundCriteria(soil_fraction=r.num("found", f, "soil_fraction", 0.95, lo=0.0, hi=0.999),
+                          height_fraction=r.num("found", f, "height_fraction", 0.0, lo=0.0,
+                                                hi=1.0))
+
+    o = r.section("on_found")
+    r.check_keys("on_found", o, ("action",))
+    on_found = r.str_("on_found", o, "action", "hover", ("hover", "land", "rtl"))
+
+    sp = r.section("speeds")
+    r.check_keys("speeds", sp, ("horizontal_m_s", "vertical_m_s", "arrive_tolerance_m"))
+    speeds = SpeedSpec(
+        horizontal_m_s=r.num("speeds", sp, "horizontal_m_s", 4.0, lo=0.1, hi=30.0),
+        vertical_m_s=r.num("speeds", sp, "vertical_m_s", 1.5, lo=0.1, hi=10.0),
+        arrive_tolerance_m=r.num("speeds", sp, "arrive_tolerance_m", 0.25, lo=0.01, hi=10.0))
+
+    v = r.section("vehicle")
+    r.check_keys("vehicle", v, ("name", "endurance_s", "power_w", "takeoff_timeout_s"))
+    vname = r.str_("vehicle", v, "name", "uav1")
+    if not vname or any(ch in vname for ch in "/#+ ") or len(vname) > 64:
+        raise r.fail("vehicle.name", f"must be 1-64 characters without / # + or spaces, "
+                     f"got {vname!r}")
+    vehicle = VehicleSpec(
+        name=vname,
+        endurance_s=r.num("vehicle", v, "endurance_s", 1200.0, lo=1.0),
+        power_w=r.num("vehicle", v, "power_w", 250.0, lo=0.0),
+        takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0))
+
+    sf = r.section("safety")
+    r.check_keys("safety", sf, ("setpoint_rate_hz", "stall_timeout_s", "heartbeat_timeout_s",
+                                "link_loss_wait_s", "connect_timeout_s", "step_timeout_s"))
+    safety = SafetySpec(
+        setpoint_rate_hz=r.num("safety", sf, "setpoint_rate_hz", 20.0, lo=10.0, hi=100.0),
+        stall_timeout_s=r.num("safety", sf, "stall_timeout_s", 1.0, lo=0.1, hi=10.0),
+        heartbeat_timeout_s=r.num("safety", sf, "heartbeat_timeout_s", 3.0, lo=0.5, hi=60.0),
+        link_loss_wait_s=r.num("safety", sf, "link_loss_wait_s", 10.0, lo=0.0, hi=600.0),
+        connect_timeout_s=r.num("safety", sf, "connect_timeout_s", 30.0, lo=1.0, hi=600.0),
+        step_timeout_s=r.num("safety", sf, "step_timeout_s", 60.0, lo=1.0, hi=3600.0))
+
+    si = r.section("sim")
+    r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
+                             "speedup"))
+    sim_home = si.get("home", [47.397742, 8.545594, 488.0])
+    if (not isinstance(sim_home, list) or len(sim_home) != 3
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in sim_home)):
+        raise r.fail("sim.home", f"must be [lat_deg, lon_deg, alt_m], got {sim_home!r}")
+    try:
+        LocalFrame(GeoPoint(float(sim_home[0]), float(sim_home[1]), float(sim_home[2])))
+    except ConfigError as exc:
+        raise r.fail("sim.home", str(exc)) from exc
+    sim = SimSpec(
+        resolution_m_px=r.num("sim", si, "resolution_m_px", 0.1, lo=0.0, lo_open=True, hi=100.0),
+        size_px=r.int_("sim", si, "size_px", 1000, lo=32, hi=20000),
+        abundance=r.num("sim", si, "abundance", 0.0, lo=0.0, hi=0.95),
+        theta=r.num("sim", si, "theta", 0.7, lo=0.0, lo_open=True, hi=100.0),
+        home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
+        home_alt_m=float(sim_home[2]),
+        speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0))
+
+    return Mission(path=path, name=name, description=description, area=area,
+                   altitude=altitude, camera=camera, search=search, found=found,
+                   on_found=on_found, speeds=speeds, vehicle=vehicle,  # type: ignore[arg-type]
+                   safety=safety, sim=sim, home=home)
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file; any problem is a MissionError naming file and field."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise MissionError(str(p), "<file>", f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise MissionError(str(p), "<file>", f"not UTF-8 text: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise MissionError(str(p), "<toml>", f"not valid TOML: {exc}") from exc
+    return parse_mission(data, str(p))

@@ -1,0 +1,215 @@
+"""The one policy, in flight: images with their capture pose in, clamped setpoints out.
+
+The agent runs the same :class:`~uav_soil.search.SearchPolicy` as the campaign and the env, in
+*virtual pixels* of ``res = footprint_m(h_min) / image_px`` metres with home at pixel (0, 0)
+(x east, y south; see :mod:`uav_soil.frames`). Levels 0..10 map linearly onto the altitude band,
+so the policy's footprint grows by ``h_max / h_min`` from level 0 to 10, exactly as a pinhole
+camera's does. Each image carries the pose **of its capture**; the step is taken from there and
+rotated by the capture's yaw (``Observation.yaw_deg``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from uav_soil.agent._mission import Mission
+from uav_soil.frames import PixelGrid
+from uav_soil.search.patterns import PatternConfig, make_pattern
+from uav_soil.search.policy import Action, HeuristicConfig, Observation, SearchPolicy
+from uav_soil.world.camera import LEVELS, Footprint
+
+__all__ = ["Capture", "Decision", "FlightPlanner", "Setpoint", "plan_summary"]
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """A position target in mission NED (relative to home), metres, with a heading."""
+
+    north_m: float
+    east_m: float
+    down_m: float
+    yaw_deg: float
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in (self.north_m, self.east_m, self.down_m,
+                                              self.yaw_deg))
+
+
+@dataclass(frozen=True, slots=True)
+class Capture:
+    """One image with the pose of its capture."""
+
+    image: np.ndarray
+    """Grey (uint8) or boolean segmentation, soil bright; any square size."""
+    north_m: float
+    """Capture position, metres north of home."""
+    east_m: float
+    """Capture position, metres east of home."""
+    height_m: float
+    """Capture height above home, metres."""
+    yaw_deg: float
+    """Heading at capture, clockwise from north (the image top)."""
+    time_s: float = math.nan
+    """Capture time (vehicle clock), seconds, for the record."""
+    index: int = -1
+    """Image index from the camera."""
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """What the planner made of one capture."""
+
+    found: bool
+    """The found criteria hold on this image."""
+    soil_fraction: float
+    """Share of soil pixels in the binary image."""
+    level: int
+    """Level of the capture height."""
+    action: Action | None
+    """The policy's action (None when found)."""
+    setpoint: Setpoint
+    """Next setpoint (the capture point itself when found), clamped."""
+    clamped: bool
+    """Whether the policy's target had to be moved into the area or band."""
+
+
+class FlightPlanner:
+    """Mission → SearchPolicy in virtual pixels, and captures → setpoints."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        band, cam = mission.altitude, mission.camera
+        self.res_m = mission.res_m
+        self.grid = PixelGrid(self.res_m)
+        self.footprint = Footprint(base_px=float(cam.image_px), image_px=cam.image_px,
+                                   zoom_per_zh=band.h_max_m / band.h_min_m - 1.0)
+        a = mission.area
+        # bounds in px: x from the west edge to the east edge, y from the north edge (smallest
+        # y) to the south edge.
+        self.bounds = (a.east_min_m / self.res_m, -a.north_max_m / self.res_m,
+                       a.east_max_m / self.res_m, -a.north_min_m / self.res_m)
+        s = mission.search
+        half_m = min(-a.north_min_m, a.north_max_m, -a.east_min_m, a.east_max_m)
+        amp_m = s.lissajous_amplitude_m or 0.96 * half_m
+        amp_px = amp_m / self.res_m
+        points = s.lissajous_points or max(8, int(round(408.0 * amp_px / 480.0)))
+        self.patterns = PatternConfig(spacing=float(cam.image_px), lissajous_amplitude=amp_px,
+                                      lissajous_a=s.lissajous_a, lissajous_b=s.lissajous_b,
+                                      lissajous_points=points)
+        self.heuristic = HeuristicConfig(theta=s.theta, on_sighting=s.on_sighting,
+                                         f_means=s.f_means)
+        spec = s.spec
+        self.waypoints = make_pattern(spec.pattern, self.patterns, (0.0, 0.0), self.bounds)
+        self.policy = SearchPolicy(spec, center=(0.0, 0.0), bounds=self.bounds,
+                                   footprint=self.footprint, patterns=self.patterns,
+                                   heuristic=self.heuristic, waypoints=self.waypoints)
+        self.rng = np.random.default_rng(s.seed)
+
+    # -- conversions ---------------------------------------------------------------------
+
+    def binary(self, image: np.ndarray) -> np.ndarray:
+        """The policy's boolean image: resized to image_px (INTER_AREA) and thresholded at
+        half scale (a segmentation is 0 / 255)."""
+        img = np.asarray(image)
+        if img.dtype == bool:
+            img = img.astype(np.uint8) * 255
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        n = self.mission.camera.image_px
+        if img.shape != (n, n):
+            img = cv2.resize(img, (n, n), interpolation=cv2.INTER_AREA)
+        return np.asarray(img >= 128)
+
+    def start_setpoint(self) -> Setpoint:
+        band = self.mission.altitude
+        return Setpoint(0.0, 0.0, -band.altitude(band.start_level), self.mission.search.yaw_deg)
+
+    def clamp(self, sp: Setpoint) -> tuple[Setpoint, bool]:
+        """Keep a setpoint inside the area (with its margin) and the band; a non-finite one
+        becomes None upstream — here it is replaced by the nearest safe value (home north/east,
+        h_min height)."""
+        m = self.mission
+        n = sp.north_m if math.isfinite(sp.north_m) else 0.0
+        e = sp.east_m if math.isfinite(sp.east_m) else 0.0
+        h = -sp.down_m if math.isfinite(sp.down_m) else m.altitude.h_min_m
+        yaw = sp.yaw_deg if math.isfinite(sp.yaw_deg) else m.search.yaw_deg
+        cn, ce = m.area.clamp(n, e)
+        ch = m.altitude.clamp(h)
+        out = Setpoint(cn, ce, -ch, yaw % 360.0)
+        changed = (not sp.is_finite() or abs(cn - sp.north_m) > 1e-9
+                   or abs(ce - sp.east_m) > 1e-9 or abs(ch + sp.down_m) > 1e-9)
+        return out, changed
+
+    def decide(self, cap: Capture) -> Decision:
+        """One search step: the found check, else the policy's action as a setpoint."""
+        m = self.mission
+        binary = self.binary(cap.image)
+        frac = float(binary.mean())
+        level = m.altitude.level(cap.height_m)
+        yaw = cap.yaw_deg if math.isfinite(cap.yaw_deg) else m.search.yaw_deg
+        x, y = self.grid.to_px(cap.north_m, cap.east_m)
+        if level <= m.found.max_level and frac > m.found.soil_fraction:
+            sp, clamped = self.clamp(Setpoint(cap.north_m, cap.east_m, -cap.height_m, yaw))
+            return Decision(True, frac, level, None, sp, clamped)
+        action = self.policy.act(Observation(x, y, level, binary, yaw), self.rng)
+        tn, te = self.grid.to_ne(x + action.dx, y + action.dy)
+        new_level = min(LEVELS, max(0, level + int(action.dlevel)))
+        target = Setpoint(tn, te, -m.altitude.altitude(new_level), m.search.yaw_deg)
+        sp, clamped = self.clamp(target)
+        return Decision(False, frac, level, action, sp, clamped)
+
+
+def plan_summary(mission: Mission) -> dict[str, object]:
+    """The dry-run plan: area, altitudes, pattern, footprint, spacing, worst-case time and
+    energy against the vehicle's endurance."""
+    pl = FlightPlanner(mission)
+    m = mission
+    cam = m.camera.model
+    band = m.altitude
+    wp = pl.waypoints * pl.res_m
+    seg = np.hypot(np.diff(wp[:, 0], prepend=0.0), np.diff(wp[:, 1], prepend=0.0))
+    pattern_len = float(seg.sum())
+    # Worst case per step: one footprint at h_max horizontally (the explore step's bound) plus
+    # one level vertically, plus a settle/photo allowance of 1 s.
+    dz = (band.h_max_m - band.h_min_m) / LEVELS
+    step_s = cam.footprint_m(band.h_max_m) / m.speeds.horizontal_m_s + dz / m.speeds.vertical_m_s
+    step_s += 1.0
+    a = m.area
+    far = max(math.hypot(n, e) for n in (a.north_min_m, a.north_max_m)
+              for e in (a.east_min_m, a.east_max_m))
+    takeoff_s = band.altitude(band.start_level) / m.speeds.vertical_m_s
+    return_s = far / m.speeds.horizontal_m_s + band.h_max_m / m.speeds.vertical_m_s
+    worst_s = takeoff_s + m.search.max_steps * step_s + return_s
+    energy_wh = worst_s * m.vehicle.power_w / 3600.0
+    endurance_wh = m.vehicle.endurance_s * m.vehicle.power_w / 3600.0
+    return {
+        "mission": m.name,
+        "file": m.path,
+        "method": m.search.spec.name,
+        "theta": m.search.theta,
+        "area_m": {"north": [a.north_min_m, a.north_max_m], "east": [a.east_min_m, a.east_max_m],
+                   "polygon_vertices": len(a.polygon_ne),
+                   "geofence_margin_m": a.geofence_margin_m},
+        "altitude_m": {"h_min": band.h_min_m, "h_max": band.h_max_m,
+                       "start": band.altitude(band.start_level),
+                       "levels": [round(band.altitude(k), 3) for k in range(LEVELS + 1)]},
+        "footprint_m": {"h_min": cam.footprint_m(band.h_min_m),
+                        "h_max": cam.footprint_m(band.h_max_m)},
+        "virtual_pixel_m": pl.res_m,
+        "gsd_m_px": {"h_min": cam.gsd_m_px(band.h_min_m), "h_max": cam.gsd_m_px(band.h_max_m)},
+        "spacing_m": cam.spacing_m(band.h_min_m),
+        "pattern": {"name": m.search.spec.pattern, "waypoints": len(wp),
+                    "length_m": pattern_len},
+        "max_steps": m.search.max_steps,
+        "found": {"soil_fraction": m.found.soil_fraction, "max_level": m.found.max_level},
+        "on_found": m.on_found,
+        "worst_case_time_s": worst_s,
+        "worst_case_energy_wh": energy_wh,
+        "endurance_s": m.vehicle.endurance_s,
+        "endurance_energy_wh": endurance_wh,
+        "fits_endurance": worst_s <= m.vehicle.endurance_s,
+    }

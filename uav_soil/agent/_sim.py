@@ -1,0 +1,179 @@
+"""``fly --sim``: sim-vehicle as a child process with a world that matches the mission.
+
+The agent opens its own UDP socket first (port 0 → a free port) and starts the simulator with
+``--out udp:127.0.0.1:<that port> --bind 127.0.0.1:0``, so no port is guessed. The child gets
+``PR_SET_PDEATHSIG`` (Linux) so it dies with the agent even on SIGKILL; on a normal exit it is
+stopped with SIGINT (it prints its final status), then SIGTERM, then SIGKILL — only that PID.
+The world is recomputed here from the same seed and flags with :mod:`uav_soil.world`, to judge
+whether the found point lies in soil.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ctypes
+import json
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uav_soil.agent._mission import Mission
+from uav_soil.errors import VehicleError
+from uav_soil.world import MapConfig, SoilMap, generate_map
+
+__all__ = ["SimProcess", "SimWorld"]
+
+
+@dataclass(frozen=True)
+class SimWorld:
+    """The simulator's soil map, recomputed: home at the centre pixel."""
+
+    soil: SoilMap
+    res_m: float
+
+    @classmethod
+    def generate(cls, seed: int, size_px: int, res_m: float, abundance: float | None
+                 ) -> SimWorld:
+        rng = np.random.default_rng(seed)  # the simulator's recipe (sim_vehicle.world.World)
+        soil = generate_map(rng, config=MapConfig(size_px=size_px), abundance=abundance)
+        return cls(soil, res_m)
+
+    def to_px(self, north_m: float, east_m: float) -> tuple[float, float]:
+        cx, cy = self.soil.center_px
+        return cx + east_m / self.res_m, cy - north_m / self.res_m
+
+    def is_soil_ne(self, north_m: float, east_m: float) -> bool:
+        return self.soil.is_soil(*self.to_px(north_m, east_m))
+
+    def soil_fraction_ne(self, north_m: float, east_m: float, side_m: float) -> float:
+        """True soil share of the square of side ``side_m`` centred on a point."""
+        x, y = self.to_px(north_m, east_m)
+        half = max(1, int(round(side_m / self.res_m / 2)))
+        xi, yi = int(round(x)), int(round(y))
+        m = self.soil.mask
+        win = m[max(0, yi - half):yi + half + 1, max(0, xi - half):xi + half + 1]
+        return float(np.count_nonzero(win)) / max(1, (2 * half + 1) ** 2)
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class SimProcess:
+    """sim-vehicle as a child process; an async context manager."""
+
+    def __init__(self, mission: Mission, *, out_port: int, seed: int, speedup: float,
+                 autopilot: str = "px4", loss: float = 0.0, log_dir: Path | None = None,
+                 extra_args: tuple[str, ...] = (), ready_timeout_s: float = 30.0) -> None:
+        self.mission = mission
+        self.out_port = out_port
+        self.seed = seed
+        self.speedup = speedup
+        self.autopilot = autopilot
+        self.loss = loss
+        self.log_dir = log_dir
+        self.extra_args = extra_args
+        self.ready_timeout_s = ready_timeout_s
+        self.proc: asyncio.subprocess.Process | None = None
+        self.ready: dict[str, Any] = {}
+        self.final: dict[str, Any] | None = None
+        self._stderr: Any = None
+
+    def argv(self) -> list[str]:
+        m, s = self.mission, self.mission.sim
+        args = [sys.executable, "-m", "sim_vehicle", "--bind", "127.0.0.1:0",
+                "--out", f"udp:127.0.0.1:{self.out_port}", "--seed", str(self.seed),
+                "--speedup", repr(self.speedup), "--resolution", repr(s.resolution_m_px),
+                "--map-size", str(s.size_px), "--visibility", repr(s.theta),
+                "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
+                "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}"]
+        if s.abundance > 0:
+            args += ["--abundance", repr(s.abundance)]
+        if self.loss > 0:
+            args += ["--loss", repr(self.loss)]
+        if self.log_dir is not None:
+            args += ["--log", str(self.log_dir / "sim.tlog")]
+        return args + list(self.extra_args)
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc else None
+
+    def world(self) -> SimWorld:
+        s = self.mission.sim
+        return SimWorld.generate(self.seed, s.size_px, s.resolution_m_px,
+                                 s.abundance if s.abundance > 0 else None)
+
+    async def __aenter__(self) -> SimProcess:
+        stderr: Any = asyncio.subprocess.DEVNULL
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            self._stderr = (self.log_dir / "sim.stderr").open("wb")
+            stderr = self._stderr
+        try:
+            self.proc = await asyncio.create_subprocess_exec(
+                *self.argv(), stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+                stderr=stderr, preexec_fn=_pdeathsig if sys.platform == "linux" else None)
+        except OSError as exc:
+            raise VehicleError(f"cannot start sim-vehicle: {exc}") from exc
+        assert self.proc.stdout is not None
+        try:
+            async with asyncio.timeout(self.ready_timeout_s):
+                line = await self.proc.stdout.readline()
+        except TimeoutError:
+            await self.stop()
+            raise VehicleError(f"sim-vehicle printed no ready line within "
+                               f"{self.ready_timeout_s:.0f} s") from None
+        try:
+            rec = json.loads(line.decode() or "{}")
+        except ValueError:
+            rec = {}
+        if rec.get("event") != "ready":
+            await self.stop()
+            err = ""
+            if self.log_dir is not None:
+                with contextlib.suppress(OSError):
+                    err = (self.log_dir / "sim.stderr").read_text()[-500:].strip()
+            raise VehicleError(f"sim-vehicle did not start: {line.decode().strip() or err}")
+        self.ready = rec
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def stop(self) -> None:
+        p = self.proc
+        if p is None:
+            return
+        if p.returncode is None:
+            for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0),
+                                (signal.SIGKILL, 3.0)):
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(sig)
+                try:
+                    async with asyncio.timeout(wait_s):
+                        await p.wait()
+                    break
+                except TimeoutError:
+                    continue
+        if p.stdout is not None:
+            with contextlib.suppress(Exception):
+                rest = await asyncio.wait_for(p.stdout.read(), 1.0)
+                for ln in rest.decode(errors="replace").splitlines():
+                    with contextlib.suppress(ValueError):
+                        rec = json.loads(ln)
+                        if isinstance(rec, dict) and rec.get("event") == "stopped":
+                            self.final = rec
+        if self._stderr is not None:
+            self._stderr.close()
+            self._stderr = None
+        self.proc = None
