@@ -1,0 +1,947 @@
+"""Autopilot logic: modes, arming checks, commands, parameters, failsafes and telemetry.
+
+Pure and sans-IO: :meth:`Autopilot.handle` takes a decoded message and returns the replies
+(from component 1); :meth:`Autopilot.step` advances one physics tick (failsafes -> control ->
+dynamics -> mode transitions); :meth:`Autopilot.message` builds a telemetry message on demand.
+Sim time comes from a :class:`~sim_vehicle.clock.SimClock`; the two things real autopilots
+time in *wall* time (offboard setpoint loss; heartbeats, in the vehicle) use a
+:class:`~sim_vehicle.clock.WallClock`.
+
+Strictness (what real autopilots refuse, so an agent meets it here first): OFFBOARD without a
+recent setpoint, arming before the position estimate is good (ArduPilot: GUIDED too), NaN/inf
+or out-of-fence setpoints (ignored and counted in :class:`Counters`), disarming in the air
+without the force magic number, manual modes without RC.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+from sim_vehicle import dynamics
+from sim_vehicle.clock import SimClock, WallClock
+from sim_vehicle.config import VehicleConfig
+from sim_vehicle.dynamics import Command, DynamicsConfig, State
+from sim_vehicle.flavours import Flavour, Mode, flavour_for
+from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.params import ParamStore
+from sim_vehicle.world import World
+
+__all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
+
+M = mavlink
+_CAMERA_MSGS = frozenset({259, 260, 261, 262, 263, 269, 270, 271})
+_CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CAPTURE,
+                          M.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+                          M.MAV_CMD_REQUEST_CAMERA_SETTINGS,
+                          M.MAV_CMD_REQUEST_STORAGE_INFORMATION,
+                          M.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS,
+                          M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
+                          M.MAV_CMD_VIDEO_STOP_CAPTURE})
+_FORCE_DISARM = 21196
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK)
+_GEOFENCE_BIT = M.MAV_SYS_STATUS_GEOFENCE
+_CELLS = 4
+
+
+class Action(enum.Enum):
+    """What a failsafe does."""
+
+    NONE = "none"
+    WARN = "warn"
+    HOLD = "hold"
+    RTL = "rtl"
+    LAND = "land"
+    TERMINATE = "terminate"
+
+
+@dataclass
+class Counters:
+    """What the autopilot refused or survived; exposed in status and tests."""
+
+    setpoints_accepted: int = 0
+    """Setpoints taken."""
+    setpoints_rejected: int = 0
+    """All refused setpoints (the sum of the next three)."""
+    setpoints_nonfinite: int = 0
+    """Refused for NaN/inf in a used field."""
+    setpoints_out_of_fence: int = 0
+    """Refused for a position outside the geofence."""
+    setpoints_unsupported: int = 0
+    """Refused for a frame or type mask this vehicle does not follow."""
+    commands_accepted: int = 0
+    """COMMAND_LONG/INT answered ACCEPTED."""
+    commands_denied: int = 0
+    """Answered DENIED/FAILED/TEMPORARILY_REJECTED."""
+    commands_unsupported: int = 0
+    """Answered UNSUPPORTED."""
+    wrong_target: int = 0
+    """Messages addressed to another system, ignored."""
+    params_rejected: int = 0
+    """PARAM_SETs refused (unknown, read-only, NaN, out of range)."""
+    failsafes: list[str] = field(default_factory=list)
+    """Failsafes that fired, in order: offboard_loss, geofence, battery_low, battery_critical."""
+
+    def as_dict(self) -> dict[str, object]:
+        return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items()}
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """An accepted offboard/guided target in local NED."""
+
+    pos_ned_m: tuple[float, float, float] | None
+    """Position target, or None (velocity only)."""
+    vel_ned_m_s: tuple[float, float, float] | None
+    """Velocity target / feed-forward, or None."""
+    yaw_deg: float | None
+    """Heading target, or None."""
+    wall_s: float
+    """Wall time it arrived (inf for internal targets that never time out)."""
+
+
+def _finite(*v: float) -> bool:
+    return all(math.isfinite(x) for x in v)
+
+
+def _i32(v: float) -> int:
+    return int(max(-2**31, min(2**31 - 1, round(v))))
+
+
+def _i16(v: float) -> int:
+    return int(max(-32768, min(32767, round(v))))
+
+
+class Autopilot:
+    """One simulated autopilot (component 1) and its airframe."""
+
+    def __init__(self, *, config: VehicleConfig, world: World, clock: SimClock,
+                 wall: WallClock) -> None:
+        self.config = config
+        self.flavour: Flavour = flavour_for(config.autopilot)
+        self.world = world
+        self.clock = clock
+        self.wall = wall
+        self.sysid = config.sysid
+        self.params = ParamStore(self.flavour.params(),
+                                 bytewise_ints=self.flavour.bytewise_int_params)
+        self.params.set_key("sysid", float(config.sysid))
+        for name, value in config.params:
+            if not self.params.set(name, value):
+                from sim_vehicle.errors import ConfigError
+                raise ConfigError(f"parameter override {name}={value} is unknown or invalid")
+        self.counters = Counters()
+        self.state = State()
+        self.mode: Mode = self.flavour.boot_mode
+        self.armed = False
+        self.ekf_ready_s = (config.ekf_ready_s if config.ekf_ready_s is not None
+                            else self.flavour.ekf_ready_s)
+        self.setpoint: Setpoint | None = None
+        self.outbox: list[Msg] = []
+        """Broadcast messages (STATUSTEXT, heartbeats on failsafe) for the vehicle to send."""
+        self._base_dyn = config.dynamics
+        self._dyn = self._dynamics_config()
+        self._hold_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._hold_yaw: float | None = None
+        self._takeoff_down_m = 0.0
+        self._taking_off = False
+        self._rtl_phase = "climb"
+        self._rtl_down_m = 0.0
+        self._speed_limit: float | None = None
+        self._ground_since: float | None = 0.0
+        self._pending: tuple[Action, float, str] | None = None
+        self._fence_latched = False
+        self._bat_low_latched = False
+        self._bat_crit_latched = False
+        self._accel_ned = (0.0, 0.0, 0.0)
+        self._last_cmd: tuple[int, int, int, int] | None = None
+        self.mode_changes = 0
+        """Mode changes so far (heartbeats are re-sent when it moves)."""
+        self.requested_intervals: dict[int, float] = {}
+        """SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM requests (msg id -> interval µs, -1 off,
+        0 default) for the vehicle's stream scheduler to pick up."""
+
+    # --- parameters & config -------------------------------------------------------------------
+
+    def p(self, key: str, default: float = math.nan) -> float:
+        return self.params.get(key) if self.params.has(key) else default
+
+    def _dynamics_config(self) -> DynamicsConfig:
+        return replace(self._base_dyn,
+                       max_speed_h_m_s=self.p("xy_vel_max_m_s", self._base_dyn.max_speed_h_m_s),
+                       max_speed_up_m_s=self.p("z_vel_up_m_s", self._base_dyn.max_speed_up_m_s),
+                       max_speed_down_m_s=self.p("z_vel_dn_m_s",
+                                                 self._base_dyn.max_speed_down_m_s),
+                       max_accel_m_s2=self.p("acc_m_s2", self._base_dyn.max_accel_m_s2),
+                       hover_drain_frac_s=self.p("bat_drain_frac_s",
+                                                 self._base_dyn.hover_drain_frac_s))
+
+    @property
+    def ekf_ready(self) -> bool:
+        return self.clock.time_s >= self.ekf_ready_s
+
+    @property
+    def in_air(self) -> bool:
+        return not self.state.on_ground
+
+    @property
+    def fence_alt_m(self) -> float:
+        return self.p("gf_max_alt_m", 1000.0)
+
+    def status(self) -> dict[str, object]:
+        """A snapshot for logs and tests."""
+        return {"sysid": self.sysid, "mode": self.flavour.mode_name(self.mode),
+                "armed": self.armed, "pos_ned_m": list(self.state.pos_ned_m),
+                "battery_frac": self.state.battery_frac, "sim_time_s": self.clock.time_s,
+                "counters": self.counters.as_dict()}
+
+    def _text(self, severity: int, text: str) -> None:
+        self.outbox.append(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    # --- mode changes --------------------------------------------------------------------------
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode != self.mode:
+            self.mode_changes += 1
+        self.mode = mode
+        self._pending = None
+        s = self.state
+        if mode in (Mode.HOLD, Mode.OFFBOARD, Mode.MANUAL):
+            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1],
+                              s.pos_ned_m[2] if self.in_air else 0.0)
+            self._hold_yaw = s.yaw_deg
+        if mode == Mode.RTL:
+            self._rtl_phase = "climb"
+            cap = max(self.fence_alt_m - 0.5, 1.0)
+            self._rtl_down_m = -min(max(s.height_m, self.p("rtl_alt_m", 10.0)), cap)
+        if mode == Mode.LAND:
+            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+        if mode != Mode.OFFBOARD:
+            self._taking_off = mode == Mode.TAKEOFF
+        if mode == Mode.OFFBOARD and self.flavour.name == "ardupilot":
+            self.setpoint = None  # GUIDED starts by holding where it is
+
+    def _failsafe(self, action: Action, reason: str) -> None:
+        self.counters.failsafes.append(reason)
+        self._text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: {reason}, {action.value}")
+        if action in (Action.NONE, Action.WARN):
+            return
+        if action == Action.TERMINATE:
+            self.armed = False
+        elif action == Action.HOLD:
+            self._set_mode(Mode.HOLD)
+        elif action == Action.RTL:
+            self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
+        elif action == Action.LAND:
+            self._set_mode(Mode.LAND)
+        self.outbox.append(self.heartbeat())
+
+    def _px4_action(self, code: float) -> Action:
+        return {0: Action.NONE, 1: Action.WARN, 2: Action.HOLD, 3: Action.RTL,
+                4: Action.TERMINATE, 5: Action.LAND}.get(int(code), Action.RTL)
+
+    def _fence_action(self) -> Action:
+        if self.flavour.name == "px4":
+            return self._px4_action(self.p("gf_action", 3))
+        return {0: Action.WARN, 1: Action.RTL, 2: Action.LAND, 3: Action.RTL, 4: Action.HOLD,
+                5: Action.RTL}.get(int(self.p("apm_fence_action", 1)), Action.RTL)
+
+    def _obl_action(self) -> Action:
+        code = int(self.p("obl_action", 3))
+        return {3: Action.RTL, 4: Action.LAND}.get(code, Action.HOLD)
+
+    # --- the tick ------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One physics tick: failsafes -> control -> dynamics -> mode transitions."""
+        self._check_failsafes()
+        cmd = self._control()
+        before = self.state.vel_ned_m_s
+        dt = self.clock.dt_s
+        self.state = dynamics.step(self.state, cmd, dt, self._dyn)
+        after = self.state.vel_ned_m_s
+        self._accel_ned = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt,
+                           (after[2] - before[2]) / dt)
+        self.clock.tick()
+        self._transitions()
+
+    def _check_failsafes(self) -> None:
+        if not self.armed:
+            return
+        s = self.state
+        now = self.clock.time_s
+        # Offboard setpoint loss, judged in WALL time (NOTES: at 20x, 20 Hz looks like 1 Hz).
+        if self.mode == Mode.OFFBOARD and self.flavour.name == "px4":
+            sp = self.setpoint
+            if sp is None or self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 1.0):
+                self._failsafe(Action.HOLD, "offboard_loss")
+                self._pending = (self._obl_action(), now + self.p("fail_act_t_s", 2.0),
+                                 "offboard_loss")
+        if self._pending is not None and now >= self._pending[1]:
+            action, _, reason = self._pending
+            self._pending = None
+            if action != Action.HOLD:
+                self._text(M.MAV_SEVERITY_WARNING, f"{reason}: {action.value}")
+                if action == Action.RTL:
+                    self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
+                elif action == Action.LAND:
+                    self._set_mode(Mode.LAND)
+                self.outbox.append(self.heartbeat())
+        # Geofence: the world's box plus margin, and the height limit.
+        enabled = self.p("fence_enable", 1.0) >= 0.5
+        inside = self.world.inside_fence(*s.pos_ned_m, self.fence_alt_m)
+        if inside:
+            self._fence_latched = False
+        elif enabled and not self._fence_latched and self.in_air:
+            self._fence_latched = True
+            self._failsafe(self._fence_action(), "geofence")
+        # Battery: low -> RTL, critical -> land, each once.
+        if self.in_air:
+            if s.battery_frac <= self.p("bat_crit_frac", 0.07) and not self._bat_crit_latched:
+                self._bat_crit_latched = self._bat_low_latched = True
+                self._failsafe(Action.LAND, "battery_critical")
+            elif s.battery_frac <= self.p("bat_low_frac", 0.15) and not self._bat_low_latched:
+                self._bat_low_latched = True
+                if self.mode != Mode.LAND:
+                    self._failsafe(Action.RTL, "battery_low")
+
+    def _control(self) -> Command:
+        if not self.armed:
+            return Command(motors_on=False)
+        s = self.state
+        lim = self._speed_limit
+        hn, he, hd = self._hold_ned
+        if self.mode in (Mode.HOLD, Mode.MANUAL):
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=self._hold_yaw,
+                           max_speed_h_m_s=lim)
+        if self.mode == Mode.TAKEOFF:
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._takeoff_down_m,
+                           yaw_deg=self._hold_yaw)
+        if self.mode == Mode.LAND:
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=None,
+                           vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)),
+                           yaw_deg=self._hold_yaw)
+        if self.mode == Mode.RTL:
+            if self._rtl_phase == "climb":
+                return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._rtl_down_m)
+            if self._rtl_phase == "return":
+                return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=self._rtl_down_m,
+                               max_speed_h_m_s=lim)
+            return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=None,
+                           vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)))
+        # OFFBOARD / GUIDED
+        sp = self.setpoint
+        if (sp is not None and sp.vel_ned_m_s is not None and sp.pos_ned_m is None
+                and self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 3.0)):
+            # ArduPilot's GUID_TIMEOUT: a stale velocity target becomes a stop.
+            self.setpoint = sp = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], s.pos_ned_m[2]),
+                                          None, None, math.inf)
+        if sp is None:
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=self._hold_yaw)
+        pos, vel = sp.pos_ned_m, sp.vel_ned_m_s or (0.0, 0.0, 0.0)
+        return Command(motors_on=True, pos_ne_m=(pos[0], pos[1]) if pos else None,
+                       down_m=pos[2] if pos else None, vel_ned_m_s=vel,
+                       yaw_deg=sp.yaw_deg if sp.yaw_deg is not None else self._hold_yaw,
+                       max_speed_h_m_s=lim)
+
+    def _transitions(self) -> None:
+        s = self.state
+        now = self.clock.time_s
+        if self.mode == Mode.TAKEOFF and abs(s.pos_ned_m[2] - self._takeoff_down_m) < 0.15:
+            hn, he, _ = self._hold_ned
+            self._set_mode(Mode.HOLD)
+            self._hold_ned = (hn, he, self._takeoff_down_m)  # hold the takeoff altitude
+            self.outbox.append(self.heartbeat())
+        if self._taking_off and self.mode == Mode.OFFBOARD and self.in_air:
+            self._taking_off = False
+        if self.mode == Mode.RTL:
+            if self._rtl_phase == "climb" and abs(s.pos_ned_m[2] - self._rtl_down_m) < 0.3:
+                self._rtl_phase = "return"
+            elif self._rtl_phase == "return" and math.hypot(*s.pos_ned_m[:2]) < max(
+                    self.p("acc_rad_m", 1.0), 0.3) and s.speed_h_m_s < 0.5:
+                self._rtl_phase = "land"
+        if not self.armed:
+            self._ground_since = None
+            return
+        if s.battery_frac <= 0.0 and not s.on_ground:
+            return
+        if not s.on_ground:
+            self._ground_since = None
+            return
+        if self._ground_since is None:
+            self._ground_since = now
+        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land")
+        delay = self.p("disarm_land_s", 1.5) if landing else self.p("disarm_prflt_s", 10.0)
+        if self.mode == Mode.TAKEOFF or self._taking_off:
+            self._ground_since = now
+        elif delay > 0 and now - self._ground_since >= delay:
+            self.armed = False
+            self._ground_since = None
+            self._text(M.MAV_SEVERITY_INFO, "Landed, disarmed" if landing
+                       else "Disarmed: no takeoff")
+            self.outbox.append(self.heartbeat())
+
+    # --- inbound -------------------------------------------------------------------------------
+
+    def handle(self, msg: Msg, src_sys: int, src_comp: int) -> list[Msg]:
+        """React to one message; returns the replies (component 1) for the sender's link."""
+        t = msg.get_msgId()
+        tgt_sys = getattr(msg, "target_system", None)
+        if tgt_sys is not None and tgt_sys not in (0, self.sysid):
+            self.counters.wrong_target += 1
+            return []
+        tgt_comp = getattr(msg, "target_component", 0)
+        if t in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
+            if tgt_comp not in (0, COMPID_AUTOPILOT):
+                return []
+            return self._on_command(msg, src_sys, src_comp, tgt_comp)
+        if t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            self._on_local_setpoint(msg)
+        elif t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
+            self._on_global_setpoint(msg)
+        elif t == M.MAVLINK_MSG_ID_SET_MODE:
+            return self._on_set_mode_msg(msg, src_sys, src_comp)
+        elif t in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+                   M.MAVLINK_MSG_ID_PARAM_SET):
+            if tgt_comp not in (0, COMPID_AUTOPILOT):
+                return []
+            return self._on_param(msg)
+        elif t in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
+                   M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                   M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
+            if tgt_comp not in (0, COMPID_AUTOPILOT):
+                return []
+            return self._on_mission(msg, src_sys, src_comp)
+        elif t == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
+            self._on_request_data_stream(msg)
+        return []
+
+    # setpoints
+
+    def _reject(self, why: str) -> None:
+        self.counters.setpoints_rejected += 1
+        if why == "nonfinite":
+            self.counters.setpoints_nonfinite += 1
+        elif why == "fence":
+            self.counters.setpoints_out_of_fence += 1
+        else:
+            self.counters.setpoints_unsupported += 1
+
+    def _accept(self, pos: tuple[float, float, float] | None,
+                vel: tuple[float, float, float] | None, yaw_deg: float | None) -> None:
+        if pos is not None and not self.world.inside_fence(*pos, self.fence_alt_m):
+            self._reject("fence")
+            return
+        if self.flavour.name == "ardupilot" and (self.mode != Mode.OFFBOARD or not self.in_air):
+            # ArduPilot follows targets only in GUIDED and only once flying (takeoff first).
+            self._reject("unsupported")
+            return
+        if pos is not None and pos[2] > 0.0:
+            pos = (pos[0], pos[1], 0.0)  # below ground means on the ground
+        self.counters.setpoints_accepted += 1
+        self.setpoint = Setpoint(pos, vel, yaw_deg, self.wall.now())
+
+    def _on_local_setpoint(self, m: Msg) -> None:
+        mask = int(m.type_mask)
+        pos_bits, vel_bits = mask & 0x7, mask & 0x38
+        if pos_bits not in (0, 0x7) or vel_bits not in (0, 0x38) or (pos_bits and vel_bits):
+            self._reject("unsupported")  # partial axes, or acceleration/force only
+            return
+        use_pos, use_vel, use_yaw = pos_bits == 0, vel_bits == 0, not mask & 0x400
+        used: list[float] = []
+        if use_pos:
+            used += [m.x, m.y, m.z]
+        if use_vel:
+            used += [m.vx, m.vy, m.vz]
+        if use_yaw:
+            used.append(m.yaw)
+        if not _finite(*used):
+            self._reject("nonfinite")
+            return
+        frame = int(m.coordinate_frame)
+        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                         M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            self._reject("unsupported")
+            return
+        x, y, z = float(m.x), float(m.y), float(m.z)
+        vx, vy, vz = float(m.vx), float(m.vy), float(m.vz)
+        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            psi = math.radians(self.state.yaw_deg)
+            c, sn = math.cos(psi), math.sin(psi)
+            x, y = c * x - sn * y, sn * x + c * y
+            vx, vy = c * vx - sn * vy, sn * vx + c * vy
+        if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED,
+                     M.MAV_FRAME_BODY_NED):
+            n0, e0, d0 = self.state.pos_ned_m
+            x, y, z = x + n0, y + e0, z + d0
+        pos = (x, y, z) if use_pos else None
+        vel = (vx, vy, vz) if use_vel else None
+        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
+        self._accept(pos, vel, yaw)
+
+    def _on_global_setpoint(self, m: Msg) -> None:
+        mask = int(m.type_mask)
+        pos_bits, vel_bits = mask & 0x7, mask & 0x38
+        if pos_bits != 0 or vel_bits not in (0, 0x38):
+            self._reject("unsupported")
+            return
+        use_vel, use_yaw = vel_bits == 0, not mask & 0x400
+        used = [float(m.alt)] + ([m.vx, m.vy, m.vz] if use_vel else []) + (
+            [m.yaw] if use_yaw else [])
+        if not _finite(*used) or abs(m.lat_int) > 900_000_000 or abs(m.lon_int) > 1_800_000_000:
+            self._reject("nonfinite")
+            return
+        frame = int(m.coordinate_frame)
+        if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
+            alt_amsl = float(m.alt)
+        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                       M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            alt_amsl = self.world.home[2] + float(m.alt)  # flat field: terrain = home
+        else:
+            self._reject("unsupported")
+            return
+        pos = self.world.geodetic_to_ned(m.lat_int / 1e7, m.lon_int / 1e7, alt_amsl)
+        vel = (float(m.vx), float(m.vy), float(m.vz)) if use_vel else None
+        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
+        self._accept(pos, vel, yaw)
+
+    # commands
+
+    def _ack(self, command: int, result: int, src_sys: int, src_comp: int) -> Msg:
+        if result == M.MAV_RESULT_ACCEPTED:
+            self.counters.commands_accepted += 1
+        elif result == M.MAV_RESULT_UNSUPPORTED:
+            self.counters.commands_unsupported += 1
+        elif result != M.MAV_RESULT_IN_PROGRESS:
+            self.counters.commands_denied += 1
+        return M.MAVLink_command_ack_message(command, result, 0, 0, src_sys, src_comp)
+
+    def _on_command(self, m: Msg, src_sys: int, src_comp: int, tgt_comp: int) -> list[Msg]:
+        is_int = m.get_msgId() == M.MAVLINK_MSG_ID_COMMAND_INT
+        cmd = int(m.command)
+        params = [float(m.param1), float(m.param2), float(m.param3), float(m.param4)]
+        if is_int:
+            p5, p6, p7 = float(m.x), float(m.y), float(m.z)
+        else:
+            p5, p6, p7 = float(m.param5), float(m.param6), float(m.param7)
+        params += [p5, p6, p7]
+        if tgt_comp == 0 and (cmd in _CAMERA_CMDS or (
+                cmd == M.MAV_CMD_REQUEST_MESSAGE and _finite(params[0])
+                and int(params[0]) in _CAMERA_MSGS)):
+            return []  # broadcast camera requests are the camera's to answer
+        modes_before, armed_before = self.mode_changes, self.armed
+        result, extra = self._execute(cmd, params, is_int, m)
+        replies: list[Msg] = []
+        if self.mode_changes != modes_before or self.armed != armed_before:
+            replies.append(self.heartbeat())  # state first, so client caches are fresh
+        replies.append(self._ack(cmd, result, src_sys, src_comp))
+        replies.extend(extra)
+        return replies
+
+    def _execute(self, cmd: int, p: list[float], is_int: bool, m: Msg
+                 ) -> tuple[int, list[Msg]]:
+        ok, refuse = M.MAV_RESULT_ACCEPTED, self.flavour.refuse_result
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]):
+                return M.MAV_RESULT_DENIED, []
+            if p[0] >= 0.5:
+                return self._arm(), []
+            return self._disarm(force=_finite(p[1]) and int(p[1]) == _FORCE_DISARM), []
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            return self._takeoff(p[6]), []
+        if cmd == M.MAV_CMD_NAV_LAND:
+            if not self.armed:
+                return refuse, []
+            self._set_mode(Mode.LAND)
+            return ok, []
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._request_mode(Mode.RTL), []
+        if cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return self._request_mode(Mode.HOLD), []
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(p[0]) and int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+                return refuse, []
+            mode = self.flavour.decode_mode(p[1], p[2] if self.flavour.name == "px4" else 0)
+            if mode is None:
+                return refuse, []
+            return self._request_mode(mode), []
+        if cmd == M.MAV_CMD_DO_REPOSITION:
+            return self._reposition(p, is_int, m), []
+        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            if not (math.isfinite(p[1])):
+                return M.MAV_RESULT_DENIED, []
+            self._speed_limit = None if p[1] <= 0 else min(p[1], 50.0)
+            return ok, []
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            if not math.isfinite(p[0]):
+                return M.MAV_RESULT_DENIED, []
+            msg = self.message(int(p[0]))
+            return (ok, [msg]) if msg is not None else (M.MAV_RESULT_UNSUPPORTED, [])
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return ok, [self.message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)]
+        if cmd == M.MAV_CMD_GET_HOME_POSITION:
+            return ok, [self.message(M.MAVLINK_MSG_ID_HOME_POSITION)]
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if not (_finite(p[0], p[1]) and 0 <= p[0] < 2**24):
+                return M.MAV_RESULT_DENIED, []
+            if self.message(int(p[0])) is None:
+                return M.MAV_RESULT_UNSUPPORTED, []
+            self.requested_intervals[int(p[0])] = p[1]
+            return ok, []
+        return M.MAV_RESULT_UNSUPPORTED, []
+
+    def _arm(self) -> int:
+        if self.armed:
+            return M.MAV_RESULT_ACCEPTED
+        refuse = self.flavour.refuse_result
+        if not self.ekf_ready:
+            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: position estimate not ready")
+            return M.MAV_RESULT_TEMPORARILY_REJECTED if self.flavour.name == "px4" else refuse
+        if self.state.battery_frac <= self.p("bat_low_frac", 0.15):
+            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
+            return refuse
+        if not self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m):
+            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
+            return refuse
+        if self.mode in (Mode.LAND, Mode.RTL) or (
+                self.mode == Mode.MANUAL and self.flavour.name == "px4"):
+            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
+            return refuse
+        self.armed = True
+        self._ground_since = self.clock.time_s
+        self._bat_low_latched = self._bat_crit_latched = False
+        s = self.state
+        self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+        self._hold_yaw = s.yaw_deg
+        return M.MAV_RESULT_ACCEPTED
+
+    def _disarm(self, *, force: bool) -> int:
+        if not self.armed:
+            return M.MAV_RESULT_ACCEPTED
+        if self.in_air and not force:
+            self._text(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return self.flavour.refuse_result
+        self.armed = False
+        return M.MAV_RESULT_ACCEPTED
+
+    def _takeoff(self, p7: float) -> int:
+        refuse = self.flavour.refuse_result
+        if not self.armed:
+            return refuse
+        if self.flavour.takeoff_in_mode is not None and self.mode != self.flavour.takeoff_in_mode:
+            self._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: switch to GUIDED first")
+            return refuse
+        if math.isfinite(p7):
+            alt = p7 - self.world.home[2] if self.flavour.takeoff_alt_amsl else p7
+        else:
+            alt = math.nan
+        if not (math.isfinite(alt) and alt >= 0.5):
+            alt = self.p("takeoff_alt_m", 2.5)
+            if not alt >= 0.5:
+                return refuse
+        if alt >= self.fence_alt_m:
+            self._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: above the fence")
+            return refuse
+        s = self.state
+        self._takeoff_down_m = -alt
+        if self.flavour.takeoff_in_mode is None:
+            self._set_mode(Mode.TAKEOFF)
+            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+        else:
+            if self.in_air:
+                return refuse  # ArduPilot: takeoff only from the ground
+            self._taking_off = True
+            self.setpoint = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], -alt), None, None,
+                                     math.inf)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _request_mode(self, mode: Mode) -> int:
+        refuse = self.flavour.refuse_result
+        if mode == self.mode:
+            return M.MAV_RESULT_ACCEPTED
+        px4 = self.flavour.name == "px4"
+        if mode == Mode.MANUAL:
+            if px4:
+                self._text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
+                return refuse
+            if self.in_air:
+                # STABILIZE without RC: the RC failsafe lands at once.
+                self._failsafe(Action.LAND, "no_rc")
+                return M.MAV_RESULT_ACCEPTED
+        if mode == Mode.OFFBOARD:
+            if px4:
+                sp = self.setpoint
+                if sp is None or self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 1.0):
+                    self._text(M.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoints")
+                    return refuse
+            elif not self.ekf_ready:
+                self._text(M.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position")
+                return refuse
+        if mode in (Mode.HOLD, Mode.RTL, Mode.LAND, Mode.TAKEOFF) and not self.ekf_ready:
+            return refuse
+        if mode in (Mode.RTL, Mode.LAND) and not self.armed:
+            return refuse
+        if mode == Mode.TAKEOFF:
+            if not self.armed:
+                return refuse
+            self._takeoff_down_m = -self.p("takeoff_alt_m", 2.5)
+        self._set_mode(mode)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _reposition(self, p: list[float], is_int: bool, m: Msg) -> int:
+        refuse = self.flavour.refuse_result
+        if not (self.armed and self.in_air):
+            return refuse
+        n0, e0, d0 = self.state.pos_ned_m
+        lat0, lon0, alt0 = self.world.ned_to_geodetic(n0, e0, d0)
+        if is_int:
+            x, y = int(m.x), int(m.y)
+            lat = lat0 if x in (0, 2**31 - 1) else x / 1e7
+            lon = lon0 if y in (0, 2**31 - 1) else y / 1e7
+            frame = int(m.frame)
+        else:
+            lat = p[4] if math.isfinite(p[4]) else lat0
+            lon = p[5] if math.isfinite(p[5]) else lon0
+            frame = M.MAV_FRAME_GLOBAL
+        z = p[6]
+        if not math.isfinite(z):
+            alt = alt0
+        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            alt = self.world.home[2] + z
+        else:
+            alt = z
+        if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
+            self._reject("nonfinite")
+            return M.MAV_RESULT_DENIED
+        target = self.world.geodetic_to_ned(lat, lon, alt)
+        if not self.world.inside_fence(*target, self.fence_alt_m):
+            self._reject("fence")
+            return M.MAV_RESULT_DENIED
+        speed = p[0]
+        self._speed_limit = speed if math.isfinite(speed) and speed > 0 else self._speed_limit
+        self._set_mode(Mode.HOLD)
+        self._hold_ned = (target[0], target[1], min(target[2], 0.0))
+        if math.isfinite(p[3]):
+            self._hold_yaw = math.degrees(p[3]) % 360.0
+        return M.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode_msg(self, m: Msg, src_sys: int, src_comp: int) -> list[Msg]:
+        # The SET_MODE message (pymavlink's set_mode for ArduPilot): custom_mode carries it all.
+        before = self.mode_changes
+        if not int(m.base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self.flavour.refuse_result
+        else:
+            cm = int(m.custom_mode)
+            if self.flavour.name == "px4":
+                mode = self.flavour.decode_mode((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+            else:
+                mode = self.flavour.decode_mode(cm, 0)
+            result = (self._request_mode(mode) if mode is not None
+                      else self.flavour.refuse_result)
+        out = [self.heartbeat()] if self.mode_changes != before else []
+        return [*out, self._ack(M.MAVLINK_MSG_ID_SET_MODE, result, src_sys, src_comp)]
+
+    # parameters, missions, streams
+
+    def _on_param(self, m: Msg) -> list[Msg]:
+        t = m.get_msgId()
+        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            return [self.params.param_value_msg(s.name) for s in self.params.specs]
+        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            name: str | None = _param_name(m.param_id)
+            if int(m.param_index) >= 0:
+                name = self.params.name_at(int(m.param_index))
+            if name is None or self.params.index_of(name) is None:
+                return []  # PX4 and ArduPilot stay silent about unknown parameters
+            return [self.params.param_value_msg(name)]
+        name = _param_name(m.param_id)
+        if self.params.index_of(name) is None:
+            self.counters.params_rejected += 1
+            return []
+        value = self.params.decode_value(name, float(m.param_value), int(m.param_type))
+        if not self.params.set(name, value):
+            self.counters.params_rejected += 1
+        self._dyn = self._dynamics_config()
+        return [self.params.param_value_msg(name)]  # echo the value now in force
+
+    def _on_mission(self, m: Msg, src_sys: int, src_comp: int) -> list[Msg]:
+        t = m.get_msgId()
+        mtype = int(getattr(m, "mission_type", 0))
+        if mtype not in (0, 1, 2):
+            return [M.MAVLink_mission_ack_message(src_sys, src_comp,
+                                                  M.MAV_MISSION_UNSUPPORTED, mtype)]
+        if t == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            return [M.MAVLink_mission_count_message(src_sys, src_comp, 0, mtype)]
+        if t == M.MAVLINK_MSG_ID_MISSION_COUNT:
+            result = M.MAV_MISSION_ACCEPTED if int(m.count) == 0 else M.MAV_MISSION_UNSUPPORTED
+            return [M.MAVLink_mission_ack_message(src_sys, src_comp, result, mtype)]
+        if t == M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
+            return [M.MAVLink_mission_ack_message(src_sys, src_comp, M.MAV_MISSION_ACCEPTED,
+                                                  mtype)]
+        return [M.MAVLink_mission_ack_message(src_sys, src_comp,
+                                              M.MAV_MISSION_INVALID_SEQUENCE, mtype)]
+
+    def _on_request_data_stream(self, m: Msg) -> None:
+        groups = {
+            M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS,
+                                                M.MAVLINK_MSG_ID_GPS_RAW_INT),
+            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+            M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+            M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+            M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                                       M.MAVLINK_MSG_ID_BATTERY_STATUS,
+                                       M.MAVLINK_MSG_ID_SYSTEM_TIME),
+        }
+        sid, rate, start = int(m.req_stream_id), int(m.req_message_rate), int(m.start_stop)
+        ids: tuple[int, ...] = ()
+        if sid == M.MAV_DATA_STREAM_ALL:
+            ids = tuple(i for g in groups.values() for i in g)
+        else:
+            ids = groups.get(sid, ())
+        for i in ids:
+            self.requested_intervals[i] = (1e6 / rate) if (start and rate > 0) else -1.0
+
+    # --- telemetry -----------------------------------------------------------------------------
+
+    def heartbeat(self) -> Msg:
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode != Mode.MANUAL:
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL):
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED
+        status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+        if self.counters.failsafes and self.armed and self.mode in (Mode.RTL, Mode.LAND):
+            status = M.MAV_STATE_CRITICAL
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self.flavour.mav_autopilot,
+                                           base, self.flavour.custom_mode(self.mode), status, 3)
+
+    def _prearm_ok(self) -> bool:
+        return (self.ekf_ready and self.state.battery_frac > self.p("bat_low_frac", 0.15)
+                and self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m))
+
+    def message(self, msg_id: int) -> Msg | None:
+        """Build telemetry message ``msg_id`` from the current state, or None if unknown."""
+        s = self.state
+        n, e, d = s.pos_ned_m
+        vn, ve, vd = s.vel_ned_m_s
+        tb = self.clock.time_boot_ms
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
+            return M.MAVLink_global_position_int_message(
+                tb, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(-d * 1000),
+                _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(s.yaw_deg * 100) % 36000)
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return M.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
+        if msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
+            roll, pitch, yaw = self.attitude_rad()
+            yr = math.radians(s.yaw_rate_deg_s)
+            if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+                return M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0.0, 0.0, yr)
+            q = euler_to_quaternion(roll, pitch, yaw)
+            return M.MAVLink_attitude_quaternion_message(tb, *q, 0.0, 0.0, yr, [0.0] * 4)
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            if s.on_ground:
+                landed = M.MAV_LANDED_STATE_ON_GROUND
+            elif self.mode == Mode.TAKEOFF or self._taking_off:
+                landed = M.MAV_LANDED_STATE_TAKEOFF
+            elif self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land"):
+                landed = M.MAV_LANDED_STATE_LANDING
+            else:
+                landed = M.MAV_LANDED_STATE_IN_AIR
+            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            health = _SENSORS
+            if not self.ekf_ready:
+                health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
+            if not self._prearm_ok():
+                health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+            present = _SENSORS | _GEOFENCE_BIT
+            if self.world.inside_fence(n, e, d, self.fence_alt_m):
+                health |= _GEOFENCE_BIT
+            return M.MAVLink_sys_status_message(
+                present, present, health, 200, self._voltage_mv(), self._current_ca(),
+                int(round(s.battery_frac * 100)), 0, 0, 0, 0, 0, 0)
+        if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
+            frac = s.battery_frac
+            charge = (M.MAV_BATTERY_CHARGE_STATE_CRITICAL if frac <= self.p("bat_crit_frac", .07)
+                      else M.MAV_BATTERY_CHARGE_STATE_LOW if frac <= self.p("bat_low_frac", .15)
+                      else M.MAV_BATTERY_CHARGE_STATE_OK)
+            return M.MAVLink_battery_status_message(
+                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
+                [self._voltage_mv()] + [65535] * 9, self._current_ca(),
+                int((1.0 - frac) * 5000), -1, int(round(frac * 100)), 0, charge)
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon, alt = self.world.home
+            return M.MAVLink_home_position_message(
+                _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), 0.0, 0.0, 0.0,
+                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.clock.time_s * 1e6))
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
+            fix = 3 if self.ekf_ready else 1
+            return M.MAVLink_gps_raw_int_message(
+                int(self.clock.time_s * 1e6), fix, _i32(lat * 1e7), _i32(lon * 1e7),
+                _i32(alt * 1000), 80, 120, int(min(s.speed_h_m_s * 100, 65534)),
+                int(s.yaw_deg * 100) % 36000, 12 if self.ekf_ready else 3)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
+            return M.MAVLink_vfr_hud_message(s.speed_h_m_s, s.speed_h_m_s, int(s.yaw_deg) % 360,
+                                             50 if self.armed and self.in_air else 0, alt, -vd)
+        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return M.MAVLink_system_time_message(int(time.time() * 1e6), tb)
+        if msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            flags = (0x37F & ~M.EKF_CONST_POS_MODE) | M.EKF_PRED_POS_HORIZ_ABS \
+                if self.ekf_ready else (M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE)
+            return M.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
+            if self.config.autopilot == "px4":
+                sw = (1 << 24) | (15 << 16) | (0 << 8) | 255
+            else:
+                sw = (4 << 24) | (6 << 16) | (0 << 8) | 255
+            return M.MAVLink_autopilot_version_message(
+                caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5EED0000 + self.sysid,
+                [0] * 18)
+        return None
+
+    def attitude_rad(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) of a multicopter tilting into its acceleration."""
+        an, ae, _ = self._accel_ned
+        psi = math.radians(self.state.yaw_deg)
+        fwd = an * math.cos(psi) + ae * math.sin(psi)
+        right = -an * math.sin(psi) + ae * math.cos(psi)
+        g = dynamics.GRAVITY_M_S2
+        pitch = -math.atan2(fwd, g) if self.armed and self.in_air else 0.0
+        roll = math.atan2(right, g) if self.armed and self.in_air else 0.0
+        yaw = psi if psi <= math.pi else psi - 2 * math.pi
+        return roll, pitch, yaw
+
+    def _voltage_mv(self) -> int:
+        return int((3.5 + 0.7 * self.state.battery_frac) * 1000 * _CELLS)
+
+    def _current_ca(self) -> int:
+        return 1500 if self.armed else 50
+
+
+def _param_name(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip()

@@ -1,0 +1,280 @@
+"""``sim-vehicle``: command line of the simulator (``python -m sim_vehicle`` is the same).
+
+Two commands: the default runs N full vehicles; ``sim-vehicle camera --follow URL`` runs only
+the camera component beside a real SITL. On start one JSON line goes to stdout (the ready
+record with ports and camera URLs); on SIGINT/SIGTERM the process stops cleanly and prints a
+second JSON line with the final status and counters. Errors go to stderr as one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
+from sim_vehicle.errors import ConfigError, SimVehicleError
+from sim_vehicle.world import WorldConfig
+
+__all__ = ["build_parser", "main", "sim_config_from_args"]
+
+_DEFAULT_OUTS = ("udp:127.0.0.1:14540", "udp:127.0.0.1:14550")
+_WORLD_KEYS = {"seed", "abundance", "map", "resolution_m_px", "visibility_theta", "hfov_deg",
+               "home", "map_size_px", "fence_margin_m", "image_mode", "rgb_px"}
+
+_EPILOG = """\
+Ports: vehicle i (i = instance + index in --count) binds --bind's port + i and sends to every
+--out port + i; sysid = --sysid + i. Point MAVSDK at udpin://127.0.0.1:14540, a ground
+station (QGroundControl, MAVProxy --master=udpin:127.0.0.1:14550) at 14550.
+
+World JSON (--world-json FILE): an object with any of the keys seed, abundance, map,
+resolution_m_px, visibility_theta, hfov_deg, home ([lat, lon, alt]), map_size_px,
+fence_margin_m, image_mode, rgb_px; explicit flags override it.
+
+`sim-vehicle camera --help` documents the camera-only follower."""
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
+    return v
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("--home takes LAT,LON,ALT (degrees, degrees, m AMSL)")
+    lat, lon, alt = (_float(p) for p in parts)
+    return lat, lon, alt
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError("--param takes NAME=VALUE")
+    return name.strip(), _float(value)
+
+
+def _add_world_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("world")
+    g.add_argument("--world-json", metavar="FILE",
+                   help="world description as JSON (keys in the epilog); flags override it")
+    g.add_argument("--seed", type=int, default=None,
+                   help="seed of the map generator and camera noise (default 0)")
+    g.add_argument("--abundance", type=_float, default=None,
+                   help="target soil fraction of the generated map, (0, 1) "
+                        "(default: drawn from U(0.05, 0.50))")
+    g.add_argument("--map", metavar="PNG", default=None,
+                   help="use this soil mask (>= 128 is soil) instead of generating one")
+    g.add_argument("--map-size", type=int, default=None, metavar="PX",
+                   help="side of a generated map in pixels (default 1000)")
+    g.add_argument("--resolution", type=_float, default=None, metavar="M_PER_PX",
+                   help="ground size of a map pixel in metres (default 0.1: a 100 m field)")
+    g.add_argument("--visibility", type=_float, default=None, metavar="THETA",
+                   help="visibility factor theta of the paper (0.7 high [default], 0.2 low)")
+    g.add_argument("--hfov", type=_float, default=None, metavar="DEG",
+                   help="camera field of view in degrees (default 60)")
+    g.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
+                   help="geodetic home at the map centre (default 47.397742,8.545594,488)")
+    g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
+                   help="geofence = map extent plus this margin (default 10 m)")
+    g.add_argument("--image-mode", choices=("gray", "rgb"), default=None,
+                   help="gray: observed binary 25 px segmentation [default]; rgb: textured "
+                        "colour image for a real segmenter")
+    g.add_argument("--rgb-px", type=int, default=None, metavar="PX",
+                   help="side of RGB images (default 200)")
+
+
+def _add_link_flags(p: argparse.ArgumentParser, *, default_bind: str) -> None:
+    g = p.add_argument_group("links")
+    g.add_argument("--out", action="append", default=None, metavar="udp:HOST:PORT",
+                   help="send to this address unprompted (repeatable; default "
+                        "udp:127.0.0.1:14540 and udp:127.0.0.1:14550); whoever speaks to the "
+                        "vehicle is answered too")
+    g.add_argument("--bind", default=default_bind, metavar="HOST:PORT",
+                   help=f"local UDP address (port 0 = a free port; default {default_bind})")
+    g.add_argument("--http-port", type=int, default=0,
+                   help="image server port (0 = a free port, the default)")
+    g.add_argument("--http-host", default="127.0.0.1", help="image server address")
+    g.add_argument("--signing-key", metavar="HEX", default=None,
+                   help="MAVLink 2 signing secret, 64 hex digits; unsigned commands are "
+                        "then rejected (heartbeats excepted)")
+    g.add_argument("--loss", type=_float, default=0.0, metavar="P",
+                   help="drop each datagram with probability P, both ways (seeded)")
+    g.add_argument("--latency-ms", type=_float, default=0.0, metavar="MS",
+                   help="delay every datagram by MS milliseconds, both ways")
+    g.add_argument("--log", metavar="FILE", default=None,
+                   help="write a .tlog of every packet sent and received")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-vehicle",
+        description="A PX4-compatible kinematic multicopter speaking MAVLink 2 on UDP, with a "
+                    "bird's-eye camera over a soil map. Prints one JSON ready line on start.",
+        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    v = p.add_argument_group("vehicle")
+    v.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="autopilot semantics: px4 [default] or ardupilot (Copter: GUIDED, "
+                        "requested streams only, EKF wait, auto-disarm)")
+    v.add_argument("--speedup", type=_float, default=1.0, metavar="F",
+                   help="sim seconds per wall second (default 1)")
+    v.add_argument("--physics-hz", type=_float, default=50.0, help="physics rate (default 50)")
+    v.add_argument("--sysid", type=int, default=1, help="system id of vehicle 0 (default 1)")
+    v.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="offset ports and system id by N, like PX4 SITL's -i (default 0)")
+    v.add_argument("--count", type=int, default=1, metavar="N",
+                   help="run N vehicles in this process (instances instance..instance+N-1)")
+    v.add_argument("--no-camera", action="store_true", help="run without the camera component")
+    v.add_argument("--ekf-ready-s", type=_float, default=None, metavar="S",
+                   help="sim seconds until the position estimate is good (px4 1, ardupilot 5)")
+    v.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
+                   help="set a parameter at boot (repeatable), e.g. COM_OF_LOSS_T=0.5")
+    _add_world_flags(p)
+    _add_link_flags(p, default_bind="127.0.0.1:18570")
+    return p
+
+
+def build_camera_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-vehicle camera",
+        description="Run only the camera component (compid 100) beside a real autopilot: it "
+                    "follows that autopilot's GLOBAL_POSITION_INT/ATTITUDE and renders the "
+                    "world at its pose. Prints one JSON ready line on start.")
+    p.add_argument("--follow", required=True, metavar="URL",
+                   help="udpin:HOST:PORT to listen where the SITL sends, or udpout:HOST:PORT "
+                        "to send to an autopilot that waits for a peer")
+    p.add_argument("--sysid", type=int, default=1,
+                   help="system id of the followed autopilot; the camera joins it (default 1)")
+    _add_world_flags(p)
+    _add_link_flags(p, default_bind="127.0.0.1:0")
+    return p
+
+
+def _world_config(args: argparse.Namespace) -> WorldConfig:
+    data: dict[str, Any] = {}
+    if args.world_json:
+        try:
+            data = json.loads(Path(args.world_json).read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"cannot read --world-json {args.world_json}: {exc}") from exc
+        if not isinstance(data, dict) or set(data) - _WORLD_KEYS:
+            raise ConfigError(f"--world-json: unknown keys {sorted(set(data) - _WORLD_KEYS)}"
+                              if isinstance(data, dict) else "--world-json must be an object")
+    explicit = {"seed": args.seed, "abundance": args.abundance, "map": args.map,
+                "resolution_m_px": args.resolution, "visibility_theta": args.visibility,
+                "hfov_deg": args.hfov, "home": args.home, "map_size_px": args.map_size,
+                "fence_margin_m": args.fence_margin, "image_mode": args.image_mode,
+                "rgb_px": args.rgb_px}
+    data.update({k: v for k, v in explicit.items() if v is not None})
+    kw: dict[str, Any] = {}
+    try:
+        for key in ("seed", "map_size_px", "rgb_px"):
+            if key in data:
+                kw[key] = int(data[key])
+        for key in ("abundance", "resolution_m_px", "visibility_theta", "hfov_deg",
+                    "fence_margin_m"):
+            if key in data and data[key] is not None:
+                kw[key] = float(data[key])
+        if "map" in data and data["map"] is not None:
+            kw["map_path"] = str(data["map"])
+        if "image_mode" in data:
+            kw["image_mode"] = str(data["image_mode"])
+        if "home" in data:
+            lat, lon, alt = (float(x) for x in data["home"])
+            kw.update(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"bad world description: {exc}") from exc
+    return WorldConfig(**kw)
+
+
+def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
+    outs_text = args.out if args.out is not None else list(_DEFAULT_OUTS)
+    outs = []
+    for o in outs_text:
+        host, port = parse_host_port(o)
+        outs.append((host, port + instance if port else port))
+    host, port = parse_host_port(args.bind)
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = bytes.fromhex(args.signing_key)
+        except ValueError as exc:
+            raise ConfigError("--signing-key must be hex") from exc
+    return LinkConfig(bind=(host, port + instance if port else port), outs=tuple(outs),
+                      loss=args.loss, latency_ms=args.latency_ms, signing_key=key)
+
+
+def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
+    if args.instance < 0 or args.instance > 200:
+        raise ConfigError(f"--instance must be in [0, 200], got {args.instance}")
+    world = _world_config(args)
+    vehicle = VehicleConfig(autopilot=args.autopilot, sysid=args.sysid + args.instance,
+                            camera=not args.no_camera, physics_hz=args.physics_hz,
+                            ekf_ready_s=args.ekf_ready_s, seed=world.seed + args.instance,
+                            params=tuple(args.param))
+    link = _link_config(args, instance=args.instance)
+    return SimConfig(world=world, vehicle=vehicle, link=link, count=args.count,
+                     speedup=args.speedup, http_host=args.http_host, http_port=args.http_port,
+                     log_path=args.log, seed=world.seed)
+
+
+def _print_result(result: dict[str, object]) -> None:
+    # The parent may have closed our stdout already (it read the ready line and left).
+    with contextlib.suppress(BrokenPipeError, OSError):
+        print(json.dumps(result), flush=True)
+
+
+def _fail(exc: BaseException) -> int:
+    print(json.dumps({"event": "error", "error": str(exc)}), file=sys.stderr, flush=True)
+    return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "camera":
+        return _camera_main(argv[1:])
+    if argv and argv[0] == "run":
+        argv = argv[1:]
+    args = build_parser().parse_args(argv)
+    try:
+        config = sim_config_from_args(args)
+        from sim_vehicle.shell import Simulation
+        sim = Simulation(config)
+        result = asyncio.run(sim.main())
+    except (SimVehicleError, ValueError) as exc:
+        return _fail(exc)
+    except KeyboardInterrupt:
+        return 130
+    _print_result(result)
+    return 0
+
+
+def _camera_main(argv: list[str]) -> int:
+    args = build_camera_parser().parse_args(argv)
+    try:
+        world = _world_config(args)
+        link = _link_config(args, instance=0) if args.out is not None else replace(
+            _link_config(args, instance=0), outs=())
+        from sim_vehicle.follow import FollowCamera
+        cam = FollowCamera(world_config=world, follow=args.follow, sysid=args.sysid, link=link,
+                           http_host=args.http_host, http_port=args.http_port, seed=world.seed,
+                           log_path=args.log)
+        result = asyncio.run(cam.main())
+    except (SimVehicleError, ValueError) as exc:
+        return _fail(exc)
+    except KeyboardInterrupt:
+        return 130
+    _print_result(result)
+    return 0

@@ -1,0 +1,210 @@
+"""Camera beside a real SITL: only the camera component, posed by another autopilot.
+
+``sim-vehicle camera --follow udpin:127.0.0.1:14560`` listens where a PX4/ArduPilot SITL sends
+its telemetry (``udpout:HOST:PORT`` sends to an autopilot that waits for us instead), reads
+GLOBAL_POSITION_INT (position, height above home) and ATTITUDE (attitude, yaw) of
+``--sysid`` component 1, requests those streams with SET_MESSAGE_INTERVAL (ArduPilot sends
+nothing unasked), and serves the camera protocol as component 100 of that system both on the
+followed link and on every ``--out``. Images are rendered from the same world (``--home``
+must match the SITL's home for the soil to be where the agent expects it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import sys
+from typing import TextIO
+
+import numpy as np
+
+from sim_vehicle.camera import CameraComponent, Pose
+from sim_vehicle.clock import SimClock, WallClock
+from sim_vehicle.config import LinkConfig, parse_host_port
+from sim_vehicle.endpoint import Endpoint
+from sim_vehicle.errors import ConfigError
+from sim_vehicle.http import ImageServer, ImageStore
+from sim_vehicle.mav import COMPID_AUTOPILOT, COMPID_CAMERA, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.shell import Addr, Link, open_link
+from sim_vehicle.tlog import TlogWriter
+from sim_vehicle.world import World, WorldConfig
+
+__all__ = ["FollowCamera", "parse_follow_url"]
+
+M = mavlink
+_STREAM_REQUEST_S = 2.0
+
+
+def parse_follow_url(url: str) -> tuple[str, Addr]:
+    """``udpin:HOST:PORT`` (listen there) or ``udpout:HOST:PORT`` / ``udp:HOST:PORT`` (send)."""
+    u = url.strip()
+    if u.startswith(("udpin:", "udpin://")):
+        return "in", parse_host_port(u)
+    if u.startswith(("udpout:", "udpout://", "udp:", "udp://")):
+        return "out", parse_host_port(u)
+    raise ConfigError(f"--follow must be udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+
+
+class FollowCamera:
+    """The camera component of a system simulated elsewhere."""
+
+    def __init__(self, *, world_config: WorldConfig, follow: str, sysid: int,
+                 link: LinkConfig, http_host: str = "127.0.0.1", http_port: int = 0,
+                 seed: int = 0, log_path: str | None = None, out: TextIO | None = None,
+                 wall: WallClock | None = None) -> None:
+        self.world = World(world_config)
+        self.mode, self.follow_addr = parse_follow_url(follow)
+        self.sysid = sysid
+        self.link_config = link
+        self.http_host, self.http_port = http_host, http_port
+        self.seed = seed
+        self.wall = wall or WallClock()
+        self.clock = SimClock(rate_hz=50.0)
+        self.store = ImageStore()
+        self.tlog = TlogWriter(log_path) if log_path else None
+        self._out = out if out is not None else sys.stdout
+        self._gpi: Msg | None = None
+        self._att: Msg | None = None
+        self.autopilot_addr: Addr | None = None
+        self.links: list[Link] = []
+        self.camera: CameraComponent | None = None
+        self.http: ImageServer | None = None
+        self._stop: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def pose(self) -> Pose | None:
+        g = self._gpi
+        if g is None:
+            return None
+        lat, lon = g.lat / 1e7, g.lon / 1e7
+        alt_amsl = g.alt / 1000.0
+        n, e, _ = self.world.geodetic_to_ned(lat, lon, alt_amsl)
+        a = self._att
+        if a is not None and math.isfinite(a.yaw):
+            roll, pitch, yaw = float(a.roll), float(a.pitch), float(a.yaw)
+        else:
+            roll = pitch = 0.0
+            yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
+        q = euler_to_quaternion(roll, pitch, yaw)
+        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=g.relative_alt / 1000,
+                    north_m=n, east_m=e, yaw_deg=math.degrees(yaw) % 360.0, q=q)
+
+    def _on_message(self, msg: Msg, addr: Addr) -> list[tuple[int, Msg]]:
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        t = msg.get_type()
+        if src_sys == self.sysid and src_comp == COMPID_AUTOPILOT:
+            if t == "HEARTBEAT" and msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+                self.autopilot_addr = self.autopilot_addr or addr
+            elif t == "GLOBAL_POSITION_INT":
+                vals = (msg.lat, msg.lon, msg.alt, msg.relative_alt)
+                if abs(msg.lat) <= 900_000_000 and abs(msg.lon) <= 1_800_000_000 and all(
+                        isinstance(v, int) for v in vals):
+                    self._gpi = msg
+            elif t == "ATTITUDE" and all(math.isfinite(v) for v in (msg.roll, msg.pitch,
+                                                                    msg.yaw)):
+                self._att = msg
+            return []
+        if src_sys == self.sysid and src_comp == COMPID_CAMERA:
+            return []
+        assert self.camera is not None
+        return [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]
+
+    async def start(self) -> dict[str, object]:
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self._stop = asyncio.Event()
+        self.http = ImageServer(self.store, self.http_host, self.http_port)
+        self.camera = CameraComponent(sysid=self.sysid, world=self.world, clock=self.clock,
+                                      pose=self.pose, store=self.store,
+                                      base_url=self.http.base_url,
+                                      rng=np.random.default_rng([self.seed, self.sysid, 100]))
+        endpoint = Endpoint(sysid=self.sysid, compids=(COMPID_CAMERA,),
+                            signing_key=self.link_config.signing_key)
+        rng = np.random.default_rng([self.seed, 7])
+        if self.mode == "in":
+            follow_cfg = LinkConfig(bind=self.follow_addr, outs=(),
+                                    signing_key=self.link_config.signing_key)
+        else:
+            follow_cfg = LinkConfig(bind=("127.0.0.1", 0), outs=(self.follow_addr,),
+                                    signing_key=self.link_config.signing_key)
+            self.autopilot_addr = self.follow_addr
+
+        def follow_factory() -> Link:
+            return Link(vehicle=None, endpoint=endpoint, config=follow_cfg, rng=rng,
+                        tlog=self.tlog, on_message=self._on_message)
+        self.links.append(await open_link(loop, follow_factory, follow_cfg.bind))
+        if self.link_config.outs:
+            gcs_cfg = LinkConfig(bind=self.link_config.bind, outs=self.link_config.outs,
+                                 loss=self.link_config.loss,
+                                 latency_ms=self.link_config.latency_ms,
+                                 signing_key=self.link_config.signing_key)
+
+            def gcs_factory() -> Link:
+                return Link(vehicle=None, endpoint=endpoint, config=gcs_cfg, rng=rng,
+                            tlog=self.tlog, on_message=self._on_message)
+            self.links.append(await open_link(loop, gcs_factory, gcs_cfg.bind))
+        ready = {"event": "ready", "mode": "camera-follow", "follow": "{}:{}".format(
+            *self.follow_addr), "sysid": self.sysid,
+            "bind": ["{}:{}".format(*link.bind) for link in self.links],
+            "out": ["{}:{}".format(*o) for o in self.link_config.outs],
+            "camera_url": f"{self.http.base_url}{self.sysid}/"}
+        print(json.dumps(ready), file=self._out, flush=True)
+        return ready
+
+    async def run(self) -> None:
+        assert self._stop is not None and self.camera is not None
+        wall0 = self.wall.now()
+        last_beat = last_req = -math.inf
+        while not self._stop.is_set():
+            now = self.wall.now()
+            target = int((now - wall0) * self.clock.rate_hz)
+            while self.clock.steps < target:
+                self.clock.tick()
+                self.camera.step()
+            if now - last_beat >= 1.0:
+                last_beat = now
+                for link in self.links:
+                    link.send(COMPID_CAMERA, self.camera.heartbeat())
+            if self._gpi is None and self.autopilot_addr is not None and \
+                    now - last_req >= _STREAM_REQUEST_S:
+                last_req = now
+                for msg_id in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE):
+                    req = M.MAVLink_command_long_message(
+                        self.sysid, COMPID_AUTOPILOT, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                        float(msg_id), 100_000.0, 0, 0, 0, 0, 0)
+                    self.links[0].send(COMPID_CAMERA, req, self.autopilot_addr)
+            for m in self.camera.outbox:
+                for link in self.links:
+                    link.send(COMPID_CAMERA, m)
+            self.camera.outbox.clear()
+            await asyncio.sleep(0.02)
+
+    def request_stop(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+
+    async def close(self) -> None:
+        for link in self.links:
+            if link.transport is not None:
+                link.transport.close()
+        if self.http is not None:
+            self.http.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+    async def main(self) -> dict[str, object]:
+        await self.start()
+        assert self._stop is not None
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._stop.set)
+        try:
+            await self.run()
+        finally:
+            await self.close()
+        return {"event": "stopped", "images": self.camera.image_count if self.camera else 0,
+                "has_pose": self._gpi is not None}

@@ -1,0 +1,163 @@
+"""One simulated vehicle: autopilot + camera + stream scheduler, still sans-IO.
+
+The per-tick pipeline is explicit, as in PX4's SIH: :meth:`Vehicle.step` runs dynamics (inside
+the autopilot's control loop) and the camera's interval shooting; :meth:`Vehicle.due` samples
+the sensors into the telemetry streams that are due and hands them, with heartbeats and
+queued events, to the endpoint side. Streams run on sim time (so a mission at 20x sees 20x
+the message rate, as PX4 SITL with --speedup does) but are capped in wall time so a fast sim
+cannot flood a client; heartbeats are guaranteed at >= 1 Hz of wall time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from sim_vehicle.autopilot import Autopilot
+from sim_vehicle.camera import CameraComponent, Pose
+from sim_vehicle.clock import SimClock, WallClock
+from sim_vehicle.config import VehicleConfig
+from sim_vehicle.http import ImageStore
+from sim_vehicle.mav import COMPID_AUTOPILOT, COMPID_CAMERA, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.world import World
+
+__all__ = ["StreamScheduler", "Vehicle"]
+
+M = mavlink
+_HEARTBEAT_WALL_S = 0.5
+"""Longest wall gap between heartbeats (ground stations time out after 3 s)."""
+_MIN_WALL_INTERVAL_S = 0.02
+"""Wall-time cap on any one stream: 50 Hz."""
+_DEFAULT_REQUESTED_HZ = 4.0
+
+
+class StreamScheduler:
+    """Which telemetry messages are due: rates in sim time, capped in wall time."""
+
+    def __init__(self, defaults: dict[int, float]) -> None:
+        self._defaults = dict(defaults)
+        self.rates_hz: dict[int, float] = dict(defaults)
+        self._last_sim: dict[int, float] = {}
+        self._last_wall: dict[int, float] = {}
+
+    def set_interval_us(self, msg_id: int, interval_us: float) -> None:
+        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 the interval."""
+        if interval_us < 0:
+            self.rates_hz.pop(msg_id, None)
+        elif interval_us == 0:
+            rate = self._defaults.get(msg_id, _DEFAULT_REQUESTED_HZ)
+            self.rates_hz[msg_id] = rate
+        else:
+            self.rates_hz[msg_id] = min(1e6 / interval_us, 1000.0)
+
+    def due(self, sim_s: float, wall_s: float) -> list[int]:
+        out = []
+        for msg_id, hz in self.rates_hz.items():
+            if hz <= 0:
+                continue
+            ls = self._last_sim.get(msg_id, -math.inf)
+            lw = self._last_wall.get(msg_id, -math.inf)
+            if sim_s - ls >= 1.0 / hz - 1e-9 and wall_s - lw >= _MIN_WALL_INTERVAL_S:
+                self._last_sim[msg_id] = sim_s
+                self._last_wall[msg_id] = wall_s
+                out.append(msg_id)
+        return out
+
+
+class _Beat:
+    """Heartbeat timing: 1 Hz of sim time, and never more than 0.5 s of wall time apart."""
+
+    def __init__(self) -> None:
+        self.last_sim = -math.inf
+        self.last_wall = -math.inf
+
+    def due(self, sim_s: float, wall_s: float) -> bool:
+        if (sim_s - self.last_sim >= 1.0 and wall_s - self.last_wall >= _MIN_WALL_INTERVAL_S) \
+                or wall_s - self.last_wall >= _HEARTBEAT_WALL_S:
+            self.last_sim, self.last_wall = sim_s, wall_s
+            return True
+        return False
+
+
+class Vehicle:
+    """Autopilot (compid 1) + camera (compid 100) of one system."""
+
+    def __init__(self, *, config: VehicleConfig, world: World, wall: WallClock,
+                 store: ImageStore, base_url: str) -> None:
+        self.config = config
+        self.sysid = config.sysid
+        self.world = world
+        self.wall = wall
+        self.clock = SimClock(rate_hz=config.physics_hz)
+        self.autopilot = Autopilot(config=config, world=world, clock=self.clock, wall=wall)
+        self.streams = StreamScheduler(self.autopilot.flavour.default_streams)
+        self.camera: CameraComponent | None = None
+        if config.camera:
+            self.camera = CameraComponent(
+                sysid=config.sysid, world=world, clock=self.clock, pose=self.pose, store=store,
+                base_url=base_url, rng=np.random.default_rng([config.seed, config.sysid, 100]))
+        self._beat_ap = _Beat()
+        self._beat_cam = _Beat()
+        self.bad_packets = 0
+
+    def pose(self) -> Pose:
+        """The camera pose: the vehicle's, with a nadir gimbal that follows the heading."""
+        ap = self.autopilot
+        n, e, d = ap.state.pos_ned_m
+        lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
+        roll, pitch, yaw = ap.attitude_rad()
+        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, height_m=-d, north_m=n, east_m=e,
+                    yaw_deg=ap.state.yaw_deg, q=euler_to_quaternion(roll, pitch, yaw))
+
+    def handle(self, msg: Msg) -> list[tuple[int, Msg]]:
+        """Replies to one message as (compid, message), for the sender's link."""
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if src_sys == self.sysid and src_comp in (COMPID_AUTOPILOT, COMPID_CAMERA):
+            return []  # our own packets echoed back by a router
+        out = [(COMPID_AUTOPILOT, m) for m in self.autopilot.handle(msg, src_sys, src_comp)]
+        if self.camera is not None:
+            out += [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]
+        req = self.autopilot.requested_intervals
+        if req:
+            for msg_id, interval in req.items():
+                self.streams.set_interval_us(msg_id, interval)
+            req.clear()
+        return out
+
+    def step(self) -> None:
+        """One physics tick."""
+        self.autopilot.step()
+        if self.camera is not None:
+            self.camera.step()
+
+    def due(self, wall_s: float) -> list[tuple[int, Msg]]:
+        """Broadcast messages due now: heartbeats, events, then telemetry streams."""
+        sim_s = self.clock.time_s
+        out: list[tuple[int, Msg]] = []
+        if self._beat_ap.due(sim_s, wall_s):
+            out.append((COMPID_AUTOPILOT, self.autopilot.heartbeat()))
+        if self.camera is not None and self._beat_cam.due(sim_s, wall_s):
+            out.append((COMPID_CAMERA, self.camera.heartbeat()))
+        ap = self.autopilot
+        if ap.outbox:
+            out += [(COMPID_AUTOPILOT, m) for m in ap.outbox]
+            ap.outbox.clear()
+        if self.camera is not None and self.camera.outbox:
+            out += [(COMPID_CAMERA, m) for m in self.camera.outbox]
+            self.camera.outbox.clear()
+        for msg_id in self.streams.due(sim_s, wall_s):
+            m = ap.message(msg_id)
+            if m is not None:
+                out.append((COMPID_AUTOPILOT, m))
+        return out
+
+    def status(self) -> dict[str, object]:
+        st = self.autopilot.status()
+        st["bad_packets"] = self.bad_packets
+        st["images"] = self.camera.image_count if self.camera else 0
+        return st
+
+
+PoseSource = Callable[[], Pose | None]
