@@ -196,7 +196,9 @@ class World:
     def crop_px_for_altitude(self, alt_m: float) -> int:
         """Side in map pixels of the ground square the camera sees from ``alt_m``."""
         side = self.camera.footprint_m(max(alt_m, 0.0)) / self.res_m_px
-        return int(min(max(round(side), 1), 4 * max(self.soil.width_px, self.soil.height_px)))
+        # Round half up (with a hair of slack for float noise), as the paper's crop sides.
+        crop = math.floor(side + 0.5 + 1e-9)
+        return int(min(max(crop, 1), 4 * max(self.soil.width_px, self.soil.height_px)))
 
     def render(self, north_m: float, east_m: float, alt_m: float, yaw_deg: float,
                rng: np.random.Generator, mode: ImageMode | None = None) -> np.ndarray:

@@ -17,9 +17,9 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil is imported anywhere
 
-from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig  # noqa: E402
-from sim_vehicle.shell import SimThread  # noqa: E402
-from sim_vehicle.world import WorldConfig  # noqa: E402
+from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig
+from sim_vehicle.shell import SimThread
+from sim_vehicle.world import WorldConfig
 
 REPO = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable

@@ -16,7 +16,7 @@ from sim_vehicle.http import ImageStore
 from sim_vehicle.mav import mavlink as M
 from sim_vehicle.vehicle import Vehicle
 from sim_vehicle.world import World
-from tests.sim_vehicle.helpers import Gcs, free_udp_port, sim_thread, small_world
+from tests.sim_vehicle.helpers import Gcs, sim_thread, small_world
 
 NAN, INF = float("nan"), float("inf")
 SPECIALS = [NAN, INF, -INF, 0.0, -0.0, 1e38, -1e38, 3.4e38, 1e-45, 1.0, -1.0, 2**31]
