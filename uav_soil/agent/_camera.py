@@ -63,12 +63,13 @@ class MavlinkCamera:
     (the camera treats a repeated sequence number as a retransmission)."""
 
     def __init__(self, vehicle: Vehicle, *, compid: int = CAMERA_COMPID, attempts: int = 8,
-                 capture_timeout_s: float = 0.6, fetch_timeout_s: float = 2.0,
+                 capture_timeout_s: float | None = None, fetch_timeout_s: float = 2.0,
                  segmenter: ColourSegmenter | None = None) -> None:
         self.vehicle = vehicle
         self.compid = compid
         self.attempts = attempts
-        self.capture_timeout_s = capture_timeout_s
+        self.capture_timeout_s = (capture_timeout_s if capture_timeout_s is not None
+                                  else vehicle.command_timeout_s)
         self.fetch_timeout_s = fetch_timeout_s
         self.segmenter = segmenter
         self._seq = 0
@@ -103,15 +104,14 @@ class MavlinkCamera:
                 await v.command(mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, seq,
                                 target_comp=self.compid, retries=3,
                                 timeout_s=self.capture_timeout_s)
-                async with asyncio.timeout(self.capture_timeout_s * 2):
-                    msg = await waiter
+                msg = await v.wait_msg(waiter, self.capture_timeout_s * 1.5)
             except (CommandError, TimeoutError) as exc:
                 if waiter.done() and not waiter.cancelled():
                     msg = waiter.result()  # the capture came, only its ACK was lost
                 else:
                     last_exc = exc
                     self.retries += 1
-                    v.events.emit("capture_retry", attempt=attempt + 1, error=str(exc))
+                    v.events.emit("capture_retry", attempt=attempt + 1, error=repr(exc))
                     continue
             finally:
                 waiter.cancel()
@@ -126,7 +126,7 @@ class MavlinkCamera:
             except VehicleError as exc:
                 last_exc = exc
                 self.retries += 1
-                v.events.emit("capture_retry", attempt=attempt + 1, error=str(exc))
+                v.events.emit("capture_retry", attempt=attempt + 1, error=repr(exc))
                 continue
             self.captures += 1
             return self._to_capture(msg, img)

@@ -255,6 +255,10 @@ class SafetySpec:
     """Time allowed for the first heartbeat and the readiness checks, seconds."""
     step_timeout_s: float = 60.0
     """Upper bound of the time to reach one setpoint, seconds (wall)."""
+    command_timeout_s: float = 0.5
+    """Wait for a COMMAND_ACK (or a capture) per attempt, seconds (MAVSDK uses 0.5)."""
+    command_retries: int = 6
+    """Attempts per command before it counts as failed."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -556,14 +560,17 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     sf = r.section("safety")
     r.check_keys("safety", sf, ("setpoint_rate_hz", "stall_timeout_s", "heartbeat_timeout_s",
-                                "link_loss_wait_s", "connect_timeout_s", "step_timeout_s"))
+                                "link_loss_wait_s", "connect_timeout_s", "step_timeout_s",
+                                "command_timeout_s", "command_retries"))
     safety = SafetySpec(
         setpoint_rate_hz=r.num("safety", sf, "setpoint_rate_hz", 20.0, lo=10.0, hi=100.0),
         stall_timeout_s=r.num("safety", sf, "stall_timeout_s", 1.0, lo=0.1, hi=10.0),
         heartbeat_timeout_s=r.num("safety", sf, "heartbeat_timeout_s", 3.0, lo=0.5, hi=60.0),
         link_loss_wait_s=r.num("safety", sf, "link_loss_wait_s", 10.0, lo=0.0, hi=600.0),
         connect_timeout_s=r.num("safety", sf, "connect_timeout_s", 30.0, lo=1.0, hi=600.0),
-        step_timeout_s=r.num("safety", sf, "step_timeout_s", 60.0, lo=1.0, hi=3600.0))
+        step_timeout_s=r.num("safety", sf, "step_timeout_s", 60.0, lo=1.0, hi=3600.0),
+        command_timeout_s=r.num("safety", sf, "command_timeout_s", 0.5, lo=0.02, hi=10.0),
+        command_retries=r.int_("safety", sf, "command_retries", 6, lo=1, hi=50))
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",

@@ -239,15 +239,15 @@ class Vehicle:
     """One autopilot over a MavLink; use ``async with Vehicle(...) as v``."""
 
     def __init__(self, link: MavLink, safety: SafetySpec, events: EventLog, *,
-                 started_by_us: bool = False, allow_arm: bool = False,
-                 command_retries: int = 6, command_timeout_s: float = 0.5) -> None:
+                 started_by_us: bool = False, allow_arm: bool = False) -> None:
         self.link = link
         self.safety = safety
         self.events = events
         self.started_by_us = started_by_us
         self.allow_arm = allow_arm
-        self.command_retries = command_retries
-        self.command_timeout_s = command_timeout_s
+        self.command_retries = safety.command_retries
+        self.command_timeout_s = safety.command_timeout_s
+        self.last_statustext = ""
         self.state = VehicleState.DISCONNECTED
         self.autopilot = ""
         self.sysid = 0
@@ -276,6 +276,7 @@ class Vehicle:
         self.interrupt: asyncio.Event | None = None
         """Set by the agent's signal handler; :meth:`check` raises InterruptRequested."""
         self._ending = False
+        self._stalled_before_override = False
         link.add_listener(self._on_msg)
 
     # -- context ---------------------------------------------------------------------------
@@ -384,6 +385,12 @@ class Vehicle:
                                    and not f & mavlink.EKF_CONST_POS_MODE)
         elif t == "GPS_RAW_INT":
             self._ready.gps = m.fix_type >= 3
+        elif t == "STATUSTEXT":
+            text = m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")
+            text = text.rstrip("\x00")
+            if m.severity <= mavlink.MAV_SEVERITY_WARNING:
+                self.last_statustext = text
+            self.events.emit("statustext", severity=int(m.severity), text=text)
 
     def _on_heartbeat(self, m: Msg) -> None:
         tel = self.tel
@@ -396,13 +403,15 @@ class Vehicle:
                              custom_mode=m.custom_mode)
         if self.override is None and self._expected is not None:
             if mode not in self._expected:
+                said = f"; vehicle said: {self.last_statustext!r}" if self.last_statustext else ""
                 self._overridden(f"flight mode changed to {mode.value} (custom_mode "
-                                 f"{m.custom_mode}) by someone else")
+                                 f"{m.custom_mode}) by someone else{said}")
             elif self._expect_armed and not armed:
                 self._overridden("vehicle disarmed by someone else")
 
     def _overridden(self, why: str) -> None:
         self.override = why
+        self._stalled_before_override = self.streamer.stalled
         self.streamer.stop(f"override: {why}")
         self._expected = None
         self._set_state(VehicleState.OVERRIDDEN)
@@ -450,6 +459,10 @@ class Vehicle:
         """Raise if someone else took over (or we were interrupted); called on every
         decision-loop iteration."""
         if self.override is not None:
+            if self._stalled_before_override:
+                raise VehicleError(f"the agent's decision loop stalled, its setpoint stream "
+                                   f"stopped and the autopilot's failsafe took over "
+                                   f"({self.override})")
             raise PilotOverrideError(self.override)
         if self.interrupt is not None and self.interrupt.is_set() and not self._ending:
             raise InterruptRequested()
@@ -475,6 +488,21 @@ class Vehicle:
             await asyncio.sleep(0.05)
         self._set_state(VehicleState.COMMANDING if self.streamer.active
                         else VehicleState.CONNECTED)
+
+    async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float) -> Msg:
+        """Wait for a message future in short slices, kicking the streamer and checking the
+        guards: a bounded wait of the decision loop is not a stall. TimeoutError after
+        ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        while True:
+            self.check()
+            self.streamer.kick()
+            left = end - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no reply within {timeout_s:.2f} s")
+            done, _ = await asyncio.wait({fut}, timeout=min(0.1, left))
+            if done:
+                return fut.result()
 
     async def sleep(self, seconds: float) -> None:
         """Sleep in small slices, kicking the streamer and checking the guards."""
@@ -505,28 +533,33 @@ class Vehicle:
             self.commands_sent += 1
             if attempt:
                 self.command_retries_used += 1
+            deadline = time.monotonic() + timeout_s
+            fut = self.link.expect(is_ack)
             self.link.send(self.link.mav.command_long_encode(
                 self.sysid, target_comp, cmd, attempt, *p))
-            deadline = time.monotonic() + timeout_s
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                try:
-                    ack = await self.link.wait_for(is_ack, left)
-                except TimeoutError:
-                    break
-                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                    deadline = time.monotonic() + timeout_s * 4
-                    continue
-                if ack.result in (mavlink.MAV_RESULT_ACCEPTED,):
-                    return int(ack.result)
-                if ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
-                    await asyncio.sleep(max(0.0, deadline - time.monotonic()))
-                    break  # try again on the next attempt
-                rname = mavlink.enums["MAV_RESULT"][ack.result].name \
-                    if ack.result in mavlink.enums["MAV_RESULT"] else str(ack.result)
-                raise CommandError(f"{name} refused by the vehicle: {rname}")
+            try:
+                while True:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    try:
+                        ack = await self.wait_msg(fut, left)
+                    except TimeoutError:
+                        break
+                    if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                        deadline = time.monotonic() + timeout_s * 4
+                        fut = self.link.expect(is_ack)
+                        continue
+                    if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                        return int(ack.result)
+                    if ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                        await self.sleep(max(0.0, deadline - time.monotonic()))
+                        break  # try again on the next attempt
+                    rname = (mavlink.enums["MAV_RESULT"][ack.result].name
+                             if ack.result in mavlink.enums["MAV_RESULT"] else str(ack.result))
+                    raise CommandError(f"{name} refused by the vehicle: {rname}")
+            finally:
+                fut.cancel()
         raise CommandError(f"{name}: no acknowledgement after {retries} attempts of "
                            f"{timeout_s:.2f} s")
 
@@ -591,20 +624,30 @@ class Vehicle:
             if mode not in _APM_SET:
                 raise CommandError(f"ArduPilot has no mode for {mode.value}")
             args = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _APM_SET[mode], 0)
-        for _ in range(2):
-            await self.command(mavlink.MAV_CMD_DO_SET_MODE, *args)
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end:
+        # The heartbeat is the confirmation: a lost ACK must not hold us up when the
+        # vehicle already reports the new mode.
+        cmd = asyncio.ensure_future(self.command(mavlink.MAV_CMD_DO_SET_MODE, *args))
+        acked_at: float | None = None
+        try:
+            while True:
                 self.check()
                 if self.tel.mode == mode:
                     if prev is not None:
                         self._expected = {mode}
                     self.events.emit("mode_set", mode=mode.value)
                     return
+                if cmd.done() and acked_at is None:
+                    cmd.result()  # a refusal or no-ACK CommandError propagates
+                    acked_at = time.monotonic()
+                if acked_at is not None and time.monotonic() - acked_at > timeout_s:
+                    raise CommandError(f"mode {mode.value} acknowledged but not reported by "
+                                       f"the vehicle within {timeout_s:.1f} s")
                 self.streamer.kick()
                 await asyncio.sleep(0.02)
-        raise CommandError(f"mode {mode.value} acknowledged but not reported by the vehicle "
-                           f"within {timeout_s:.1f} s")
+        finally:
+            cmd.cancel()
+            with contextlib.suppress(BaseException):
+                await cmd
 
     async def arm_and_takeoff(self, height_m: float, timeout_s: float) -> None:
         """Arm (refused on a vehicle we did not start unless allowed) and climb to a height

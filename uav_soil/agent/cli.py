@@ -68,6 +68,9 @@ def register(sub: Any) -> None:
                    help="simulator flavour (default px4)")
     p.add_argument("--loss", type=_float, default=0.0, metavar="P",
                    help="simulated packet loss probability, both ways (default 0)")
+    p.add_argument("--command-timeout", type=_float, default=None, metavar="S",
+                   help="COMMAND_ACK wait per attempt (default: 0.15 s with --sim on loopback, "
+                        "else the mission's safety.command_timeout_s)")
     p.add_argument("--method", default=None,
                    help="override the mission's method, e.g. heuristic+lissajous")
     p.add_argument("--camera", default=None, metavar="SOURCE",
@@ -145,6 +148,14 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--method: {exc}") from exc
         mission = dataclasses.replace(
             mission, search=dataclasses.replace(mission.search, method=args.method))
+    cmd_timeout = args.command_timeout
+    if cmd_timeout is None and args.sim:
+        cmd_timeout = 0.15  # loopback answers in milliseconds even at 50x
+    if cmd_timeout is not None:
+        if not 0.02 <= cmd_timeout <= 10.0:
+            raise ConfigError(f"--command-timeout must be in [0.02, 10] s, got {cmd_timeout}")
+        mission = dataclasses.replace(mission, safety=dataclasses.replace(
+            mission.safety, command_timeout_s=cmd_timeout))
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     plan = plan_summary(mission)
