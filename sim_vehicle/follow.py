@@ -115,7 +115,8 @@ class FollowCamera:
     async def start(self) -> dict[str, object]:
         loop = asyncio.get_running_loop()
         self._loop = loop
-        self._stop = asyncio.Event()
+        if self._stop is None:
+            self._stop = asyncio.Event()
         self.http = ImageServer(self.store, self.http_host, self.http_port)
         self.camera = CameraComponent(sysid=self.sysid, world=self.world, clock=self.clock,
                                       pose=self.pose, store=self.store,
@@ -196,12 +197,12 @@ class FollowCamera:
             self.tlog.close()
 
     async def main(self) -> dict[str, object]:
-        await self.start()
-        assert self._stop is not None
         loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self._stop.set)
+        await self.start()
         try:
             await self.run()
         finally:

@@ -197,7 +197,8 @@ class Simulation:
     async def start(self) -> dict[str, object]:
         """Open the image server and sockets; returns the ready record (also printed)."""
         self.loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
+        if self._stop is None:
+            self._stop = asyncio.Event()
         self.http = ImageServer(self.store, self.config.http_host, self.config.http_port)
         rng = np.random.default_rng([self.config.seed, 0x5EED])
         for i in range(self.config.count):
@@ -305,13 +306,14 @@ class Simulation:
 
     async def main(self, *, install_signals: bool = True) -> dict[str, object]:
         """Start, run until SIGINT/SIGTERM (or :meth:`request_stop`), close; returns status."""
-        await self.start()
+        # Signals first: a parent may signal as soon as it has read the ready line.
         loop = asyncio.get_running_loop()
-        assert self._stop is not None
+        self._stop = asyncio.Event()
         if install_signals:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.add_signal_handler(sig, self._stop.set)
+        await self.start()
         try:
             await self.run()
         finally:

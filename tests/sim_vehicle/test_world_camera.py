@@ -118,7 +118,7 @@ def test_capture_protocol_and_retransmission() -> None:
     assert store.get(1, 0) is not None
     # Same sequence number again (our ACK was lost): no second picture.
     ack2, cap2 = _cmd(cam, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, 1)
-    assert cam.image_count == 1 and cap2.image_index == 0
+    assert ack2.result == 0 and cam.image_count == 1 and cap2.image_index == 0
     _cmd(cam, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, 2)
     # MAVSDK's re-request with a NaN index: resend the recent captures.
     out = _cmd(cam, M.MAV_CMD_REQUEST_MESSAGE, 263, float("nan"))

@@ -1,0 +1,118 @@
+"""Links: signing, several vehicles in one process, the camera following another autopilot,
+and lossy links."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from dataclasses import replace
+
+from pymavlink import mavutil
+
+from sim_vehicle.config import LinkConfig
+from sim_vehicle.follow import FollowCamera
+from sim_vehicle.mav import mavlink as M
+from sim_vehicle.shell import SimThread
+from tests.sim_vehicle.helpers import Gcs, free_udp_port, sim_config, sim_thread, small_world
+
+KEY = bytes.fromhex("42" * 32)
+NAN = float("nan")
+
+
+def test_signing_rejects_unsigned_commands(gcs: Gcs, gcs_port: int) -> None:
+    with sim_thread(out_port=gcs_port, speedup=20.0, signing_key=KEY) as st:
+        assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
+        time.sleep(0.2)  # EKF ready
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=1.0) is None
+        assert not st.vehicle.autopilot.armed
+        # A station with the key talks to the vehicle's socket directly.
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{st.port()}",
+                                          source_system=254, source_component=190)
+        try:
+            conn.setup_signing(KEY, sign_outgoing=True)
+            conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0,
+                                       0, 0)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5.0)
+            assert ack is not None and ack.result == 0 and ack._signed
+            assert st.vehicle.autopilot.armed
+        finally:
+            conn.close()
+        assert st.sim.links[0].endpoint.unsigned_rejected >= 1
+
+
+def test_count_runs_several_vehicles_in_one_process() -> None:
+    cfg = sim_config(speedup=20.0, count=3)
+    with SimThread(cfg) as st:
+        ready = st.ready
+        assert ready is not None
+        assert [v["sysid"] for v in ready["vehicles"]] == [1, 2, 3]
+        for i in range(3):
+            conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{st.port(i)}",
+                                              source_system=255)
+            try:
+                conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                hb = None
+                end = time.monotonic() + 5.0
+                while time.monotonic() < end:
+                    hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+                    if hb is not None and hb.get_srcComponent() == 1:
+                        break
+                assert hb is not None and hb.get_srcSystem() == i + 1
+                conn.mav.command_long_send(i + 1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5.0)
+                assert ack is not None and ack.get_srcSystem() == i + 1
+            finally:
+                conn.close()
+        armed = [v.autopilot.armed for v in st.sim.vehicles]
+        assert armed == [True, True, True]
+
+
+def test_camera_follows_another_autopilot() -> None:
+    follow_port, gcs_port, pilot_port = free_udp_port(), free_udp_port(), free_udp_port()
+    base = sim_config(speedup=5.0)
+    cfg = replace(base, vehicle=replace(base.vehicle, camera=False),
+                  link=replace(base.link, outs=(("127.0.0.1", follow_port),
+                                                ("127.0.0.1", pilot_port))))
+    pilot, photographer = Gcs(pilot_port), Gcs(gcs_port)
+    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
+                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
+                                                outs=(("127.0.0.1", gcs_port),)),
+                       out=open("/dev/null", "w"))  # noqa: SIM115 - closed with the process
+    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
+    try:
+        with SimThread(cfg) as st:
+            t.start()
+            assert pilot.recv("HEARTBEAT", 5.0, src_comp=1) is not None
+            time.sleep(0.3)
+            assert pilot.command(400, 1).result == 0
+            assert pilot.command(22, *[NAN] * 6, 488.0 + 4.0).result == 0
+            assert pilot.recv("GLOBAL_POSITION_INT", 10.0,
+                              cond=lambda m: m.relative_alt > 3900) is not None
+            hb = photographer.recv("HEARTBEAT", 5.0, src_comp=100)
+            assert hb is not None and hb.type == M.MAV_TYPE_CAMERA
+            ack = photographer.command(2000, 0, 0, 1, 1, comp=100)
+            assert ack is not None and ack.result == 0
+            cap = photographer.recv("CAMERA_IMAGE_CAPTURED", 5.0)
+            assert cap is not None and cap.capture_result == 1
+            assert abs(cap.relative_alt - 4000) < 150
+            lat, lon, _ = st.sim.world.ned_to_geodetic(*st.vehicle.autopilot.state.pos_ned_m)
+            assert abs(cap.lat - lat * 1e7) < 50 and abs(cap.lon - lon * 1e7) < 50
+            assert cam.store.get(1, 0) is not None
+    finally:
+        cam.request_stop()
+        t.join(timeout=5)
+        pilot.close()
+        photographer.close()
+
+
+def test_lossy_link_still_flies(gcs: Gcs, gcs_port: int) -> None:
+    with sim_thread(out_port=gcs_port, speedup=20.0, loss=0.3) as st:
+        assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
+        time.sleep(0.2)
+        for _ in range(20):  # retry like a real client: 30 % of packets vanish each way
+            ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=0.3)
+            if ack is not None and ack.result == 0:
+                break
+        assert st.vehicle.autopilot.armed
+        assert st.sim.links[0].dropped > 0
