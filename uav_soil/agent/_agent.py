@@ -137,7 +137,8 @@ class _Flight:
             err = math.dist((tel.north_m, tel.east_m, tel.down_m),
                             (sp.north_m, sp.east_m, sp.down_m))
             speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
-            if err <= tol and speed < 0.5:
+            yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
+            if err <= tol and speed < 0.5 and not yaw_err > 3.0:  # NaN yaw: not known
                 return True
             if time.monotonic() > end:
                 self.events.emit("arrive_timeout", error_m=err, setpoint=_sp(sp))

@@ -281,6 +281,9 @@ class SimSpec:
     """Home altitude AMSL."""
     speedup: float = 10.0
     """Default simulation speed-up."""
+    map_png: str = ""
+    """A soil mask PNG (>= 128 is soil, home at its centre pixel) instead of a generated
+    map; relative paths are relative to the mission file. Empty = generated from --seed."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -574,7 +577,15 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
-                             "speedup"))
+                             "speedup", "map"))
+    map_png = r.str_("sim", si, "map", "")
+    if map_png:
+        mp = Path(map_png)
+        if not mp.is_absolute():
+            mp = Path(path).parent / mp
+        if not mp.is_file():
+            raise r.fail("sim.map", f"no such file: {mp}")
+        map_png = str(mp)
     sim_home = si.get("home", [47.397742, 8.545594, 488.0])
     if (not isinstance(sim_home, list) or len(sim_home) != 3
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in sim_home)):
@@ -590,7 +601,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         theta=r.num("sim", si, "theta", 0.7, lo=0.0, lo_open=True, hi=100.0),
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
         home_alt_m=float(sim_home[2]),
-        speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0))
+        speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png)
 
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,

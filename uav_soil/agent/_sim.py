@@ -24,7 +24,7 @@ import numpy as np
 
 from uav_soil.agent._mission import Mission
 from uav_soil.errors import VehicleError
-from uav_soil.world import MapConfig, SoilMap, generate_map
+from uav_soil.world import MapConfig, SoilMap, generate_map, load_map_png
 
 __all__ = ["SimProcess", "SimWorld"]
 
@@ -96,7 +96,9 @@ class SimProcess:
                 "--map-size", str(s.size_px), "--visibility", repr(s.theta),
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
                 "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}"]
-        if s.abundance > 0:
+        if s.map_png:
+            args += ["--map", s.map_png]
+        elif s.abundance > 0:
             args += ["--abundance", repr(s.abundance)]
         if self.loss > 0:
             args += ["--loss", repr(self.loss)]
@@ -110,6 +112,8 @@ class SimProcess:
 
     def world(self) -> SimWorld:
         s = self.mission.sim
+        if s.map_png:
+            return SimWorld(load_map_png(s.map_png, s.resolution_m_px), s.resolution_m_px)
         return SimWorld.generate(self.seed, s.size_px, s.resolution_m_px,
                                  s.abundance if s.abundance > 0 else None)
 
