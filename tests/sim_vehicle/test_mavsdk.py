@@ -11,6 +11,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pymap3d
 import pytest
 
 from tests.sim_vehicle.helpers import SimProcess, free_udp_port
@@ -22,7 +23,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.camera import CameraAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
+from mavsdk.plugins.offboard import PositionGlobalYaw, PositionNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 T = 20.0  # bound on every single wait
@@ -95,9 +96,24 @@ async def fly_mission(url: str, camera_url: str | None, *, photos: bool = True
         collector.cancel()
         out["captures"] = captures
 
+        # A global setpoint (SET_POSITION_TARGET_GLOBAL_INT), relative altitude.
+        lat0, lon0, alt0 = out["home"]
+        lat, lon, _ = pymap3d.ned2geodetic(3.0, 3.0, 0.0, lat0, lon0, alt0)
+        await asyncio.wait_for(off.set_position_global(PositionGlobalYaw(
+            lat, lon, 6.0, 0.0, PositionGlobalYaw.AltitudeType.REL_HOME)), T)
+        assert await first(tel.subscribe_position_velocity_ned(),
+                           lambda p: math.dist((p.position.north_m, p.position.east_m,
+                                                p.position.down_m), (3.0, 3.0, -6.0)) < 0.3)
+
         await asyncio.wait_for(off.stop(), T)
         await asyncio.wait_for(act.hold(), T)
         assert await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD)
+        # goto_location: DO_REPOSITION as COMMAND_INT, AMSL altitude.
+        lat, lon, alt = pymap3d.ned2geodetic(-4.0, 2.0, -5.0, lat0, lon0, alt0)
+        await asyncio.wait_for(act.goto_location(lat, lon, alt, 45.0), T)
+        assert await first(tel.subscribe_position_velocity_ned(),
+                           lambda p: math.dist((p.position.north_m, p.position.east_m,
+                                                p.position.down_m), (-4.0, 2.0, -5.0)) < 0.3)
         await asyncio.wait_for(act.return_to_launch(), T)
         assert await first(tel.subscribe_flight_mode(),
                            lambda m: m == FlightMode.RETURN_TO_LAUNCH)
