@@ -83,12 +83,12 @@ class FollowCamera:
         alt_amsl = g.alt / 1000.0
         n, e, _ = self.world.geodetic_to_ned(lat, lon, alt_amsl)
         a = self._att
+        # The nadir gimbal cancels roll and pitch (as in sim_vehicle.vehicle): heading only.
         if a is not None and math.isfinite(a.yaw):
-            roll, pitch, yaw = float(a.roll), float(a.pitch), float(a.yaw)
+            yaw = float(a.yaw)
         else:
-            roll = pitch = 0.0
             yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
-        q = euler_to_quaternion(roll, pitch, yaw)
+        q = euler_to_quaternion(0.0, 0.0, yaw)
         return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=g.relative_alt / 1000,
                     north_m=n, east_m=e, yaw_deg=math.degrees(yaw) % 360.0, q=q)
 

@@ -111,11 +111,9 @@ class ParamStore:
         """The value a PARAM_SET carries (bytewise INT32 for PX4)."""
         s = self.specs[self._index[name]]
         if s.type == INT32 and self._bytewise and wire_type == INT32:
-            if not math.isfinite(wire) and not math.isnan(wire):
-                return wire
             try:
                 return float(struct.unpack("<i", struct.pack("<f", wire))[0])
-            except (struct.error, OverflowError):
+            except (struct.error, OverflowError):  # a double too large for a float
                 return math.nan
         return wire
 

@@ -62,6 +62,8 @@ class Link(asyncio.DatagramProtocol):
         self.sent = 0
         self.dropped = 0
         self.send_errors = 0
+        self.handler_errors = 0
+        """Messages whose handling raised (a bug; the tests require 0)."""
 
     # asyncio protocol
 
@@ -102,6 +104,7 @@ class Link(asyncio.DatagramProtocol):
                 else:
                     replies = []
             except Exception as exc:  # a bug must not take the vehicle down mid-flight
+                self.handler_errors += 1
                 print(json.dumps({"event": "error", "where": "handle",
                                   "error": f"{type(exc).__name__}: {exc}"}), file=sys.stderr)
                 replies = []

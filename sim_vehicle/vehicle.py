@@ -103,13 +103,15 @@ class Vehicle:
         self.bad_packets = 0
 
     def pose(self) -> Pose:
-        """The camera pose: the vehicle's, with a nadir gimbal that follows the heading."""
+        """The camera pose: the vehicle's position and heading. The camera hangs in a nadir
+        gimbal that cancels roll and pitch, so its orientation (the quaternion reported with each
+        capture) is the heading alone - the same pose the image is rendered from."""
         ap = self.autopilot
         n, e, d = ap.state.pos_ned_m
         lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-        roll, pitch, yaw = ap.attitude_rad()
+        _, _, yaw = ap.attitude_rad()
         return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, height_m=-d, north_m=n, east_m=e,
-                    yaw_deg=ap.state.yaw_deg, q=euler_to_quaternion(roll, pitch, yaw))
+                    yaw_deg=ap.state.yaw_deg, q=euler_to_quaternion(0.0, 0.0, yaw))
 
     def handle(self, msg: Msg) -> list[tuple[int, Msg]]:
         """Replies to one message as (compid, message), for the sender's link."""

@@ -41,13 +41,14 @@ def small_world(**kw: Any) -> WorldConfig:
 def sim_config(*, out_port: int | None = None, speedup: float = 20.0, count: int = 1,
                autopilot: str = "px4", world: WorldConfig | None = None,
                params: tuple[tuple[str, float], ...] = (), signing_key: bytes | None = None,
-               ekf_ready_s: float | None = None, loss: float = 0.0) -> SimConfig:
+               ekf_ready_s: float | None = None, loss: float = 0.0,
+               latency_ms: float = 0.0) -> SimConfig:
     outs = (("127.0.0.1", out_port),) if out_port else ()
     return SimConfig(world=world or small_world(),
                      vehicle=VehicleConfig(autopilot=autopilot, params=params,  # type: ignore[arg-type]
                                            ekf_ready_s=ekf_ready_s),
                      link=LinkConfig(bind=("127.0.0.1", 0), outs=outs, signing_key=signing_key,
-                                     loss=loss),
+                                     loss=loss, latency_ms=latency_ms),
                      count=count, speedup=speedup)
 
 

@@ -157,4 +157,4 @@ def test_udp_fuzz_burst_simulator_keeps_answering(gcs: Gcs, gcs_port: int) -> No
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
         assert gcs.recv("AUTOPILOT_VERSION", 5.0) is not None
         assert st.vehicle.bad_packets > 100
-        assert st.error is None
+        assert st.sim.links[0].handler_errors == 0 and st.error is None

@@ -97,4 +97,5 @@ def test_ground_station_session(gcs: Gcs, gcs_port: int) -> None:
                       cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
         assert hb is not None
         assert st.vehicle.autopilot.counters.setpoints_rejected == 0
+        assert st.sim.links[0].handler_errors == 0
         assert math.isfinite(st.vehicle.autopilot.state.pos_ned_m[0])

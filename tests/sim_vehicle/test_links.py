@@ -116,3 +116,14 @@ def test_lossy_link_still_flies(gcs: Gcs, gcs_port: int) -> None:
                 break
         assert st.vehicle.autopilot.armed
         assert st.sim.links[0].dropped > 0
+
+
+def test_latency_delays_both_directions(gcs: Gcs, gcs_port: int) -> None:
+    with sim_thread(out_port=gcs_port, speedup=20.0, latency_ms=60.0) as st:
+        assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
+        t0 = time.monotonic()
+        ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+        rtt = time.monotonic() - t0
+        assert ack is not None and ack.result == 0
+        assert rtt >= 0.11  # 60 ms in, 60 ms out: a lower bound, never a speed assertion
+        assert st.sim.links[0].handler_errors == 0
