@@ -253,89 +253,94 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
     vehicle: Vehicle | None = None
     events.emit("start", mission=mission.name, file=mission.path, url=url,
                 method=mission.search.spec.name)
-    try:
-        async with contextlib.AsyncExitStack() as stack:
-            await stack.enter_async_context(_signals(control))
-            link = await stack.enter_async_context(MavLink(url, tlog=run_dir / "flight.tlog"))
-            if sim_factory is not None and sim_context is not None:
-                sim = await stack.enter_async_context(sim_factory(link.local_port))
-                url = f"udpin://127.0.0.1:{link.local_port}"
-                sim_context.update(pid=sim.pid, seed=sim.seed, speedup=sim.speedup,
-                                   autopilot=sim.autopilot, loss=sim.loss,
-                                   ready=sim.ready, world=sim.world())
-                w = sim_context["world"]
-                sim_context["world_matches"] = bool(
-                    abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
-                        "abundance", -1))) < 1e-4)
-                events.emit("sim_started", pid=sim.pid, ready=sim.ready)
-            vehicle = await stack.enter_async_context(
-                Vehicle(link, mission.safety, events, started_by_us=started_by_us,
-                        allow_arm=allow_arm))
-            vehicle.interrupt = control.interrupt
-            camera: MavlinkCamera | OpenCvCamera
-            if camera_source:
-                camera = OpenCvCamera(vehicle, camera_source, segmenter=ColourSegmenter())
-                stack.callback(camera.close)
-            else:
-                camera = MavlinkCamera(vehicle)
-            flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
-            bridge = None
-            if mqtt_url:
-                from uav_soil.agent._mqtt import MqttBridge
-                bridge = await stack.enter_async_context(
-                    MqttBridge(mqtt_url, mission.vehicle.name, events, vehicle, control))
-            async with asyncio.TaskGroup() as tg:
-                side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
-                if live:
-                    side.append(tg.create_task(flight.status_line(), name="status-line"))
+    bridge: Any = None
+    async with contextlib.AsyncExitStack() as outer:
+        if mqtt_url:
+            # Outermost, so the final status still goes out after the link has closed.
+            from uav_soil.agent._mqtt import MqttBridge, parse_mqtt_url
+            parse_mqtt_url(mqtt_url)
+            bridge = await outer.enter_async_context(
+                MqttBridge(mqtt_url, mission.vehicle.name, events, None, control))
+        try:
+            async with contextlib.AsyncExitStack() as stack:
+                await stack.enter_async_context(_signals(control))
+                link = await stack.enter_async_context(MavLink(url, tlog=run_dir / "flight.tlog"))
+                if sim_factory is not None and sim_context is not None:
+                    sim = await stack.enter_async_context(sim_factory(link.local_port))
+                    url = f"udpin://127.0.0.1:{link.local_port}"
+                    sim_context.update(pid=sim.pid, seed=sim.seed, speedup=sim.speedup,
+                                       autopilot=sim.autopilot, loss=sim.loss,
+                                       ready=sim.ready, world=sim.world())
+                    w = sim_context["world"]
+                    sim_context["world_matches"] = bool(
+                        abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
+                            "abundance", -1))) < 1e-4)
+                    events.emit("sim_started", pid=sim.pid, ready=sim.ready)
+                vehicle = await stack.enter_async_context(
+                    Vehicle(link, mission.safety, events, started_by_us=started_by_us,
+                            allow_arm=allow_arm))
+                vehicle.interrupt = control.interrupt
+                camera: MavlinkCamera | OpenCvCamera
+                if camera_source:
+                    camera = OpenCvCamera(vehicle, camera_source, segmenter=ColourSegmenter())
+                    stack.callback(camera.close)
+                else:
+                    camera = MavlinkCamera(vehicle)
+                flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
                 if bridge is not None:
-                    side.append(tg.create_task(bridge.telemetry_loop(), name="mqtt-telemetry"))
-                try:
-                    status = await flight.run()
-                    if status == "found":
-                        code = EXIT_FOUND
-                        flight.phase = "ending"
-                        await vehicle.end(mission.on_found)
-                    else:
-                        code = EXIT_NOT_FOUND
-                        flight.phase = "ending"
-                        await vehicle.end("rtl")
-                except _Aborted:
-                    status, code = "aborted", EXIT_NOT_FOUND
-                    events.emit("abort_requested")
-                    await vehicle.end("rtl")
-                except _Interrupted:
-                    status, code = "interrupted", EXIT_INTERRUPTED
-                    events.emit("interrupted")
-                    await vehicle.hold_then_rtl()
-                except (LinkLostError, PilotOverrideError):
-                    raise  # nobody to command / not ours to command
-                except VehicleError as exc:
-                    # The link still answers: return home rather than leave it to the
-                    # offboard-loss failsafe (bounded; errors here are only logged).
-                    events.emit("vehicle_error", error=str(exc))
-                    with contextlib.suppress(Exception):
-                        async with asyncio.timeout(8.0):
+                    bridge.vehicle = vehicle
+                async with asyncio.TaskGroup() as tg:
+                    side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
+                    if live:
+                        side.append(tg.create_task(flight.status_line(), name="status-line"))
+                    if bridge is not None:
+                        side.append(tg.create_task(bridge.telemetry_loop(), name="mqtt-telemetry"))
+                    try:
+                        status = await flight.run()
+                        if status == "found":
+                            code = EXIT_FOUND
+                            flight.phase = "ending"
+                            await vehicle.end(mission.on_found)
+                        else:
+                            code = EXIT_NOT_FOUND
+                            flight.phase = "ending"
                             await vehicle.end("rtl")
-                    raise
-                finally:
-                    for t in side:
-                        t.cancel()
-    except BaseException as exc:
-        leaf = _leaf(exc)
-        if isinstance(leaf, PilotOverrideError):
-            status, code, error = "pilot_override", EXIT_OVERRIDE, str(leaf)
-        elif isinstance(leaf, LinkLostError):
-            status, code, error = "link_lost", EXIT_VEHICLE, str(leaf)
-        elif isinstance(leaf, VehicleError):
-            status, code, error = "vehicle_error", EXIT_VEHICLE, str(leaf)
-        else:
-            status, error = "error", f"{type(leaf).__name__}: {leaf}"
-            _finish(run_dir, mission, status, 2, error, flight, vehicle, url, sim_context,
-                    events, track, live)
-            raise leaf from None
-    result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
-                     events, track, live)
+                    except _Aborted:
+                        status, code = "aborted", EXIT_NOT_FOUND
+                        events.emit("abort_requested")
+                        await vehicle.end("rtl")
+                    except _Interrupted:
+                        status, code = "interrupted", EXIT_INTERRUPTED
+                        events.emit("interrupted")
+                        await vehicle.hold_then_rtl()
+                    except (LinkLostError, PilotOverrideError):
+                        raise  # nobody to command / not ours to command
+                    except VehicleError as exc:
+                        # The link still answers: return home rather than leave it to the
+                        # offboard-loss failsafe (bounded; errors here are only logged).
+                        events.emit("vehicle_error", error=str(exc))
+                        with contextlib.suppress(Exception):
+                            async with asyncio.timeout(8.0):
+                                await vehicle.end("rtl")
+                        raise
+                    finally:
+                        for t in side:
+                            t.cancel()
+        except BaseException as exc:
+            leaf = _leaf(exc)
+            if isinstance(leaf, PilotOverrideError):
+                status, code, error = "pilot_override", EXIT_OVERRIDE, str(leaf)
+            elif isinstance(leaf, LinkLostError):
+                status, code, error = "link_lost", EXIT_VEHICLE, str(leaf)
+            elif isinstance(leaf, VehicleError):
+                status, code, error = "vehicle_error", EXIT_VEHICLE, str(leaf)
+            else:
+                status, error = "error", f"{type(leaf).__name__}: {leaf}"
+                _finish(run_dir, mission, status, 2, error, flight, vehicle, url, sim_context,
+                        events, track, live)
+                raise leaf from None
+        result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
+                         events, track, live)
     return result
 
 

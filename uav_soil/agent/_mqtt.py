@@ -57,7 +57,7 @@ def _clean(v: Any) -> Any:
 class MqttBridge:
     """An async context manager; ``telemetry_loop`` runs in the agent's TaskGroup."""
 
-    def __init__(self, url: str, vehicle_name: str, events: EventLog, vehicle: Vehicle,
+    def __init__(self, url: str, vehicle_name: str, events: EventLog, vehicle: Vehicle | None,
                  control: Control, *, queue_size: int = 1000, telemetry_hz: float = 4.0,
                  backoff_min_s: float = 0.2, backoff_max_s: float = 10.0,
                  seed: int | None = None) -> None:
@@ -107,10 +107,11 @@ class MqttBridge:
 
     async def telemetry_loop(self) -> None:
         while True:
-            tel = self.vehicle.tel.as_dict()
-            tel.update(t_wall=time.time(), state=self.vehicle.state.value,
-                       mqtt_dropped=self.dropped)
-            self.publish("telemetry", tel)
+            v = self.vehicle
+            if v is not None:
+                tel = v.tel.as_dict()
+                tel.update(t_wall=time.time(), state=v.state.value, mqtt_dropped=self.dropped)
+                self.publish("telemetry", tel)
             await asyncio.sleep(self.telemetry_period_s)
 
     # -- network side -------------------------------------------------------------------------

@@ -156,6 +156,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--command-timeout must be in [0.02, 10] s, got {cmd_timeout}")
         mission = dataclasses.replace(mission, safety=dataclasses.replace(
             mission.safety, command_timeout_s=cmd_timeout))
+    if args.mqtt:
+        from uav_soil.agent._mqtt import parse_mqtt_url
+        parse_mqtt_url(args.mqtt)
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     plan = plan_summary(mission)

@@ -1,0 +1,133 @@
+"""MQTT against a real broker (mosquitto, else amqtt): telemetry, state changes, every step
+and the retained found event arrive as JSON under uav-soil/<vehicle>/...; `abort` returns the
+vehicle home; the queue is bounded and drops oldest."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+
+import aiomqtt
+
+from tests.agent.conftest import Broker, fly_cmd
+
+
+async def _collect(broker: Broker, topic: str, until, timeout: float) -> list[tuple[str, dict]]:
+    got: list[tuple[str, dict]] = []
+    async with aiomqtt.Client(broker.host, broker.port) as c:
+        await c.subscribe(topic, qos=1)
+        async with asyncio.timeout(timeout):
+            async for m in c.messages:
+                got.append((m.topic.value, json.loads(m.payload)))
+                if until(got):
+                    break
+    return got
+
+
+def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Broker) -> None:
+    out = tmp_path / "run"
+
+    async def main() -> tuple[int, list[tuple[str, dict]], list[tuple[str, dict]]]:
+        got: list[tuple[str, dict]] = []
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/uav1/#", qos=1)
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--seed", "6", "--speedup", "10", "--mqtt", mqtt_broker.url,
+                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
+                stderr=asyncio.subprocess.DEVNULL)
+            try:
+                async with asyncio.timeout(90):
+                    async for m in c.messages:
+                        got.append((m.topic.value, json.loads(m.payload)))
+                        if m.topic.value == "uav-soil/uav1/status":
+                            break
+                code = await asyncio.wait_for(proc.wait(), 30)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        # a late subscriber still gets the retained found event
+        late = await _collect(mqtt_broker, "uav-soil/uav1/found", lambda g: bool(g), 10)
+        return code, got, late
+
+    code, got, late = asyncio.run(main())
+    assert code == 0
+    topics = [t for t, _ in got]
+    for sub in ("telemetry", "state", "step", "found", "status"):
+        assert f"uav-soil/uav1/{sub}" in topics, sub
+    tel = next(p for t, p in got if t.endswith("/telemetry"))
+    assert {"north_m", "east_m", "height_m", "mode", "armed", "state"} <= set(tel)
+    states = [p["state"] for t, p in got if t.endswith("/state")]
+    assert "commanding" in states and "ending" in states
+    steps = [p for t, p in got if t.endswith("/step")]
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(steps) == summary["steps"]  # every search step was published
+    assert steps[-1]["found"] is True
+    assert late and late[0][1]["found"] is True and late[0][1]["event"] == "step"
+
+
+def test_abort_returns_to_launch(tmp_path: Path, mqtt_broker: Broker) -> None:
+    out = tmp_path / "run"
+
+    async def main() -> tuple[int, list[str]]:
+        acks: list[str] = []
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/uav1/step", qos=1)
+            await c.subscribe("uav-soil/uav1/cmd/ack", qos=1)
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
+                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
+                stderr=asyncio.subprocess.DEVNULL)
+            try:
+                async with asyncio.timeout(60):
+                    async for m in c.messages:
+                        if m.topic.value.endswith("/step"):
+                            if json.loads(m.payload)["step"] >= 2 and not acks:
+                                await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
+                                acks.append("sent")
+                        elif m.topic.value.endswith("/cmd/ack"):
+                            acks.append(json.loads(m.payload)["command"])
+                            break
+                code = await asyncio.wait_for(proc.wait(), 30)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        return code, acks
+
+    code, acks = asyncio.run(main())
+    assert acks == ["sent", "abort"]
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "aborted"
+    ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "rtl"
+
+
+def test_publish_queue_is_bounded_drop_oldest() -> None:
+    from uav_soil.agent._agent import Control
+    from uav_soil.agent._events import EventLog
+    from uav_soil.agent._mqtt import MqttBridge
+
+    async def main() -> MqttBridge:
+        b = MqttBridge("mqtt://127.0.0.1:1", "uav1", EventLog(None), vehicle=None,  # type: ignore[arg-type]
+                       control=Control(), queue_size=10)
+        for i in range(25):
+            b.publish("event", {"i": i})
+        return b
+
+    b = asyncio.run(main())
+    assert b.dropped == 15
+    assert [json.loads(d)["i"] for _, d, _, _ in b._queue] == list(range(15, 25))
+
+
+def test_unreachable_broker_never_blocks_the_flight(tmp_path: Path) -> None:
+    from tests.agent.conftest import free_tcp_port, run_fly
+
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--seed", "5", "--speedup", "25", "--mqtt",
+                f"mqtt://127.0.0.1:{free_tcp_port()}", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "mqtt_disconnected" for e in ev)  # it kept trying, in the back

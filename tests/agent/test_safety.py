@@ -1,0 +1,253 @@
+"""Safety on the agent's side, against sim-vehicle with a pymavlink ground station beside the
+agent: killing the agent lets the simulator's offboard-loss failsafe take over; a mode change
+from the ground station makes the agent yield (exit 4, no setpoint after it); link loss ends
+with exit 3; Ctrl-C holds then returns (exit 130); a vehicle it did not start is not armed
+without --allow-arm."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from tests.agent.conftest import MISSIONS, PY, fly_cmd, free_udp_port, run_fly
+
+PAPER = MISSIONS / "paper-high-visibility.toml"
+PX4_OFFBOARD = 6 << 16
+PX4_HOLD = (4 << 16) | (3 << 24)
+
+
+class Sim:
+    """sim-vehicle sending to the agent's port and to a ground-station port."""
+
+    def __init__(self, seed: int, speedup: float) -> None:
+        self.agent_port = free_udp_port()
+        self.gcs_port = free_udp_port()
+        self.proc = subprocess.Popen(
+            [PY, "-m", "sim_vehicle", "--bind", "127.0.0.1:0", "--seed", str(seed),
+             "--speedup", str(speedup), "--out", f"udp:127.0.0.1:{self.agent_port}",
+             "--out", f"udp:127.0.0.1:{self.gcs_port}"],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+            text=True)
+        assert self.proc.stdout is not None
+        ready = json.loads(self.proc.stdout.readline())
+        assert ready["event"] == "ready"
+        self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.gcs_port}",
+                                              source_system=250, source_component=190)
+
+    def heartbeat(self, timeout: float = 3.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if m is not None and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                return m
+        return None
+
+    def latest_heartbeat(self, window: float = 1.5):
+        """The newest autopilot heartbeat after draining what queued up meanwhile."""
+        last = None
+        end = time.monotonic() + window
+        while time.monotonic() < end:
+            m = self.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
+            if m is not None and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                last = m
+        return last
+
+    def wait_mode(self, pred, timeout: float):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            hb = self.heartbeat(1.0)
+            if hb is not None and pred(hb):
+                return hb
+        return None
+
+    def set_mode(self, main: int, sub: int) -> None:
+        self.gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                       1 | 128, main, sub, 0, 0, 0, 0)
+
+    def stop(self) -> dict:
+        final: dict = {}
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.proc.pid, signal.SIGCONT)
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                out, _ = self.proc.communicate(timeout=10)
+                for ln in out.splitlines():
+                    with contextlib.suppress(ValueError):
+                        rec = json.loads(ln)
+                        if rec.get("event") == "stopped":
+                            final = rec
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.communicate(timeout=5)
+        self.gcs.close()
+        return final
+
+
+@contextlib.contextmanager
+def sim(seed: int = 3, speedup: float = 10.0) -> Iterator[Sim]:
+    s = Sim(seed, speedup)
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def _agent(s: Sim, out: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        fly_cmd("--connect", f"udpin://127.0.0.1:{s.agent_port}", "--allow-arm", "--out",
+                str(out), *extra),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+
+
+def _in_offboard(hb) -> bool:
+    return (hb.custom_mode & 0xFF0000) == PX4_OFFBOARD
+
+
+def _wait_exit(p: subprocess.Popen[str], timeout: float) -> int:
+    try:
+        p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate(timeout=5)
+        pytest.fail("the agent did not exit in time")
+    return int(p.returncode)
+
+
+def _events(out: Path) -> list[dict]:
+    return [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+
+
+def test_killing_the_agent_lets_the_simulator_failsafe_take_over(tmp_path: Path) -> None:
+    with sim(seed=3) as s:
+        agent = _agent(s, tmp_path / "run")
+        try:
+            assert s.wait_mode(_in_offboard, 30) is not None, "never reached OFFBOARD"
+            time.sleep(1.0)  # mid-search
+            agent.send_signal(signal.SIGKILL)
+            agent.communicate(timeout=10)
+            hb = s.wait_mode(lambda h: not _in_offboard(h), 15)
+            assert hb is not None, "the vehicle stayed in OFFBOARD after the agent died"
+            assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        finally:
+            if agent.poll() is None:
+                agent.kill()
+                agent.communicate(timeout=5)
+        final = s.stop()
+    assert "offboard_loss" in final["vehicles"][0]["counters"]["failsafes"]
+
+
+def test_mode_change_from_a_ground_station_makes_the_agent_yield(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(seed=3) as s:
+        agent = _agent(s, out)
+        try:
+            assert s.wait_mode(_in_offboard, 30) is not None
+            time.sleep(1.0)
+            s.set_mode(4, 3)  # AUTO.LOITER (Hold), as QGroundControl would
+            code = _wait_exit(agent, 20)
+        finally:
+            if agent.poll() is None:
+                agent.kill()
+                agent.communicate(timeout=5)
+        hb = s.latest_heartbeat()
+        assert hb is not None and hb.custom_mode == PX4_HOLD  # the agent did not fight back
+    assert code == 4
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "pilot_override"
+    ev = _events(out)
+    assert any(e["event"] == "override" for e in ev)
+    assert any(e["event"] == "stream_stopped" and "override" in e["reason"] for e in ev)
+    # In the agent's own .tlog: no setpoint left the agent more than 1 s after the first
+    # heartbeat reporting HOLD arrived.
+    log = mavutil.mavlink_connection(str(out / "flight.tlog"))
+    t_hold = None
+    last_sp = None
+    seen_offboard = False
+    for _ in range(500_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+            seen_offboard = seen_offboard or (m.custom_mode & 0xFF0000) == PX4_OFFBOARD
+            if seen_offboard and m.custom_mode == PX4_HOLD and t_hold is None:
+                t_hold = m._timestamp  # the ground station's HOLD
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.get_srcSystem() == 255:
+            last_sp = m._timestamp
+    assert t_hold is not None and last_sp is not None
+    assert last_sp <= t_hold + 1.0
+
+
+def test_link_loss_ends_with_exit_3(tmp_path: Path) -> None:
+    mission = tmp_path / "m.toml"
+    mission.write_text(PAPER.read_text().replace("heartbeat_timeout_s = 3.0",
+                                                 "heartbeat_timeout_s = 1.0").replace(
+        "link_loss_wait_s = 10.0", "link_loss_wait_s = 1.0"))
+    out = tmp_path / "run"
+    with sim(seed=3) as s:
+        agent = _agent(s, out, "--mission", str(mission))
+        try:
+            assert s.wait_mode(_in_offboard, 30) is not None
+            time.sleep(0.5)
+            os.kill(s.proc.pid, signal.SIGSTOP)  # the vehicle falls silent
+            code = _wait_exit(agent, 20)
+        finally:
+            os.kill(s.proc.pid, signal.SIGCONT)
+            if agent.poll() is None:
+                agent.kill()
+                agent.communicate(timeout=5)
+    assert code == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "link_lost"
+    kinds = [e["event"] for e in _events(out)]
+    assert "link_lost" in kinds
+
+
+def test_ctrl_c_holds_then_returns(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    agent = subprocess.Popen(fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--out",
+                                     str(out)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             stdin=subprocess.DEVNULL, text=True)
+    try:
+        for _ in range(300):
+            ev = out / "events.jsonl"
+            if ev.exists() and '"event": "step"' in ev.read_text():
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("no search step within 30 s")
+        agent.send_signal(signal.SIGINT)
+        code = _wait_exit(agent, 30)
+    finally:
+        if agent.poll() is None:
+            agent.kill()
+            agent.communicate(timeout=5)
+    assert code == 130
+    ev = _events(out)
+    modes = [e["mode"] for e in ev if e["event"] == "mode_set"]
+    assert modes[-2:] == ["hold", "rtl"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(summary["sim"]["pid"], 0)
+        pytest.fail("the simulator child outlived the agent")
+
+
+def test_a_vehicle_the_agent_did_not_start_is_not_armed_without_allow_arm(tmp_path: Path
+                                                                          ) -> None:
+    with sim(seed=3) as s:
+        r = run_fly("--connect", f"udpin://127.0.0.1:{s.agent_port}", "--out",
+                    str(tmp_path / "run"), timeout=60)
+        hb = s.latest_heartbeat()
+    assert r.returncode == 2 and "--allow-arm" in r.stderr
+    assert hb is not None and not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
