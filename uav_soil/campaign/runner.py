@@ -11,6 +11,7 @@ and the trial indices, and rows are sorted before they are written.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -156,7 +157,12 @@ def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers:
         for part in parts:
             yield len(part), run_batch(cfg_json, part)
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+    # forkserver, not fork: a forked child of a process whose OpenCV thread pool already ran
+    # can deadlock in its first cv2 call.
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["uav_soil.campaign.runner"])
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                             mp_context=ctx) as pool:
         pending: set[Future[list[Row]]] = set()
         sizes: dict[Future[list[Row]], int] = {}
         todo = iter(parts)

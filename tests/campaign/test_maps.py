@@ -1,0 +1,49 @@
+"""The fast map generator has the literal one's statistics (abundance, blob sizes)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from uav_soil.world import MapConfig, generate_map
+
+N = 16
+
+
+def _stats(generator: str, a: float, sigma: float = 25.0
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    cfg = MapConfig(generator=generator, sigma_px=sigma)  # type: ignore[arg-type]
+    errs, counts, areas = [], [], []
+    for i in range(N):
+        m = generate_map(np.random.default_rng([29, int(a * 100), i]), config=cfg, abundance=a)
+        assert m.mask[500, 500] == 0
+        errs.append(m.abundance - a)
+        k, _, st, _ = cv2.connectedComponentsWithStats(m.mask, connectivity=8)
+        counts.append(k - 1)
+        areas.extend(st[1:, cv2.CC_STAT_AREA].tolist())
+    return np.array(errs), np.array(counts), np.log(np.array(areas, float))
+
+
+def _z(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sample z statistic of the means."""
+    se = np.sqrt(x.var(ddof=1) / x.size + y.var(ddof=1) / y.size)
+    return float(abs(x.mean() - y.mean()) / se)
+
+
+@pytest.mark.parametrize("a", [0.1, 0.3])
+def test_fast_matches_literal(a: float) -> None:
+    fe, fc, fa = _stats("fast", a)
+    le, lc, la = _stats("literal", a)
+    # Abundance after closing: within half a percentage point of the target for both.
+    assert np.abs(fe).max() < 0.005 and np.abs(le).max() < 0.005
+    # Blob counts per map and the log blob-size distribution agree (|z| < 4: a false alarm
+    # has probability ~1e-4), and the quartiles of the blob sizes within 40 %.
+    assert _z(fc, lc) < 4.0, (fc.mean(), lc.mean())
+    assert _z(fa, la) < 4.0, (fa.mean(), la.mean())
+    for q in (25, 50, 75):
+        f, lq = np.percentile(fa, q), np.percentile(la, q)
+        assert abs(np.exp(f - lq) - 1) < 0.4, (q, np.exp(f), np.exp(lq))
+    # The same statistics do see a wrong correlation length (half the sigma).
+    _, hc, ha = _stats("fast", a, sigma=12.5)
+    assert _z(hc, lc) > 4.0 and _z(ha, la) > 4.0

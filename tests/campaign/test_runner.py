@@ -1,0 +1,114 @@
+"""Determinism, common random numbers and re-running single trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uav_soil.campaign import CampaignConfig, run_campaign, run_trial, trial_streams
+from uav_soil.campaign.runner import batches
+from uav_soil.campaign.summary import read_rows, write_rows
+from uav_soil.errors import ConfigError
+from uav_soil.search import EpisodeConfig, HeuristicConfig, MethodSpec, run_episode
+from uav_soil.world import MapConfig, VisibilityModel, generate_map
+
+CFG = CampaignConfig(trials=6, seed=11)
+
+
+def _csv(rows: list[dict], path: Path) -> bytes:
+    write_rows(path, rows)
+    return path.read_bytes()
+
+
+def test_same_seed_same_csv_across_worker_counts(tmp_path: Path) -> None:
+    one = _csv(run_campaign(CFG, workers=1), tmp_path / "a.csv")
+    two = _csv(run_campaign(CFG, workers=2, batch_size=1), tmp_path / "b.csv")
+    again = _csv(run_campaign(CFG, workers=1, batch_size=4), tmp_path / "c.csv")
+    assert one == two == again
+    other = _csv(run_campaign(CampaignConfig(trials=6, seed=12), workers=1), tmp_path / "d.csv")
+    assert other != one
+
+
+def test_rows_shape_and_order() -> None:
+    rows = run_campaign(CFG, workers=1)
+    assert len(rows) == 6 * len(CFG.methods) * len(CFG.thetas)
+    assert [r["method"] for r in rows[:5]] == list(CFG.method_names)
+    assert {r["status"] for r in rows} <= {"found", "truncated", "out_of_bounds"}
+    assert all(r["seed"] == f"11/{r['trial']}" for r in rows)
+    for r in rows:
+        assert 0 < r["steps"] <= CFG.max_steps
+        if r["status"] == "truncated":
+            assert r["steps"] == CFG.max_steps
+
+
+def test_common_random_numbers_same_map_for_every_episode_of_a_trial() -> None:
+    rows = run_trial(CFG, 2)
+    assert len({(r["abundance"], r["target_abundance"], r["map_draws"]) for r in rows}) == 1
+    world = generate_map(np.random.default_rng(trial_streams(11, 2).map))
+    assert rows[0]["abundance"] == world.abundance
+    # Different trials draw different maps.
+    assert run_trial(CFG, 3)[0]["abundance"] != rows[0]["abundance"]
+
+
+def test_trial_matches_run_episode_directly() -> None:
+    """The campaign adds nothing to an episode: rebuilding it from the seed column with the
+    public API gives the same result (so the env, which uses Episode, agrees)."""
+    rows = run_trial(CFG, 4)
+    s = trial_streams(11, 4)
+    world = generate_map(np.random.default_rng(s.map), config=MapConfig())
+    for r in rows:
+        theta = r["theta"]
+        res = run_episode(world, MethodSpec.parse(r["method"]),
+                          config=EpisodeConfig(visibility=VisibilityModel(theta=theta)),
+                          obs_rng=np.random.default_rng(s.observation),
+                          policy_rng=np.random.default_rng(s.policy),
+                          heuristic=HeuristicConfig(theta=theta))
+        assert (res.status, res.steps, res.distance_px, res.final_x, res.final_y) == (
+            r["status"], r["steps"], r["distance"], r["final_x"], r["final_y"])
+
+
+def test_only_trial_reruns_one_trial_exactly() -> None:
+    full = run_campaign(CFG, workers=1)
+    alone = run_campaign(CampaignConfig(trials=6, seed=11, only_trials=(4,)), workers=1)
+    assert alone == [r for r in full if r["trial"] == 4]
+
+
+def test_streams_are_independent() -> None:
+    s = trial_streams(5, 0)
+    draws = [np.random.default_rng(x).random() for x in (s.map, s.observation, s.policy)]
+    assert len(set(draws)) == 3
+    assert trial_streams(5, 0).observation.spawn_key == s.observation.spawn_key
+
+
+def test_csv_round_trip(tmp_path: Path) -> None:
+    rows = run_trial(CFG, 0)
+    write_rows(tmp_path / "r.csv", rows)
+    assert read_rows(tmp_path / "r.csv") == rows
+
+
+def test_batches_cover_every_trial_once() -> None:
+    parts = batches(tuple(range(103)), workers=2)
+    flat = [t for p in parts for t in p]
+    assert flat == list(range(103))
+    assert len(parts) > 2
+    with pytest.raises(ConfigError):
+        batches((1, 2), workers=1, batch_size=0)
+
+
+@pytest.mark.parametrize("kw", [
+    {"trials": 0}, {"thetas": (0.0,)}, {"thetas": (-0.2,)}, {"methods": ("zigzag",)},
+    {"methods": ()}, {"max_steps": 0}, {"seed": -1}, {"trials": 5, "only_trials": (9,)},
+    {"generator": "slow"},
+])
+def test_config_rejects_bad_values(kw: dict) -> None:
+    with pytest.raises(ConfigError):
+        CampaignConfig(**kw)
+
+
+def test_run_campaign_rejects_bad_workers_and_backend() -> None:
+    with pytest.raises(ConfigError):
+        run_campaign(CFG, workers=0)
+    with pytest.raises(ConfigError):
+        run_campaign(CFG, backend="slurm")
