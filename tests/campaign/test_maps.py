@@ -11,18 +11,27 @@ from uav_soil.world import MapConfig, generate_map
 N = 16
 
 
+def _full_views(mask: np.ndarray) -> float:
+    """Share of 25 x 25 views (on a 5 px grid) with > 95 % soil: what `found` needs."""
+    ii = cv2.integral(mask // 255)
+    s = ii[25::5, 25::5] - ii[:-25:5, 25::5] - ii[25::5, :-25:5] + ii[:-25:5, :-25:5]
+    return float((s > 0.95 * 625).mean())
+
+
 def _stats(generator: str, a: float, sigma: float = 25.0
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     cfg = MapConfig(generator=generator, sigma_px=sigma)  # type: ignore[arg-type]
-    errs, counts, areas = [], [], []
+    errs, counts, areas, full = [], [], [], []
     for i in range(N):
         m = generate_map(np.random.default_rng([29, int(a * 100), i]), config=cfg, abundance=a)
         assert m.mask[500, 500] == 0
         errs.append(m.abundance - a)
         k, _, st, _ = cv2.connectedComponentsWithStats(m.mask, connectivity=8)
         counts.append(k - 1)
+        full.append(_full_views(m.mask))
         areas.extend(st[1:, cv2.CC_STAT_AREA].tolist())
-    return np.array(errs), np.array(counts), np.log(np.array(areas, float))
+    return (np.array(errs), np.array(counts), np.log(np.array(areas, float)),
+            np.array(full))
 
 
 def _z(x: np.ndarray, y: np.ndarray) -> float:
@@ -33,17 +42,18 @@ def _z(x: np.ndarray, y: np.ndarray) -> float:
 
 @pytest.mark.parametrize("a", [0.1, 0.3])
 def test_fast_matches_literal(a: float) -> None:
-    fe, fc, fa = _stats("fast", a)
-    le, lc, la = _stats("literal", a)
+    fe, fc, fa, ff = _stats("fast", a)
+    le, lc, la, lf = _stats("literal", a)
     # Abundance after closing: within half a percentage point of the target for both.
     assert np.abs(fe).max() < 0.005 and np.abs(le).max() < 0.005
     # Blob counts per map and the log blob-size distribution agree (|z| < 4: a false alarm
     # has probability ~1e-4), and the quartiles of the blob sizes within 40 %.
     assert _z(fc, lc) < 4.0, (fc.mean(), lc.mean())
     assert _z(fa, la) < 4.0, (fa.mean(), la.mean())
+    assert _z(ff, lf) < 4.0, (ff.mean(), lf.mean())
     for q in (25, 50, 75):
         f, lq = np.percentile(fa, q), np.percentile(la, q)
         assert abs(np.exp(f - lq) - 1) < 0.4, (q, np.exp(f), np.exp(lq))
     # The same statistics do see a wrong correlation length (half the sigma).
-    _, hc, ha = _stats("fast", a, sigma=12.5)
-    assert _z(hc, lc) > 4.0 and _z(ha, la) > 4.0
+    _, hc, ha, hf = _stats("fast", a, sigma=12.5)
+    assert _z(hc, lc) > 4.0 and _z(ha, la) > 4.0 and _z(hf, lf) > 4.0

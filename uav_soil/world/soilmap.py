@@ -6,6 +6,7 @@ A map is a binary mask indexed ``mask[row, col]``; positions on it are ``(x_px, 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +37,9 @@ class MapConfig:
     abundance_max: float = 0.50
     """Upper bound of the uniform target abundance."""
     generator: Generator = "fast"
-    """``literal``: full-resolution float blur as the paper; ``fast``: the same field drawn at a
-    fifth of the resolution and upsampled (same statistics, see bench/ and the tests)."""
+    """``literal``: full-resolution float blur as the paper; ``fast``: the same field drawn,
+    thresholded and closed at a fifth of the resolution, then upsampled (same abundance and
+    blob statistics, tests/campaign/test_maps.py; ~1.5 ms instead of ~80 ms a map)."""
     max_draws: int = 200
     """Redraws allowed for the no-spawn-in-soil rule before giving up."""
 
@@ -109,26 +111,13 @@ class SoilMap:
         return False
 
 
-def _field_literal(rng: np.random.Generator, cfg: MapConfig) -> np.ndarray:
-    noise = rng.integers(0, 256, size=(cfg.size_px, cfg.size_px), dtype=np.uint8)
-    # float32 before the blur: a uint8 blur at sigma 25 leaves ~8 grey levels (NOTES.md).
-    blurred = cv2.GaussianBlur(noise.astype(np.float32), (0, 0), cfg.sigma_px)
-    return cv2.normalize(blurred, None, 0.0, 255.0, cv2.NORM_MINMAX)
-
-
 _FAST_FACTOR = 5
 
 
-def _field_fast(rng: np.random.Generator, cfg: MapConfig) -> np.ndarray:
-    # A sigma-25 blur leaves nothing above ~1/25 px^-1, so the field is drawn on a 5x coarser
-    # grid (sigma 5 there) and upsampled; the threshold is a quantile, so the scale of the
-    # noise does not matter, only the shape of its correlation.
-    low_px = -(-cfg.size_px // _FAST_FACTOR)
-    noise = rng.random((low_px, low_px), dtype=np.float32)
-    low = cv2.GaussianBlur(noise, (0, 0), cfg.sigma_px / _FAST_FACTOR)
-    full = cv2.resize(low, (low_px * _FAST_FACTOR, low_px * _FAST_FACTOR),
-                      interpolation=cv2.INTER_CUBIC)
-    return full[: cfg.size_px, : cfg.size_px]
+def _field_literal(rng_noise: np.ndarray, cfg: MapConfig) -> np.ndarray:
+    # float32 before the blur: a uint8 blur at sigma 25 leaves ~8 grey levels (NOTES.md).
+    blurred = cv2.GaussianBlur(rng_noise.astype(np.float32), (0, 0), cfg.sigma_px)
+    return cv2.normalize(blurred, None, 0.0, 255.0, cv2.NORM_MINMAX)
 
 
 def _threshold_close(values: np.ndarray, abundance: float, cfg: MapConfig,
@@ -139,6 +128,63 @@ def _threshold_close(values: np.ndarray, abundance: float, cfg: MapConfig,
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.close_px, cfg.close_px))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
     return mask
+
+
+def _draw_literal(rng: np.random.Generator, abundance: float, cfg: MapConfig) -> np.ndarray:
+    noise = rng.integers(0, 256, size=(cfg.size_px, cfg.size_px), dtype=np.uint8)
+    values = _field_literal(noise, cfg)
+    return _threshold_close(values, abundance, cfg, values)
+
+
+class _FastGenerator:
+    """The paper's pipeline at a fifth of the resolution, upsampled at the end.
+
+    A sigma-25 blur leaves nothing above ~1/25 px^-1, so the field is drawn on a 5x coarser
+    grid (sigma 5 there). Thresholding commutes with a flat grey closing, so closing the coarse
+    field with the closing element scaled by 1/5 (15 px -> 3) and thresholding the upsampled
+    result is the closing done at the coarse scale; the 15 px closing barely changes these
+    maps anyway. The threshold is the quantile of the coarse field (the same distribution).
+    """
+
+    def __init__(self, cfg: MapConfig) -> None:
+        f = _FAST_FACTOR
+        self.cfg = cfg
+        self.low_px = -(-cfg.size_px // f)
+        sigma = cfg.sigma_px / f
+        ksize = 2 * int(math.ceil(4.0 * sigma)) + 1  # what GaussianBlur picks for float32
+        self.kernel = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
+        k = int(round(cfg.close_px / f))
+        self.close = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k | 1, k | 1))
+                      if k >= 2 else None)
+        # The centre pixel's cubic taps, to test it on a small block before upsampling all.
+        c = cfg.size_px // 2
+        base = int(math.floor((c + 0.5) / f - 0.5))
+        self.b0, self.b1 = max(0, base - 3), min(self.low_px, base + 5)
+        self.centre_in_block = c - self.b0 * f
+
+    def draw(self, rng: np.random.Generator, abundance: float) -> np.ndarray | None:
+        """A mask, or None when the centre would be soil (the caller redraws)."""
+        cfg, f = self.cfg, _FAST_FACTOR
+        noise = rng.random((self.low_px, self.low_px), dtype=np.float32)
+        low = cv2.sepFilter2D(noise, -1, self.kernel, self.kernel)
+        level = float(np.quantile(low, 1.0 - abundance))
+        if self.close is not None:
+            low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self.close)
+        b0, b1, ci = self.b0, self.b1, self.centre_in_block
+        block = low[b0:b1, b0:b1]
+        up = cv2.resize(block, ((b1 - b0) * f, (b1 - b0) * f), interpolation=cv2.INTER_CUBIC)
+        if up[ci, ci] > level:
+            return None
+        full = cv2.resize(low, (self.low_px * f, self.low_px * f),
+                          interpolation=cv2.INTER_CUBIC)[: cfg.size_px, : cfg.size_px]
+        mask = cv2.compare(full, level, cv2.CMP_GT)  # type: ignore[call-overload]
+        c = cfg.size_px // 2
+        return None if mask[c, c] else np.ascontiguousarray(mask)
+
+
+@functools.lru_cache(maxsize=8)
+def _fast_generator(cfg: MapConfig) -> _FastGenerator:
+    return _FastGenerator(cfg)
 
 
 def generate_map(rng: np.random.Generator, *, config: MapConfig | None = None,
@@ -155,16 +201,17 @@ def generate_map(rng: np.random.Generator, *, config: MapConfig | None = None,
     if not 0.0 < abundance < 1.0:
         raise ConfigError(f"abundance must be in (0, 1), got {abundance}")
     c = cfg.size_px // 2
+    fast = _fast_generator(cfg) if cfg.generator == "fast" else None
     for draw in range(1, cfg.max_draws + 1):
-        if cfg.generator == "literal":
-            values = _field_literal(rng, cfg)
-            sample = values
+        if fast is not None:
+            mask = fast.draw(rng, abundance)
+            if mask is None:
+                continue
         else:
-            values = _field_fast(rng, cfg)
-            sample = values[::_FAST_FACTOR, ::_FAST_FACTOR]
-        mask = _threshold_close(values, abundance, cfg, sample)
-        if not mask[c, c]:
-            return SoilMap(mask, 1.0, abundance, draw)
+            mask = _draw_literal(rng, abundance, cfg)
+            if mask[c, c]:
+                continue
+        return SoilMap(mask, 1.0, abundance, draw)
     raise MapError(f"no map without soil at the centre in {cfg.max_draws} draws "
                    f"(abundance {abundance:.3f})")
 
