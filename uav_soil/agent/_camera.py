@@ -139,10 +139,8 @@ class MavlinkCamera:
         yaw = quaternion_to_yaw_deg(list(m.q))
         if not math.isfinite(yaw):
             yaw = v.tel.yaw_deg
-        if img.ndim == 3 and self.segmenter is not None:
-            img = self.segmenter.segment(img)
-        elif img.ndim == 3:
-            img = cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
+        if img.ndim == 3:  # a colour camera: segment soil by colour
+            img = (self.segmenter or ColourSegmenter()).segment(img)
         return Capture(image=img, north_m=n, east_m=e, height_m=m.relative_alt / 1000.0,
                        yaw_deg=yaw, time_s=m.time_boot_ms / 1000.0, index=int(m.image_index))
 
@@ -179,7 +177,7 @@ class ColourSegmenter:
         return np.asarray(mask)
 
     @classmethod
-    def calibrate(cls, bgr: np.ndarray, soil_mask: np.ndarray, *, quantile: float = 0.02
+    def calibrate(cls, bgr: np.ndarray, soil_mask: np.ndarray, *, quantile: float = 0.005
                   ) -> ColourSegmenter:
         """Fit the HSV box to the soil pixels of a labelled image (their quantiles)."""
         hsv = cv2.cvtColor(bgr[..., :3], cv2.COLOR_BGR2HSV).reshape(-1, 3)

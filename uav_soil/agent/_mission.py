@@ -281,6 +281,9 @@ class SimSpec:
     """Home altitude AMSL."""
     speedup: float = 10.0
     """Default simulation speed-up."""
+    image_mode: Literal["gray", "rgb"] = "gray"
+    """Simulated camera images: ``gray`` segmentation (the paper's binary view) or ``rgb``
+    colour images that the agent segments with its colour segmenter."""
     map_png: str = ""
     """A soil mask PNG (>= 128 is soil, home at its centre pixel) instead of a generated
     map; relative paths are relative to the mission file. Empty = generated from --seed."""
@@ -577,7 +580,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
-                             "speedup", "map"))
+                             "speedup", "map", "image_mode"))
     map_png = r.str_("sim", si, "map", "")
     if map_png:
         mp = Path(map_png)
@@ -601,7 +604,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         theta=r.num("sim", si, "theta", 0.7, lo=0.0, lo_open=True, hi=100.0),
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
         home_alt_m=float(sim_home[2]),
-        speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png)
+        speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
+        image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
 
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,

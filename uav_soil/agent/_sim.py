@@ -96,6 +96,8 @@ class SimProcess:
                 "--map-size", str(s.size_px), "--visibility", repr(s.theta),
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
                 "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}"]
+        if s.image_mode != "gray":
+            args += ["--image-mode", s.image_mode]
         if s.map_png:
             args += ["--map", s.map_png]
         elif s.abundance > 0:
