@@ -153,3 +153,41 @@ def test_make_fly_default_runs_from_the_repo(tmp_path: Path) -> None:
     r = subprocess.run([PY, "-m", "uav_soil.cli", "fly", "--dry-run"], capture_output=True,
                        text=True, timeout=60, cwd=tmp_path)
     assert r.returncode == 0 and "paper-high-visibility" in r.stdout
+
+
+def test_sitl_setup_with_a_follower_camera(tmp_path: Path) -> None:
+    """The documented SITL setup: an autopilot without a camera, `sim-vehicle camera
+    --follow` beside it, and the agent on --connect; both talk to the agent's one port."""
+    from tests.agent.conftest import free_udp_port
+
+    agent_port, follow_port = free_udp_port(), free_udp_port()
+    procs = [
+        subprocess.Popen([PY, "-m", "sim_vehicle", "--no-camera", "--bind", "127.0.0.1:0",
+                          "--out", f"udp:127.0.0.1:{agent_port}",
+                          "--out", f"udp:127.0.0.1:{follow_port}", "--seed", "6",
+                          "--speedup", "10"], stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True),
+        subprocess.Popen([PY, "-m", "sim_vehicle", "camera", "--follow",
+                          f"udpin:127.0.0.1:{follow_port}", "--out",
+                          f"udp:127.0.0.1:{agent_port}", "--seed", "6"],
+                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                         stdin=subprocess.DEVNULL, text=True),
+    ]
+    try:
+        for p in procs:
+            assert p.stdout is not None
+            assert json.loads(p.stdout.readline())["event"] == "ready"
+        out = tmp_path / "run"
+        r = run_fly("--connect", f"udpin://127.0.0.1:{agent_port}", "--allow-arm", "--out",
+                    str(out), timeout=90)
+        assert r.returncode == 0, r.stdout + r.stderr
+        s = _summary(out)
+        assert s["status"] == "found" and s["camera"]["captures"] == s["steps"]
+    finally:
+        for p in procs:
+            p.send_signal(2)
+            try:
+                p.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.communicate(timeout=5)

@@ -102,18 +102,35 @@ class _Sink:
 
 
 class _Udp(asyncio.DatagramProtocol):
-    def __init__(self, on_data: Callable[[bytes], None]) -> None:
+    """A UDP socket. In udpin mode every peer heard in the last ``peer_ttl_s`` gets what we
+    send (as a MAVLink router does): an autopilot and a separate camera process (``sim-vehicle
+    camera --follow``) may both talk to the agent's port."""
+
+    MAX_PEERS = 8
+
+    def __init__(self, on_data: Callable[[bytes], None], peer_ttl_s: float = 10.0) -> None:
         self.on_data = on_data
         self.peer: tuple[str, int] | None = None
+        self.peers: dict[tuple[str, int], float] = {}
+        self.peer_ttl_s = peer_ttl_s
         self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.peer is None or self.peer != addr:
-            self.peer = addr
+        now = time.monotonic()
+        if addr not in self.peers and len(self.peers) >= self.MAX_PEERS:
+            self.peers.pop(min(self.peers, key=self.peers.__getitem__))
+        self.peers[addr] = now
+        self.peer = addr
         self.on_data(data)
+
+    def live_peers(self) -> list[tuple[str, int]]:
+        now = time.monotonic()
+        for a in [a for a, t in self.peers.items() if now - t > self.peer_ttl_s]:
+            del self.peers[a]
+        return list(self.peers)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable and the like on loopback: the peer is not up yet.
@@ -283,11 +300,11 @@ class MavLink:
         self.sent += 1
         try:
             if self._udp is not None and self._udp.transport is not None:
-                if self._udp.peer is not None:
-                    if self.endpoint.kind == "udpout":
-                        self._udp.transport.sendto(data)
-                    else:
-                        self._udp.transport.sendto(data, self._udp.peer)
+                if self.endpoint.kind == "udpout":
+                    self._udp.transport.sendto(data)
+                else:
+                    for addr in self._udp.live_peers():
+                        self._udp.transport.sendto(data, addr)
             elif self._tcp_writer is not None:
                 self._tcp_writer.write(data)
             elif self._serial is not None:
