@@ -42,6 +42,8 @@ Addr = tuple[str, int]
 _MAX_PEERS = 16
 _MAX_STEPS_PER_ITERATION = 100
 _MAX_LAG_S = 0.25
+_DATAGRAM_BYTES = 1200
+"""Telemetry datagrams stay under a typical MTU."""
 
 
 class Link(asyncio.DatagramProtocol):
@@ -125,18 +127,47 @@ class Link(asyncio.DatagramProtocol):
             seen.setdefault(p, None)
         return list(seen)
 
-    def send(self, compid: int, msg: Msg, addr: Addr | None = None) -> None:
-        """Encode once and send to ``addr``, or to every --out and known peer."""
+    def _encode(self, compid: int, msg: Msg) -> bytes | None:
         try:
             data = self.endpoint.encode(msg, compid)
         except Exception as exc:  # an unencodable value is our bug; report, keep flying
+            self.handler_errors += 1
             print(json.dumps({"event": "error", "where": "encode", "msg": msg.get_type(),
                               "error": f"{type(exc).__name__}: {exc}"}), file=sys.stderr)
-            return
+            return None
         if self._tlog is not None:
             self._tlog.write(data)
+        return data
+
+    def send(self, compid: int, msg: Msg, addr: Addr | None = None) -> None:
+        """Encode once and send to ``addr``, or to every --out and known peer."""
+        data = self._encode(compid, msg)
+        if data is None:
+            return
         for dest in ([addr] if addr is not None else self.destinations()):
             self._sendto(data, dest)
+
+    def broadcast(self, items: list[tuple[int, Msg]]) -> None:
+        """Send telemetry to every destination, packed several packets per datagram (as
+        PX4 fills its UDP buffer): a tenth of the datagrams, so a client's socket buffer - which
+        the kernel charges per datagram - does not overflow at high --speedup."""
+        if not items:
+            return
+        batches: list[bytes] = []
+        cur = bytearray()
+        for compid, msg in items:
+            data = self._encode(compid, msg)
+            if data is None:
+                continue
+            if cur and len(cur) + len(data) > _DATAGRAM_BYTES:
+                batches.append(bytes(cur))
+                cur.clear()
+            cur += data
+        if cur:
+            batches.append(bytes(cur))
+        for dest in self.destinations():
+            for b in batches:
+                self._sendto(b, dest)
 
     def _sendto(self, data: bytes, dest: Addr) -> None:
         if self.transport is None or self.transport.is_closing():
@@ -295,8 +326,7 @@ class Simulation:
 
     def _flush(self, wall_s: float) -> None:
         for v, link in zip(self.vehicles, self.links, strict=True):
-            for compid, msg in v.due(wall_s):
-                link.send(compid, msg)
+            link.broadcast(v.due(wall_s))
 
     async def close(self) -> None:
         for link in self.links:

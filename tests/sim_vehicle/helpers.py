@@ -146,8 +146,15 @@ class Gcs:
                 return m
         return None
 
+    def drain(self, limit: int = 10_000) -> None:
+        """Discard what is queued (a real station reads continuously; tests read in bursts)."""
+        for _ in range(limit):
+            if self.conn.recv_match(blocking=False) is None:
+                return
+
     def command(self, cmd: int, *params: float, comp: int = 1, sysid: int = 1,
                 timeout_s: float = 5.0) -> Any:
+        self.drain()
         p = list(params) + [0.0] * (7 - len(params))
         self.mav.command_long_send(sysid, comp, cmd, 0, *p)
         return self.recv("COMMAND_ACK", timeout_s, cond=lambda m: m.command == cmd,
