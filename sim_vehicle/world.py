@@ -157,6 +157,9 @@ class World:
         # A fixed rock layer for the RGB texture, drawn once from its own seeded stream.
         self._rgb_rng_seed = int(rng.integers(0, 2**31 - 1))
         self._rocks: np.ndarray | None = None
+        nan3 = (math.nan, math.nan, math.nan)
+        self._geo_cache: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+            nan3, nan3)
 
     # --- coordinates -------------------------------------------------------------------------
 
@@ -171,8 +174,13 @@ class World:
     def ned_to_geodetic(self, north_m: float, east_m: float, down_m: float
                         ) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, alt_amsl_m) of a local NED point."""
+        key = (north_m, east_m, down_m)
+        if key == self._geo_cache[0]:
+            return self._geo_cache[1]  # several telemetry messages per tick share one pose
         lat, lon, alt = pymap3d.ned2geodetic(north_m, east_m, down_m, *self.home)
-        return float(lat), float(lon), float(alt)
+        out = (float(lat), float(lon), float(alt))
+        self._geo_cache = (key, out)
+        return out
 
     def geodetic_to_ned(self, lat_deg: float, lon_deg: float, alt_amsl_m: float
                         ) -> tuple[float, float, float]:
