@@ -131,3 +131,56 @@ def test_unreachable_broker_never_blocks_the_flight(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "mqtt_disconnected" for e in ev)  # it kept trying, in the back
+
+
+def test_pause_holds_between_steps_and_resume_continues(tmp_path: Path,
+                                                        mqtt_broker: Broker) -> None:
+    out = tmp_path / "run"
+
+    async def main() -> tuple[int, list[int], list[int]]:
+        during: list[int] = []
+        after: list[int] = []
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/uav1/step", qos=1)
+            await c.subscribe("uav-soil/uav1/event", qos=0)
+            await c.subscribe("uav-soil/uav1/telemetry", qos=0)  # a 4 Hz clock tick
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
+                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
+                stderr=asyncio.subprocess.DEVNULL)
+            phase = "before"
+            paused_at = 0.0
+            try:
+                async with asyncio.timeout(60):
+                    async for m in c.messages:
+                        p = json.loads(m.payload)
+                        now = asyncio.get_running_loop().time()
+                        if m.topic.value.endswith("/step"):
+                            if phase == "before" and p["step"] >= 2:
+                                await c.publish("uav-soil/uav1/cmd", b"pause", qos=1)
+                                phase = "pausing"
+                            elif phase == "paused":
+                                during.append(p["step"])
+                            elif phase == "resumed":
+                                after.append(p["step"])
+                                if len(after) >= 3:
+                                    await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
+                                    break
+                        elif p.get("event") == "paused" and phase == "pausing":
+                            phase, paused_at = "paused", now
+                        if phase == "paused" and now - paused_at > 1.5:
+                            await c.publish("uav-soil/uav1/cmd", b"resume", qos=1)
+                            phase = "resumed"
+                code = await asyncio.wait_for(proc.wait(), 30)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        return code, during, after
+
+    code, during, after = asyncio.run(main())
+    assert during == []  # no search step while paused
+    assert len(after) >= 3 and after == sorted(after)
+    assert code == 1
+    kinds = [json.loads(ln)["event"] for ln in (out / "events.jsonl").read_text().splitlines()]
+    assert "paused" in kinds and "resumed" in kinds

@@ -251,3 +251,25 @@ def test_a_vehicle_the_agent_did_not_start_is_not_armed_without_allow_arm(tmp_pa
         hb = s.latest_heartbeat()
     assert r.returncode == 2 and "--allow-arm" in r.stderr
     assert hb is not None and not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_no_camera_is_a_vehicle_error_before_arming(tmp_path: Path) -> None:
+    agent_port = free_udp_port()
+    proc = subprocess.Popen([PY, "-m", "sim_vehicle", "--no-camera", "--bind", "127.0.0.1:0",
+                             "--out", f"udp:127.0.0.1:{agent_port}", "--speedup", "10"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout is not None and json.loads(proc.stdout.readline())["event"] == "ready"
+        mission = tmp_path / "m.toml"
+        mission.write_text(PAPER.read_text().replace("link_loss_wait_s = 10.0",
+                                                     "link_loss_wait_s = 10.0\n"
+                                                     "connect_timeout_s = 3.0"))
+        r = run_fly("--connect", f"udpin://127.0.0.1:{agent_port}", "--allow-arm",
+                    "--mission", str(mission), "--out", str(tmp_path / "run"), timeout=60)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+    assert r.returncode == 3 and "no camera heartbeat" in r.stdout
+    final = json.loads(out.strip().splitlines()[-1])
+    assert final["vehicles"][0]["armed"] is False
