@@ -423,6 +423,8 @@ class Autopilot:
             return self._on_mission(msg, src_sys, src_comp)
         elif t == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
             self._on_request_data_stream(msg)
+        elif t == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL and tgt_comp in (0, COMPID_AUTOPILOT):
+            return [_ftp_nak(msg, src_sys, src_comp)]
         return []
 
     # setpoints
@@ -945,3 +947,24 @@ def _param_name(raw: object) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).split("\x00", 1)[0].strip()
+
+
+_FTP_NAK = 129
+_FTP_ERR_UNKNOWN_COMMAND = 7
+
+
+def _ftp_nak(m: Msg, src_sys: int, src_comp: int) -> Msg:
+    """No MAVLink FTP here: NAK every request at once, so ground stations (MAVProxy, QGC) fall
+    back to the PARAM protocol without waiting for their FTP timeouts."""
+    req = bytes(m.payload)
+    seq = int.from_bytes(req[0:2], "little") if len(req) >= 2 else 0
+    session = req[2] if len(req) > 2 else 0
+    req_opcode = req[3] if len(req) > 3 else 0
+    payload = bytearray(251)
+    payload[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+    payload[2] = session
+    payload[3] = _FTP_NAK
+    payload[4] = 1  # size of the data: one error byte
+    payload[5] = req_opcode
+    payload[12] = _FTP_ERR_UNKNOWN_COMMAND
+    return M.MAVLink_file_transfer_protocol_message(0, src_sys, src_comp, list(payload))

@@ -263,3 +263,14 @@ def test_ardupilot_takeoff_needs_guided_and_is_relative() -> None:
     local_sp(ap, 4.0, 4.0, -3.0)
     run(ap, wall, 15)
     assert math.dist(ap.state.pos_ned_m, (4.0, 4.0, -3.0)) < 0.1
+
+
+def test_mavlink_ftp_is_nakked_at_once() -> None:
+    ap, _ = make()
+    req = bytearray(251)
+    req[0:2] = (41).to_bytes(2, "little")
+    req[3] = 3  # ListDirectory
+    [nak] = ap.handle(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(req)), 255, 190)
+    p = bytes(nak.payload)
+    assert int.from_bytes(p[0:2], "little") == 42 and p[3] == 129 and p[5] == 3
+    assert (nak.target_system, nak.target_component) == (255, 190)

@@ -11,7 +11,7 @@ import pytest
 
 from sim_vehicle.cli import build_camera_parser, build_parser, sim_config_from_args
 from sim_vehicle.errors import ConfigError
-from tests.sim_vehicle.helpers import PYTHON, REPO, SimProcess
+from tests.sim_vehicle.helpers import PYTHON, REPO, Gcs, SimProcess, free_udp_port
 
 
 @pytest.mark.parametrize("parser", [build_parser(), build_camera_parser()])
@@ -71,3 +71,22 @@ def test_ready_line_lists_every_vehicle_and_stops_on_sigterm() -> None:
         assert sim.stop(15) == 0
     stopped = json.loads(sim.next_line(5.0) or "{}")
     assert stopped["event"] == "stopped" and len(stopped["vehicles"]) == 2
+
+
+def test_camera_follower_cli_starts_and_heartbeats(gcs: Gcs, gcs_port: int) -> None:
+    follow = free_udp_port()
+    sim = SimProcess(["camera", "--follow", f"udpin:127.0.0.1:{follow}", "--out",
+                      f"udp:127.0.0.1:{gcs_port}", "--map-size", "300", "--sysid", "3"])
+    try:
+        r = sim.ready
+        assert r["event"] == "ready" and r["mode"] == "camera-follow" and r["sysid"] == 3
+        assert r["follow"] == f"127.0.0.1:{follow}"
+        hb = gcs.recv("HEARTBEAT", 5.0, src_comp=100)
+        assert hb is not None and hb.get_srcSystem() == 3 and hb.type == 30
+        # No autopilot pose yet: a capture is refused for now, not faked.
+        ack = gcs.command(2000, 0, 0, 1, 1, comp=100, sysid=3)
+        assert ack is not None and ack.result == 1  # MAV_RESULT_TEMPORARILY_REJECTED
+    finally:
+        assert sim.stop(2) == 0
+    stopped = json.loads(sim.next_line(5.0) or "{}")
+    assert stopped == {"event": "stopped", "images": 0, "has_pose": False}

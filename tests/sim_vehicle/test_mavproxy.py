@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.sim_vehicle.helpers import REPO, SimProcess, free_udp_port
+from tests.sim_vehicle.helpers import REPO, SimProcess, free_udp_port, wait_until
 
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 
@@ -40,6 +40,10 @@ def test_mavproxy_routes_a_mavsdk_mission(tmp_path: Path) -> None:
     try:
         result = asyncio.run(asyncio.wait_for(
             fly_mission(f"udpin://127.0.0.1:{out}", None), 150))
+        # MAVProxy also downloaded the parameters (FTP is NAKed, so PARAM_REQUEST_LIST).
+        parm = tmp_path / "mav.parm"
+        assert wait_until(lambda: parm.exists() and "MIS_TAKEOFF_ALT" in parm.read_text(),
+                          30.0, step_s=0.2)
     finally:
         proxy.terminate()
         try:
