@@ -273,3 +273,60 @@ def test_no_camera_is_a_vehicle_error_before_arming(tmp_path: Path) -> None:
     assert r.returncode == 3 and "no camera heartbeat" in r.stdout
     final = json.loads(out.strip().splitlines()[-1])
     assert final["vehicles"][0]["armed"] is False
+
+
+def test_camera_lost_mid_flight_returns_home_and_exits_3(tmp_path: Path) -> None:
+    """A vehicle error while the link still answers: the agent commands RTL itself."""
+    agent_port, follow_port, gcs_port = free_udp_port(), free_udp_port(), free_udp_port()
+    sitl = subprocess.Popen([PY, "-m", "sim_vehicle", "--no-camera", "--bind", "127.0.0.1:0",
+                             "--out", f"udp:127.0.0.1:{agent_port}",
+                             "--out", f"udp:127.0.0.1:{follow_port}",
+                             "--out", f"udp:127.0.0.1:{gcs_port}", "--seed", "3",
+                             "--speedup", "10"], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
+    cam = subprocess.Popen([PY, "-m", "sim_vehicle", "camera", "--follow",
+                            f"udpin:127.0.0.1:{follow_port}", "--out",
+                            f"udp:127.0.0.1:{agent_port}", "--seed", "3"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                           stdin=subprocess.DEVNULL, text=True)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250)
+    out = tmp_path / "run"
+    agent = None
+    try:
+        for p in (sitl, cam):
+            assert p.stdout is not None and json.loads(p.stdout.readline())["event"] == "ready"
+        agent = subprocess.Popen(
+            fly_cmd("--connect", f"udpin://127.0.0.1:{agent_port}", "--allow-arm",
+                    "--command-timeout", "0.1", "--out", str(out)),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+        for _ in range(300):
+            ev = out / "events.jsonl"
+            if ev.exists() and ev.read_text().count('"event": "step"') >= 3:
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("no search steps")
+        cam.kill()  # the camera dies
+        cam.communicate(timeout=5)
+        code = _wait_exit(agent, 40)
+        rtl = None
+        end = time.monotonic() + 5
+        while time.monotonic() < end and rtl is None:
+            m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if (m is not None and m.get_srcComponent() == 1
+                    and m.custom_mode == (4 << 16) | (5 << 24)):
+                rtl = m
+    finally:
+        for p in (agent, cam, sitl):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.communicate(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.communicate(timeout=5)
+        gcs.close()
+    assert code == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "vehicle_error" and "capture" in summary["error"]
+    assert rtl is not None  # the vehicle was sent home, not left to a failsafe

@@ -319,9 +319,10 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                         # The link still answers: return home rather than leave it to the
                         # offboard-loss failsafe (bounded; errors here are only logged).
                         events.emit("vehicle_error", error=str(exc))
-                        with contextlib.suppress(Exception):
-                            async with asyncio.timeout(8.0):
-                                await vehicle.end("rtl")
+                        if vehicle.tel.armed:
+                            with contextlib.suppress(Exception):
+                                async with asyncio.timeout(8.0):
+                                    await vehicle.end("rtl")
                         raise
                     finally:
                         for t in side:

@@ -128,8 +128,16 @@ class MavlinkCamera:
                 self.retries += 1
                 v.events.emit("capture_retry", attempt=attempt + 1, error=repr(exc))
                 continue
+            cap = self._to_capture(msg, img)
+            if not (math.isfinite(cap.north_m) and math.isfinite(cap.east_m)
+                    and math.isfinite(cap.height_m)
+                    and math.hypot(cap.north_m, cap.east_m) < 50_000.0):
+                last_exc = VehicleError(f"capture {msg.image_index} has no valid pose")
+                self.retries += 1
+                v.events.emit("capture_retry", attempt=attempt + 1, error=str(last_exc))
+                continue
             self.captures += 1
-            return self._to_capture(msg, img)
+            return cap
         raise VehicleError(f"no image after {self.attempts} capture attempts: {last_exc}")
 
     def _to_capture(self, m: Msg, img: np.ndarray) -> Capture:

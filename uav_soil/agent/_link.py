@@ -168,6 +168,8 @@ class MavLink:
         """Garbage runs and undecodable packets."""
         self.sent = 0
         """Messages sent so far."""
+        self.listener_errors = 0
+        """Messages a listener could not handle (counted, not raised)."""
         self.last_rx_monotonic = 0.0
         """time.monotonic() of the last message received."""
 
@@ -288,7 +290,10 @@ class MavLink:
             if self._tlog is not None:
                 self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
             for fn in list(self._listeners):
-                fn(m)
+                try:
+                    fn(m)
+                except Exception:  # a hostile or odd message must not kill the receiver
+                    self.listener_errors += 1
 
     def send(self, msg: Msg) -> None:
         """Encode and send one message (never blocks; a UDP send to a closed port is

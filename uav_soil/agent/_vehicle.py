@@ -217,7 +217,10 @@ class SetpointStreamer:
     async def run(self) -> None:
         next_t = self._clock()
         while True:
-            self.tick()
+            try:
+                self.tick()
+            except VehicleError as exc:  # a send failure ends the stream, never the task
+                self.stop(f"send failed: {exc}")
             next_t += self.period_s
             await asyncio.sleep(max(0.0, next_t - self._clock()))
             if self._clock() - next_t > 1.0:  # fell far behind (loop blocked): resync
@@ -655,6 +658,7 @@ class Vehicle:
         assert self.home is not None
         if self.tel.armed and self.tel.height_m > 1.0:
             self.events.emit("already_airborne", height_m=self.tel.height_m)
+            self._expect_armed = True
             self._set_state(VehicleState.AIRBORNE)
             return
         if not self.started_by_us and not self.allow_arm:
@@ -717,10 +721,15 @@ class Vehicle:
         self.events.emit("end_action", action=action)
 
     async def hold_then_rtl(self) -> None:
-        """Ctrl-C: hold where we are, then return to launch (best effort, bounded)."""
+        """Ctrl-C: hold where we are, then return to launch (best effort, bounded). A vehicle
+        that is not armed (interrupted before takeoff) is left alone."""
         self._ending = True
         self._set_state(VehicleState.ENDING)
         self._expected = None
+        if not self.tel.armed:
+            self.streamer.stop("interrupted before takeoff")
+            self.events.emit("end_action", action="none (not armed)")
+            return
         for mode in (FlightMode.HOLD, FlightMode.RTL):
             try:
                 async with asyncio.timeout(5.0):
