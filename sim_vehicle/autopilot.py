@@ -215,10 +215,10 @@ class Autopilot:
         self.mode = mode
         self._pending = None
         s = self.state
-        if mode in (Mode.HOLD, Mode.OFFBOARD, Mode.MANUAL):
-            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1],
-                              s.pos_ned_m[2] if self.in_air else 0.0)
-            self._hold_yaw = s.yaw_deg
+        # Every mode starts from where the vehicle is: hold, the climb of RTL and takeoff, the
+        # descent of land all keep this horizontal position until told otherwise.
+        self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], s.pos_ned_m[2] if self.in_air else 0.0)
+        self._hold_yaw = s.yaw_deg
         if mode == Mode.RTL:
             self._rtl_phase = "climb"
             cap = max(self.fence_alt_m - 0.5, 1.0)

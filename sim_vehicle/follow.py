@@ -202,8 +202,8 @@ class FollowCamera:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self._stop.set)
-        await self.start()
         try:
+            await self.start()
             await self.run()
         finally:
             await self.close()

@@ -346,11 +346,11 @@ class Simulation:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.add_signal_handler(sig, self._stop.set)
-        await self.start()
         try:
+            await self.start()
             await self.run()
         finally:
-            await self.close()
+            await self.close()  # also after a failed start: sockets and server opened so far
         return self.status()
 
 

@@ -274,3 +274,18 @@ def test_mavlink_ftp_is_nakked_at_once() -> None:
     p = bytes(nak.payload)
     assert int.from_bytes(p[0:2], "little") == 42 and p[3] == 129 and p[5] == 3
     assert (nak.target_system, nak.target_component) == (255, 190)
+
+
+def test_rtl_climbs_where_it_is_not_where_it_last_held() -> None:
+    ap, wall = make(RTL_RETURN_ALT=8.0)
+    airborne(ap, wall)
+    local_sp(ap, 10.0, 0.0, -5.0)
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == 0
+    run(ap, wall, 15, wall_speed=20.0)  # 0.75 s of wall: the setpoint stays fresh
+    assert ap.mode == Mode.OFFBOARD
+    assert ap.state.pos_ned_m[0] == pytest.approx(10.0, abs=0.1)
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 129, 4, 5) == 0
+    run(ap, wall, 1.5)  # climbing to 8 m: straight up, not back toward the takeoff point
+    assert ap.state.pos_ned_m[0] == pytest.approx(10.0, abs=0.2) and ap.state.height_m > 5.5
+    run(ap, wall, 60, until=lambda: not ap.armed)
+    assert math.hypot(*ap.state.pos_ned_m[:2]) < 1.0 and not ap.armed
