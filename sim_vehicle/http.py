@@ -22,18 +22,26 @@ _LIST = re.compile(r"^/(?:(\d{1,3})/?)?$")
 
 
 class ImageStore:
-    """Captured PNGs by (sysid, image_index), at most ``capacity`` of them."""
+    """Captured PNGs by (sysid, image_index): at most ``capacity`` images and ``max_bytes`` in
+    all; the oldest go first (their URLs then answer 404)."""
 
-    def __init__(self, capacity: int = 5000) -> None:
+    def __init__(self, capacity: int = 20_000, max_bytes: int = 256 * 1024 * 1024) -> None:
         self._lock = threading.Lock()
         self._images: OrderedDict[tuple[int, int], bytes] = OrderedDict()
         self.capacity = capacity
+        self.max_bytes = max_bytes
+        self._bytes = 0
 
     def put(self, sysid: int, index: int, png: bytes) -> None:
         with self._lock:
+            old = self._images.pop((sysid, index), None)
+            self._bytes -= len(old) if old is not None else 0
             self._images[(sysid, index)] = png
-            while len(self._images) > self.capacity:
-                self._images.popitem(last=False)
+            self._bytes += len(png)
+            while len(self._images) > 1 and (len(self._images) > self.capacity
+                                              or self._bytes > self.max_bytes):
+                _, dropped = self._images.popitem(last=False)
+                self._bytes -= len(dropped)
 
     def get(self, sysid: int, index: int) -> bytes | None:
         with self._lock:

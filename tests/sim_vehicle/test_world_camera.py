@@ -143,3 +143,14 @@ def test_interval_capture_on_sim_time() -> None:
     assert cam.image_count == 3 and len(cam.outbox) == 2
     assert _cmd(cam, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0.0, 0, 0)[0].result == \
         M.MAV_RESULT_DENIED  # endless capture with no interval
+
+
+def test_image_store_is_bounded_by_count_and_bytes() -> None:
+    store = ImageStore(capacity=3, max_bytes=250)
+    for i in range(5):
+        store.put(1, i, bytes(100))
+    assert store.keys() == [(1, 3), (1, 4)]  # 3 x 100 bytes would exceed 250
+    store = ImageStore(capacity=3, max_bytes=10_000)
+    for i in range(5):
+        store.put(1, i, bytes(10))
+    assert store.keys() == [(1, 2), (1, 3), (1, 4)] and store.get(1, 0) is None
