@@ -149,4 +149,6 @@ def test_cli_bad_flags_exit_2(tmp_path: Path) -> None:
     assert r.returncode == 2 and "--method" in r.stderr
     r = run_fly("--out", str(tmp_path / "r"))
     assert r.returncode == 2 and "--sim or --connect" in r.stderr
+    r = run_fly("--sim", "--out", "/proc/no/such/dir")
+    assert r.returncode == 2 and "--out" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "r").exists()

@@ -167,8 +167,8 @@ def test_mode_change_from_a_ground_station_makes_the_agent_yield(tmp_path: Path)
     ev = _events(out)
     assert any(e["event"] == "override" for e in ev)
     assert any(e["event"] == "stream_stopped" and "override" in e["reason"] for e in ev)
-    # In the agent's own .tlog: no setpoint left the agent more than 1 s after the first
-    # heartbeat reporting HOLD arrived.
+    # In the agent's own .tlog: no setpoint left the agent after the first heartbeat
+    # reporting HOLD arrived.
     log = mavutil.mavlink_connection(str(out / "flight.tlog"))
     t_hold = None
     last_sp = None
@@ -184,7 +184,9 @@ def test_mode_change_from_a_ground_station_makes_the_agent_yield(tmp_path: Path)
         if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.get_srcSystem() == 255:
             last_sp = m._timestamp
     assert t_hold is not None and last_sp is not None
-    assert last_sp <= t_hold + 1.0
+    # The heartbeat is logged before its listeners run, and the listener stops the stream
+    # synchronously: no setpoint can carry a later timestamp (the spec allows 1 s).
+    assert last_sp <= t_hold
 
 
 def test_link_loss_ends_with_exit_3(tmp_path: Path) -> None:

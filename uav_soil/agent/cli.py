@@ -175,6 +175,9 @@ def run(args: argparse.Namespace) -> int:
                            "search.max_steps or raise the endurance")
     if not args.sim and not args.connect:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
+    if args.connect:
+        from uav_soil.agent._link import parse_url
+        parse_url(args.connect)  # bad URL -> ConfigError before anything starts
     speedup = args.speedup if args.speedup is not None else mission.sim.speedup
     if not 0.05 <= speedup <= 1000:
         raise ConfigError(f"--speedup must be in [0.05, 1000], got {speedup}")
@@ -182,6 +185,10 @@ def run(args: argparse.Namespace) -> int:
         "%Y%m%dT%H%M%SZ", time.gmtime())
     if args.out is None and run_dir.exists():
         run_dir = run_dir.with_name(run_dir.name + f"-{time.monotonic_ns() % 10**6}")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {run_dir}: cannot create it: {exc.strerror or exc}") from exc
     live = args.live if args.live is not None else sys.stderr.isatty()
     factory = None
     if args.sim:
@@ -191,8 +198,6 @@ def run(args: argparse.Namespace) -> int:
             return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
                               autopilot=args.autopilot, loss=args.loss, log_dir=run_dir)
     else:
-        from uav_soil.agent._link import parse_url
-        parse_url(args.connect)  # bad URL -> ConfigError before anything starts
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
                                      allow_arm=args.allow_arm, camera_source=args.camera,
