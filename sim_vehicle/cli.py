@@ -38,7 +38,12 @@ World JSON (--world-json FILE): an object with any of the keys seed, abundance, 
 resolution_m_px, visibility_theta, hfov_deg, home ([lat, lon, alt]), map_size_px,
 fence_margin_m, image_mode, rgb_px; explicit flags override it.
 
-`sim-vehicle camera --help` documents the camera-only follower."""
+Output: one JSON line {"event": "ready", ..., "vehicles": [{"sysid", "bind", "out",
+"camera_url"}]} on start; on SIGINT/SIGTERM a {"event": "stopped", ...} line with each
+vehicle's counters, exit code 0. A malformed flag: exit code 2 and argparse's usage message;
+a value out of range or an unusable world: exit code 2 and one {"event": "error"} JSON line on
+stderr. `sim-vehicle run ...` is the same as `sim-vehicle ...`;
+`sim-vehicle camera --help` documents the camera-only follower. See docs/sim_vehicle.md."""
 
 
 def _float(text: str) -> float:
