@@ -127,3 +127,13 @@ def test_latency_delays_both_directions(gcs: Gcs, gcs_port: int) -> None:
         assert ack is not None and ack.result == 0
         assert rtt >= 0.11  # 60 ms in, 60 ms out: a lower bound, never a speed assertion
         assert st.sim.links[0].handler_errors == 0
+
+
+def test_heartbeats_keep_wall_time_when_sim_time_is_slow(gcs: Gcs, gcs_port: int) -> None:
+    # At 0.2x one sim-second is five wall-seconds; a ground station still needs >= 1 Hz.
+    with sim_thread(out_port=gcs_port, speedup=0.2):
+        assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
+        t0 = time.monotonic()
+        for _ in range(4):
+            assert gcs.recv("HEARTBEAT", 1.5, src_comp=1) is not None
+        assert time.monotonic() - t0 < 4 * 1.5
