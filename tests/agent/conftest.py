@@ -1,7 +1,8 @@
 """Fixtures of the agent tests: free loopback ports, an MQTT broker, a process runner.
 
 The broker is the real ``mosquitto`` binary on a free port when it is installed (``make
-test`` installs it as root), else an in-process amqtt broker on its own event-loop thread.
+test`` installs it as root), else an in-process amqtt broker on its own event-loop thread
+(``UAV_SOIL_TEST_BROKER=amqtt`` forces the fallback).
 Every wait here is bounded in time and count.
 """
 
@@ -19,7 +20,6 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -66,15 +66,86 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-@dataclass
 class Broker:
-    host: str
-    port: int
-    kind: str
+    """A broker on a free loopback port that can be stopped and started again on it."""
+
+    def __init__(self) -> None:
+        self.host = "127.0.0.1"
+        self.port = free_tcp_port()
+        forced = os.environ.get("UAV_SOIL_TEST_BROKER")  # "amqtt" tests the fallback
+        self.kind = forced or ("mosquitto" if _mosquitto() else "amqtt")
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._tmp = tempfile.TemporaryDirectory()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._amqtt: object = None
 
     @property
     def url(self) -> str:
         return f"mqtt://{self.host}:{self.port}"
+
+    def _wait_listening(self) -> None:
+        for _ in range(200):
+            with contextlib.suppress(OSError), socket.create_connection(
+                    (self.host, self.port), timeout=0.2):
+                return
+            time.sleep(0.05)
+        pytest.fail(f"{self.kind} did not start listening on {self.port}")
+
+    def start(self) -> None:
+        if self.kind == "mosquitto":
+            conf = Path(self._tmp.name) / "m.conf"
+            conf.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\n"
+                            "persistence false\n")
+            self._proc = subprocess.Popen([str(_mosquitto()), "-c", str(conf)],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                          stdin=subprocess.DEVNULL)
+        else:
+            self._start_amqtt()
+        self._wait_listening()
+
+    def _start_amqtt(self) -> None:
+        from amqtt.broker import Broker as AmqttBroker
+
+        loop = asyncio.new_event_loop()
+        ready = threading.Event()
+
+        def run() -> None:
+            asyncio.set_event_loop(loop)
+            broker = AmqttBroker({"listeners": {"default": {
+                "type": "tcp", "bind": f"{self.host}:{self.port}"}}, "sys_interval": 0,
+                "auth": {"allow-anonymous": True}}, loop=loop)
+            self._amqtt = broker
+            loop.run_until_complete(broker.start())
+            ready.set()
+            loop.run_forever()
+
+        self._loop = loop
+        self._thread = threading.Thread(target=run, name="amqtt-broker", daemon=True)
+        self._thread.start()
+        if not ready.wait(10):
+            pytest.fail("amqtt broker did not start")
+
+    def stop(self) -> None:
+        if self._proc is not None:
+            self._proc.send_signal(signal.SIGTERM)
+            try:
+                self._proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait(5)
+            self._proc = None
+        if self._loop is not None and self._thread is not None:
+            fut = asyncio.run_coroutine_threadsafe(self._amqtt.shutdown(), self._loop)  # type: ignore[attr-defined]
+            with contextlib.suppress(Exception):
+                fut.result(10)
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(10)
+            self._loop = self._thread = None
+
+    def close(self) -> None:
+        self.stop()
+        self._tmp.cleanup()
 
 
 def _mosquitto() -> str | None:
@@ -82,71 +153,11 @@ def _mosquitto() -> str | None:
         "/usr/sbin/mosquitto" if Path("/usr/sbin/mosquitto").exists() else None)
 
 
-@contextlib.contextmanager
-def _mosquitto_broker(binary: str) -> Iterator[Broker]:
-    port = free_tcp_port()
-    with tempfile.TemporaryDirectory() as d:
-        conf = Path(d) / "m.conf"
-        conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\n"
-                        "persistence false\n")
-        proc = subprocess.Popen([binary, "-c", str(conf)], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-        try:
-            for _ in range(100):
-                with contextlib.suppress(OSError), socket.create_connection(
-                        ("127.0.0.1", port), timeout=0.2):
-                    break
-                time.sleep(0.05)
-            else:
-                pytest.fail("mosquitto did not start listening")
-            yield Broker("127.0.0.1", port, "mosquitto")
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
-
-
-@contextlib.contextmanager
-def _amqtt_broker() -> Iterator[Broker]:
-    from amqtt.broker import Broker as AmqttBroker
-
-    port = free_tcp_port()
-    loop = asyncio.new_event_loop()
-    ready = threading.Event()
-    holder: dict[str, object] = {}
-
-    def run() -> None:
-        asyncio.set_event_loop(loop)
-        broker = AmqttBroker({"listeners": {"default": {"type": "tcp",
-                                                          "bind": f"127.0.0.1:{port}"}},
-                              "sys_interval": 0, "auth": {"allow-anonymous": True}},
-                             loop=loop)
-        holder["broker"] = broker
-        loop.run_until_complete(broker.start())
-        ready.set()
-        loop.run_forever()
-
-    t = threading.Thread(target=run, name="amqtt-broker", daemon=True)
-    t.start()
-    if not ready.wait(10):
-        pytest.fail("amqtt broker did not start")
-    try:
-        yield Broker("127.0.0.1", port, "amqtt")
-    finally:
-        broker = holder["broker"]
-        fut = asyncio.run_coroutine_threadsafe(broker.shutdown(), loop)  # type: ignore[attr-defined]
-        with contextlib.suppress(Exception):
-            fut.result(10)
-        loop.call_soon_threadsafe(loop.stop)
-        t.join(10)
-
-
 @pytest.fixture
 def mqtt_broker() -> Iterator[Broker]:
-    binary = _mosquitto()
-    cm = _mosquitto_broker(binary) if binary else _amqtt_broker()
-    with cm as b:
+    b = Broker()
+    b.start()
+    try:
         yield b
+    finally:
+        b.close()

@@ -48,7 +48,8 @@ def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Brok
                     proc.kill()
                     await proc.wait()
         # a late subscriber still gets the retained found event
-        late = await _collect(mqtt_broker, "uav-soil/uav1/found", lambda g: bool(g), 10)
+        late = await _collect(mqtt_broker, "uav-soil/uav1/found",
+                              lambda g: g[-1][0] == "uav-soil/uav1/found", 10)
         return code, got, late
 
     code, got, late = asyncio.run(main())
@@ -64,7 +65,8 @@ def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Brok
     summary = json.loads((out / "summary.json").read_text())
     assert len(steps) == summary["steps"]  # every search step was published
     assert steps[-1]["found"] is True
-    assert late and late[0][1]["found"] is True and late[0][1]["event"] == "step"
+    found = [p for t, p in late if t == "uav-soil/uav1/found"]
+    assert found and found[0]["found"] is True and found[0]["event"] == "step"
 
 
 def test_abort_returns_to_launch(tmp_path: Path, mqtt_broker: Broker) -> None:
@@ -184,3 +186,50 @@ def test_pause_holds_between_steps_and_resume_continues(tmp_path: Path,
     assert code == 1
     kinds = [json.loads(ln)["event"] for ln in (out / "events.jsonl").read_text().splitlines()]
     assert "paused" in kinds and "resumed" in kinds
+
+
+def test_broker_restart_mid_flight_reconnects(tmp_path: Path, mqtt_broker: Broker) -> None:
+    out = tmp_path / "run"
+
+    async def steps_after(min_step: int, timeout: float) -> int:
+        for _ in range(50):  # the broker may take a moment to accept clients again
+            try:
+                async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+                    await c.subscribe("uav-soil/uav1/step", qos=1)
+                    async with asyncio.timeout(timeout):
+                        async for m in c.messages:
+                            step = int(json.loads(m.payload)["step"])
+                            if step >= min_step:
+                                return step
+            except aiomqtt.MqttError:
+                await asyncio.sleep(0.1)
+        raise AssertionError("no step message")
+
+    async def main() -> int:
+        proc = await asyncio.create_subprocess_exec(
+            *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
+                     "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
+            stderr=asyncio.subprocess.DEVNULL)
+        try:
+            first = await steps_after(2, 30)
+            await asyncio.to_thread(mqtt_broker.stop)
+            await asyncio.sleep(1.0)  # the flight goes on without a broker
+            await asyncio.to_thread(mqtt_broker.start)
+            later = await steps_after(first + 3, 30)
+            assert later > first
+            async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+                await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
+            return await asyncio.wait_for(proc.wait(), 30)
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+
+    code = asyncio.run(main())
+    assert code == 1
+    ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    kinds = [e["event"] for e in ev]
+    assert "mqtt_disconnected" in kinds
+    connects = [e for e in ev if e["event"] == "mqtt_connected"]
+    assert len(connects) >= 2
+    assert json.loads((out / "summary.json").read_text())["status"] == "aborted"

@@ -147,6 +147,9 @@ class MqttBridge:
                     self.connected = True
                     self.connects += 1
                     attempt = 0
+                    self.events.emit("mqtt_connected", broker=f"{self.host}:{self.port}",
+                                     connects=self.connects, queued=len(self._queue),
+                                     dropped=self.dropped)
                     await client.subscribe(f"{self.prefix}/cmd", qos=1)
                     await client.publish(f"{self.prefix}/online", b"true", qos=1, retain=True)
                     async with asyncio.TaskGroup() as tg:
