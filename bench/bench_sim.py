@@ -59,7 +59,10 @@ def _launch(st: SimThread, i: int) -> mavutil.mavfile:
 
 def speed_factor(count: int, seconds: float) -> dict[str, float]:
     cfg = SimConfig(world=WorldConfig(seed=1, abundance=0.2),
-                    vehicle=VehicleConfig(params=(("SIM_BAT_DRAIN", 0.0),)),
+                    # No battery drain, and no auto-disarm: at ~1000x the 10 sim-s between
+                    # arming and takeoff are a few ms of wall time.
+                    vehicle=VehicleConfig(params=(("SIM_BAT_DRAIN", 0.0),
+                                                  ("COM_DISARM_PRFLT", 0.0))),
                     link=LinkConfig(bind=("127.0.0.1", 0), outs=()), count=count,
                     speedup=10000.0)
     with SimThread(cfg) as st:
