@@ -191,3 +191,16 @@ def test_sitl_setup_with_a_follower_camera(tmp_path: Path) -> None:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.communicate(timeout=5)
+
+
+def test_land_to_sample_waits_until_down(tmp_path: Path) -> None:
+    mission = tmp_path / "land.toml"
+    mission.write_text(PAPER.read_text().replace('action = "hover"', 'action = "land"'))
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--seed", "6", "--mission", str(mission), "--out", str(out),
+                "--speedup", "25")
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = _summary(out)
+    assert s["landed"] is True
+    kinds = [e["event"] for e in _events(out)]
+    assert kinds.index("landed") > kinds.index("end_action")

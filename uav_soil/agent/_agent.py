@@ -84,6 +84,7 @@ class _Flight:
         self.live = live
         self.stats = _Stats()
         self.phase = "connecting"
+        self.landed: bool | None = None
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -301,6 +302,10 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                             code = EXIT_FOUND
                             flight.phase = "ending"
                             await vehicle.end(mission.on_found)
+                            if mission.on_found == "land":
+                                flight.phase = "landing"
+                                flight.landed = await vehicle.wait_landed(
+                                    mission.vehicle.takeoff_timeout_s)
                         else:
                             code = EXIT_NOT_FOUND
                             flight.phase = "ending"
@@ -403,6 +408,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         "duration_vehicle_s": ((st.t_boot_ms - st.t0_boot_ms) / 1000.0
                                if st.t0_boot_ms is not None else None),
     }
+    if flight is not None and flight.landed is not None:
+        out["landed"] = flight.landed
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction

@@ -720,6 +720,22 @@ class Vehicle:
             self.streamer.stop(f"end action {action}")
         self.events.emit("end_action", action=action)
 
+    async def wait_landed(self, timeout_s: float) -> bool:
+        """After ``land``: wait (bounded) until the vehicle is down and disarmed, so the
+        report can say the sample point was reached. A mode change by someone else is still
+        a pilot override."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.override is not None:
+                raise PilotOverrideError(self.override)
+            if not self.tel.armed or (self.tel.height_m < 0.15
+                                      and abs(self.tel.vd_m_s) < 0.1):
+                self.events.emit("landed", height_m=self.tel.height_m, armed=self.tel.armed)
+                return True
+            await asyncio.sleep(0.05)
+        self.events.emit("land_timeout", height_m=self.tel.height_m)
+        return False
+
     async def hold_then_rtl(self) -> None:
         """Ctrl-C: hold where we are, then return to launch (best effort, bounded). A vehicle
         that is not armed (interrupted before takeoff) is left alone."""

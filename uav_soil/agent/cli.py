@@ -126,6 +126,8 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
         print(f"found        N {f['north_m']:+.2f} m, E {f['east_m']:+.2f} m"
               + (f"  ({f['lat_deg']:.7f}, {f['lon_deg']:.7f})" if "lat_deg" in f else "")
               + f", soil {100 * summary.get('soil_fraction_end', 0):.0f} % of the image")
+    if "landed" in summary:
+        print(f"landed       {'yes' if summary['landed'] else 'NO (timed out)'}")
     sim = summary.get("sim")
     if sim and "found_in_soil" in sim:
         print(f"simulator    found point {'IS' if sim['found_in_soil'] else 'is NOT'} in soil "
