@@ -320,12 +320,14 @@ class Vehicle:
             if m.type == mavlink.MAV_TYPE_CAMERA or src_c == mavlink.MAV_COMP_ID_CAMERA:
                 self.camera_seen = True
                 return
-            if m.type == mavlink.MAV_TYPE_GCS or m.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            if (m.type == mavlink.MAV_TYPE_GCS or m.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+                    or src_c != mavlink.MAV_COMP_ID_AUTOPILOT1):
                 return
             if self.sysid == 0:
                 self.sysid = m.get_srcSystem()
-                self.autopilot = ("px4" if m.autopilot == mavlink.MAV_AUTOPILOT_PX4
-                                  else "ardupilot")
+                self.autopilot = {mavlink.MAV_AUTOPILOT_PX4: "px4",
+                                  mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(
+                                      m.autopilot, f"unsupported ({m.autopilot})")
             if m.get_srcSystem() != self.sysid:
                 return
             self.last_heartbeat = time.monotonic()
@@ -577,6 +579,9 @@ class Vehicle:
                                     f"{self.safety.connect_timeout_s:.0f} s")
             await asyncio.sleep(0.05)
         self.last_autopilot_rx = time.monotonic()
+        if self.autopilot not in ("px4", "ardupilot"):
+            raise VehicleError(f"autopilot {self.autopilot} on {self.link.url}: only PX4 and "
+                               "ArduPilot are supported")
         self._set_state(VehicleState.CONNECTED)
         self.events.emit("connected", autopilot=self.autopilot, sysid=self.sysid,
                          url=self.link.url)

@@ -204,8 +204,13 @@ def run(args: argparse.Namespace) -> int:
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory))
-    if args.json:
-        print(json.dumps(result.summary, indent=2))
-    else:
-        _report(result.summary, result.run_dir)
+    try:
+        if args.json:
+            print(json.dumps(result.summary, indent=2))
+        else:
+            _report(result.summary, result.run_dir)
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader went away (| head); the flight result stands
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return result.exit_code
