@@ -28,11 +28,12 @@ PX4_HOLD = (4 << 16) | (3 << 24)
 class Sim:
     """sim-vehicle sending to the agent's port and to a ground-station port."""
 
-    def __init__(self, seed: int, speedup: float) -> None:
+    def __init__(self, seed: int, speedup: float, autopilot: str = "px4") -> None:
         self.agent_port = free_udp_port()
         self.gcs_port = free_udp_port()
         self.proc = subprocess.Popen(
             [PY, "-m", "sim_vehicle", "--bind", "127.0.0.1:0", "--seed", str(seed),
+             "--autopilot", autopilot,
              "--speedup", str(speedup), "--out", f"udp:127.0.0.1:{self.agent_port}",
              "--out", f"udp:127.0.0.1:{self.gcs_port}"],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
@@ -94,8 +95,8 @@ class Sim:
 
 
 @contextlib.contextmanager
-def sim(seed: int = 3, speedup: float = 10.0) -> Iterator[Sim]:
-    s = Sim(seed, speedup)
+def sim(seed: int = 3, speedup: float = 10.0, autopilot: str = "px4") -> Iterator[Sim]:
+    s = Sim(seed, speedup, autopilot)
     try:
         yield s
     finally:
@@ -332,3 +333,29 @@ def test_camera_lost_mid_flight_returns_home_and_exits_3(tmp_path: Path) -> None
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "vehicle_error" and "capture" in summary["error"]
     assert rtl is not None  # the vehicle was sent home, not left to a failsafe
+
+
+def test_ardupilot_mode_change_to_loiter_makes_the_agent_yield(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with sim(seed=3, autopilot="ardupilot") as s:
+        agent = _agent(s, out)
+        try:
+            guided = s.wait_mode(lambda h: h.custom_mode == 4 and bool(
+                h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED), 40)
+            assert guided is not None, "never armed in GUIDED"
+            for _ in range(200):  # until the search has started
+                ev = out / "events.jsonl"
+                if ev.exists() and '"event": "step"' in ev.read_text():
+                    break
+                time.sleep(0.1)
+            s.gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 5,
+                                        0, 0, 0, 0, 0)  # LOITER
+            code = _wait_exit(agent, 20)
+        finally:
+            if agent.poll() is None:
+                agent.kill()
+                agent.communicate(timeout=5)
+        hb = s.latest_heartbeat()
+    assert code == 4
+    assert hb is not None and hb.custom_mode == 5
+    assert json.loads((out / "summary.json").read_text())["status"] == "pilot_override"
