@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-camera", action="store_true", help="run without the camera component")
     v.add_argument("--ekf-ready-s", type=_float, default=None, metavar="S",
                    help="sim seconds until the position estimate is good (px4 1, ardupilot 5)")
+    v.add_argument("--max-stream-hz", type=_float, default=100.0, metavar="HZ",
+                   help="wall-time cap on each telemetry stream; rates are in sim time, so "
+                        "they grow with --speedup up to this (default 100)")
     v.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
                    help="set a parameter at boot (repeatable), e.g. COM_OF_LOSS_T=0.5")
     _add_world_flags(p)
@@ -228,7 +231,7 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
     vehicle = VehicleConfig(autopilot=args.autopilot, sysid=args.sysid + args.instance,
                             camera=not args.no_camera, physics_hz=args.physics_hz,
                             ekf_ready_s=args.ekf_ready_s, seed=world.seed + args.instance,
-                            params=tuple(args.param))
+                            params=tuple(args.param), max_stream_hz=args.max_stream_hz)
     link = _link_config(args, instance=args.instance)
     return SimConfig(world=world, vehicle=vehicle, link=link, count=args.count,
                      speedup=args.speedup, http_host=args.http_host, http_port=args.http_port,

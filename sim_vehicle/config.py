@@ -70,6 +70,9 @@ class VehicleConfig:
     """Seed of this vehicle's camera noise stream."""
     params: tuple[tuple[str, float], ...] = ()
     """Parameter overrides applied at boot, by flavour parameter name."""
+    max_stream_hz: float = 100.0
+    """Wall-time cap on any one telemetry stream: rates are sim-time rates (10 Hz position at
+    10x is 100 Hz of wall), capped so a fast sim cannot flood a client."""
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -81,6 +84,8 @@ class VehicleConfig:
         if self.ekf_ready_s is not None and not (
                 math.isfinite(self.ekf_ready_s) and 0.0 <= self.ekf_ready_s <= 600.0):
             raise ConfigError(f"ekf_ready_s must be in [0, 600], got {self.ekf_ready_s}")
+        if not (math.isfinite(self.max_stream_hz) and 1.0 <= self.max_stream_hz <= 1000.0):
+            raise ConfigError(f"max_stream_hz must be in [1, 1000], got {self.max_stream_hz}")
         for name, value in self.params:
             if not name or not math.isfinite(value):
                 raise ConfigError(f"bad parameter override {name}={value}")

@@ -29,14 +29,15 @@ M = mavlink
 _HEARTBEAT_WALL_S = 0.5
 """Longest wall gap between heartbeats (ground stations time out after 3 s)."""
 _MIN_WALL_INTERVAL_S = 0.02
-"""Wall-time cap on any one stream: 50 Hz."""
+"""Heartbeats no closer than 50 Hz of wall time."""
 _DEFAULT_REQUESTED_HZ = 4.0
 
 
 class StreamScheduler:
     """Which telemetry messages are due: rates in sim time, capped in wall time."""
 
-    def __init__(self, defaults: dict[int, float]) -> None:
+    def __init__(self, defaults: dict[int, float], *, max_wall_hz: float = 100.0) -> None:
+        self._min_wall_s = 1.0 / max_wall_hz
         self._defaults = dict(defaults)
         self.rates_hz: dict[int, float] = dict(defaults)
         self._last_sim: dict[int, float] = {}
@@ -59,7 +60,7 @@ class StreamScheduler:
                 continue
             ls = self._last_sim.get(msg_id, -math.inf)
             lw = self._last_wall.get(msg_id, -math.inf)
-            if sim_s - ls >= 1.0 / hz - 1e-9 and wall_s - lw >= _MIN_WALL_INTERVAL_S:
+            if sim_s - ls >= 1.0 / hz - 1e-9 and wall_s - lw >= self._min_wall_s:
                 self._last_sim[msg_id] = sim_s
                 self._last_wall[msg_id] = wall_s
                 out.append(msg_id)
@@ -92,7 +93,8 @@ class Vehicle:
         self.wall = wall
         self.clock = SimClock(rate_hz=config.physics_hz)
         self.autopilot = Autopilot(config=config, world=world, clock=self.clock, wall=wall)
-        self.streams = StreamScheduler(self.autopilot.flavour.default_streams)
+        self.streams = StreamScheduler(self.autopilot.flavour.default_streams,
+                                       max_wall_hz=config.max_stream_hz)
         self.camera: CameraComponent | None = None
         if config.camera:
             self.camera = CameraComponent(
