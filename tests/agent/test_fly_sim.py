@@ -183,6 +183,8 @@ def test_sitl_setup_with_a_follower_camera(tmp_path: Path) -> None:
         assert r.returncode == 0, r.stdout + r.stderr
         s = _summary(out)
         assert s["status"] == "found" and s["camera"]["captures"] == s["steps"]
+        assert "sim" not in s  # not started by the agent: no world to judge against
+        assert cv2.imread(str(out / "trajectory.png")) is not None  # footprints only
     finally:
         for p in procs:
             p.send_signal(2)

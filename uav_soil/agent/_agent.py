@@ -25,7 +25,7 @@ from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
 from uav_soil.agent._sim import SimProcess
-from uav_soil.agent._vehicle import InterruptRequested, Vehicle
+from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
 
 __all__ = ["Control", "FlightResult", "fly_mission"]
@@ -209,8 +209,7 @@ class _Flight:
 _Interrupted = InterruptRequested
 
 
-class _Aborted(Exception):
-    pass
+_Aborted = AbortRequested
 
 
 def _sp(sp: Setpoint) -> dict[str, float]:
@@ -281,6 +280,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
                             allow_arm=allow_arm))
                 vehicle.interrupt = control.interrupt
+                vehicle.abort = control.abort
                 camera: MavlinkCamera | OpenCvCamera
                 if camera_source:
                     camera = OpenCvCamera(vehicle, camera_source, segmenter=ColourSegmenter())
@@ -313,7 +313,10 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     except _Aborted:
                         status, code = "aborted", EXIT_NOT_FOUND
                         events.emit("abort_requested")
-                        await vehicle.end("rtl")
+                        if vehicle.tel.armed:
+                            await vehicle.end("rtl")
+                        else:
+                            vehicle.streamer.stop("aborted before takeoff")
                     except _Interrupted:
                         status, code = "interrupted", EXIT_INTERRUPTED
                         events.emit("interrupted")

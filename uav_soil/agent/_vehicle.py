@@ -43,12 +43,16 @@ from uav_soil.errors import (
 )
 from uav_soil.frames import GeoPoint, LocalFrame
 
-__all__ = ["FlightMode", "InterruptRequested", "SetpointStreamer", "Telemetry", "Vehicle",
-           "VehicleState"]
+__all__ = ["AbortRequested", "FlightMode", "InterruptRequested", "SetpointStreamer",
+           "Telemetry", "Vehicle", "VehicleState"]
 
 
 class InterruptRequested(Exception):
     """Ctrl-C / SIGTERM while the decision loop waits: the agent holds, then returns."""
+
+
+class AbortRequested(Exception):
+    """An ``abort`` command (MQTT) while the decision loop waits: the agent returns home."""
 
 
 class FlightMode(enum.Enum):
@@ -278,6 +282,8 @@ class Vehicle:
         self.command_retries_used = 0
         self.interrupt: asyncio.Event | None = None
         """Set by the agent's signal handler; :meth:`check` raises InterruptRequested."""
+        self.abort: asyncio.Event | None = None
+        """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self._ending = False
         self._stalled_before_override = False
         link.add_listener(self._on_msg)
@@ -471,6 +477,8 @@ class Vehicle:
             raise PilotOverrideError(self.override)
         if self.interrupt is not None and self.interrupt.is_set() and not self._ending:
             raise InterruptRequested()
+        if self.abort is not None and self.abort.is_set() and not self._ending:
+            raise AbortRequested()
 
     async def guard(self) -> None:
         """Check override and link; on a link loss wait up to ``link_loss_wait_s`` for it to
