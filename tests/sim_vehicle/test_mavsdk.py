@@ -14,6 +14,7 @@ import numpy as np
 import pymap3d
 import pytest
 
+from sim_vehicle.world import World, WorldConfig
 from tests.sim_vehicle.helpers import SimProcess, free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk")
@@ -95,6 +96,11 @@ async def fly_mission(url: str, camera_url: str | None, *, photos: bool = True
                 await asyncio.sleep(0.05)
         collector.cancel()
         out["captures"] = captures
+        if camera_url is not None:  # the images behind the URLs, while the server runs
+            out["images"] = {}
+            for c in captures:
+                with urllib.request.urlopen(c.file_url, timeout=5) as resp:
+                    out["images"][c.index] = resp.read()
 
         # A global setpoint (SET_POSITION_TARGET_GLOBAL_INT), relative altitude.
         lat0, lon0, alt0 = out["home"]
@@ -166,6 +172,19 @@ def test_mavsdk_flies_the_whole_mission(tmp_path: Path) -> None:
                                       1 - 2 * (q.y * q.y + q.z * q.z))) % 360
         assert c.attitude_euler_angle.yaw_deg % 360 == pytest.approx(yaw, abs=0.5)
         assert min(abs(yaw - expect_yaw), 360 - abs(yaw - expect_yaw)) < 5.0
+    # Each image is the world seen from the reported pose, through the science core: redo
+    # the render from the capture info with the same seeded camera stream.
+    world = World(WorldConfig(seed=4, map_size_px=400))
+    rng = np.random.default_rng([4, 1, 100])
+    for idx in sorted(result["images"]):
+        img = cv2.imdecode(np.frombuffer(result["images"][idx], np.uint8), cv2.IMREAD_UNCHANGED)
+        assert img.shape == (25, 25) and set(np.unique(img)) <= {0, 255}, idx
+        c = seen[idx]
+        n, e, _ = world.geodetic_to_ned(c.position.latitude_deg, c.position.longitude_deg,
+                                        c.position.absolute_altitude_m)
+        again = world.render(n, e, c.position.relative_altitude_m,
+                             c.attitude_euler_angle.yaw_deg % 360, rng)
+        assert float(np.mean(again == img)) > 0.95, idx
     # The stopped line carries the counters; nothing was rejected on the happy path.
     line = sim.next_line(5.0)
     assert line is not None
