@@ -118,8 +118,9 @@ class Vehicle:
     def handle(self, msg: Msg) -> list[tuple[int, Msg]]:
         """Replies to one message as (compid, message), for the sender's link."""
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if src_sys == self.sysid and src_comp in (COMPID_AUTOPILOT, COMPID_CAMERA):
-            return []  # our own packets echoed back by a router
+        if src_sys == self.sysid and (src_comp == COMPID_AUTOPILOT or (
+                src_comp == COMPID_CAMERA and self.camera is not None)):
+            return []  # our own packets echoed back by a router (an external camera is not)
         out = [(COMPID_AUTOPILOT, m) for m in self.autopilot.handle(msg, src_sys, src_comp)]
         if self.camera is not None:
             out += [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]

@@ -8,13 +8,21 @@ import threading
 import time
 from dataclasses import replace
 
+import pytest
 from pymavlink import mavutil
 
 from sim_vehicle.config import LinkConfig
 from sim_vehicle.follow import FollowCamera
 from sim_vehicle.mav import mavlink as M
 from sim_vehicle.shell import SimThread
-from tests.sim_vehicle.helpers import Gcs, free_udp_port, sim_config, sim_thread, small_world
+from tests.sim_vehicle.helpers import (
+    Gcs,
+    free_udp_port,
+    sim_config,
+    sim_thread,
+    small_world,
+    wait_until,
+)
 
 KEY = bytes.fromhex("42" * 32)
 NAN = float("nan")
@@ -68,9 +76,11 @@ def test_count_runs_several_vehicles_in_one_process() -> None:
         assert armed == [True, True, True]
 
 
-def test_camera_follows_another_autopilot() -> None:
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_camera_follows_another_autopilot(autopilot: str) -> None:
+    # ArduPilot streams nothing unasked: the follower must request the position itself.
     follow_port, gcs_port, pilot_port = free_udp_port(), free_udp_port(), free_udp_port()
-    base = sim_config(speedup=5.0)
+    base = sim_config(speedup=5.0, autopilot=autopilot, ekf_ready_s=0.5)
     cfg = replace(base, vehicle=replace(base.vehicle, camera=False),
                   link=replace(base.link, outs=(("127.0.0.1", follow_port),
                                                 ("127.0.0.1", pilot_port))))
@@ -84,13 +94,19 @@ def test_camera_follows_another_autopilot() -> None:
         with SimThread(cfg) as st:
             t.start()
             assert pilot.recv("HEARTBEAT", 5.0, src_comp=1) is not None
-            time.sleep(0.3)
+            if autopilot == "ardupilot":
+                assert wait_until(lambda: pilot.command(176, 1, 4).result == 0, 5.0, 0.1)
+            else:
+                time.sleep(0.3)
             assert pilot.command(400, 1).result == 0
-            assert pilot.command(22, *[NAN] * 6, 488.0 + 4.0).result == 0
-            assert pilot.recv("GLOBAL_POSITION_INT", 10.0,
-                              cond=lambda m: m.relative_alt > 3900) is not None
+            alt = 4.0 if autopilot == "ardupilot" else 488.0 + 4.0
+            assert pilot.command(22, *[0.0 if autopilot == "ardupilot" else NAN] * 6,
+                                 alt).result == 0
+            assert wait_until(lambda: st.vehicle.autopilot.state.height_m > 3.9, 15.0)
             hb = photographer.recv("HEARTBEAT", 5.0, src_comp=100)
             assert hb is not None and hb.type == M.MAV_TYPE_CAMERA
+            assert wait_until(lambda: cam.pose() is not None and cam.pose().height_m > 3.9,
+                              10.0)
             ack = photographer.command(2000, 0, 0, 1, 1, comp=100)
             assert ack is not None and ack.result == 0
             cap = photographer.recv("CAMERA_IMAGE_CAPTURED", 5.0)
