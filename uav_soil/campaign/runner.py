@@ -22,6 +22,8 @@ import numpy as np
 
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.errors import ConfigError
+from uav_soil.search import _fast
+from uav_soil.search._fast import run_fast
 from uav_soil.search.episode import EpisodeConfig, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
@@ -61,8 +63,9 @@ def trial_streams(seed: int, trial: int) -> TrialStreams:
 class _Setup:
     """Per-process objects derived from a config (patterns are costly to build per episode)."""
 
-    def __init__(self, cfg: CampaignConfig) -> None:
+    def __init__(self, cfg: CampaignConfig, use_fast: bool = True) -> None:
         self.cfg = cfg
+        self.use_fast = use_fast and fast_available()
         self.map_config = MapConfig(generator=cfg.generator)
         if cfg.lissajous_ratio == "golden":
             self.patterns = PatternConfig.irrational()
@@ -94,33 +97,49 @@ class _Setup:
 _SETUPS: dict[str, _Setup] = {}
 
 
-def _setup(cfg: CampaignConfig) -> _Setup:
-    key = repr(cfg)
+def _setup(cfg: CampaignConfig, use_fast: bool) -> _Setup:
+    key = repr((cfg, use_fast))
     s = _SETUPS.get(key)
     if s is None:
         _SETUPS.clear()
-        s = _SETUPS[key] = _Setup(cfg)
+        s = _SETUPS[key] = _Setup(cfg, use_fast)
     return s
 
 
-def run_trial(cfg: CampaignConfig, trial: int) -> list[Row]:
-    """All method × theta episodes of one trial, in config order (theta outer)."""
-    s = _setup(cfg)
+def fast_available() -> bool:
+    """Whether the compiled episode loop (numba) is installed."""
+    return _fast.AVAILABLE
+
+
+def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list[Row]:
+    """All method × theta episodes of one trial, in config order (theta outer).
+
+    ``use_fast=False`` runs every episode through :func:`run_episode` (same results)."""
+    s = _setup(cfg, use_fast)
     streams = trial_streams(cfg.seed, trial)
     world = generate_map(np.random.default_rng(streams.map), config=s.map_config)
     rows: list[Row] = []
     for theta in cfg.thetas:
         for spec in s.specs:
-            r = run_episode(world, spec, config=s.episode_configs[theta],
-                            obs_rng=np.random.default_rng(streams.observation),
-                            policy_rng=np.random.default_rng(streams.policy),
-                            heuristic=s.heuristics[theta], waypoints=s.waypoints(spec, world))
+            obs_rng = np.random.default_rng(streams.observation)
+            policy_rng = np.random.default_rng(streams.policy)
+            wps = s.waypoints(spec, world)
+            # The compiled loop gives run_episode's results bit for bit (tests/campaign);
+            # it covers the naive and paper-heuristic methods when numba is installed.
+            fast = run_fast(world, spec, s.episode_configs[theta], s.heuristics[theta], wps,
+                            obs_rng, policy_rng) if s.use_fast else None
+            if fast is None:
+                r = run_episode(world, spec, config=s.episode_configs[theta], obs_rng=obs_rng,
+                                policy_rng=policy_rng, heuristic=s.heuristics[theta],
+                                waypoints=wps)
+                fast = (r.status, r.steps, r.distance_px, r.final_x, r.final_y, r.final_level)
+            status, steps, dist, fx, fy, flevel = fast
             rows.append({
                 "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
                 "theta": theta, "abundance": world.abundance,
                 "target_abundance": world.target_abundance, "map_draws": world.draws,
-                "status": r.status, "steps": r.steps, "distance": r.distance_px,
-                "final_x": r.final_x, "final_y": r.final_y, "final_level": r.final_level,
+                "status": status, "steps": steps, "distance": dist,
+                "final_x": fx, "final_y": fy, "final_level": flevel,
             })
     return rows
 
@@ -148,7 +167,7 @@ def _init_worker() -> None:
     # One OpenCV thread per process: the processes already fill the cores.
     import cv2
 
-    cv2.setNumThreads(1)
+    cv2.setNumThreads(0)
 
 
 def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int
@@ -160,7 +179,7 @@ def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers:
     # forkserver, not fork: a forked child of a process whose OpenCV thread pool already ran
     # can deadlock in its first cv2 call.
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["uav_soil.campaign.runner"])
+    ctx.set_forkserver_preload(["uav_soil.campaign.runner", "uav_soil.campaign._warm"])
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
                              mp_context=ctx) as pool:
         pending: set[Future[list[Row]]] = set()

@@ -1,0 +1,389 @@
+"""A compiled episode loop for the naive and paper-heuristic methods (numba, optional).
+
+Bit-identical to :func:`uav_soil.search.episode.run_episode` for the same Generators: the
+random draws are the same calls in the same order (``normal`` then ``random(25, 25)`` per
+observation from the observation stream; one ``random()`` per dive/explore decision from the
+policy stream, drawn ahead in one call, which yields the same numbers), the view is still
+rendered by :func:`render_view` (OpenCV's INTER_AREA), every per-level constant comes from
+the same Python functions, and the distance to a waypoint is computed with Python's
+``math.hypot`` (numba's differs in the last bit). What the compiled part replaces is the
+Python overhead: the blend and threshold, the found test, the largest external contour with
+its area and centroid (border following on the binary image, exact in integer arithmetic,
+checked against cv2.findContours/contourArea/moments in the tests) and the decision rule.
+
+Without numba, :func:`run_fast` returns None and callers use the plain path.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from uav_soil.world.camera import LEVELS
+from uav_soil.world.view import render_view
+
+__all__ = ["AVAILABLE", "largest_blob_fast", "run_fast"]
+
+try:  # numba is optional: the plain path gives the same results, only slower.
+    import numba
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised when numba is not installed
+    numba = None  # type: ignore[assignment]
+    AVAILABLE = False
+
+_RUNNING, _DONE, _EXPLORE = 0, 1, 2
+_ST_RUNNING, _ST_FOUND, _ST_TRUNCATED, _ST_OOB = 0, 1, 2, 3
+_STATUS_NAMES = ("running", "found", "truncated", "out_of_bounds")
+
+# Clockwise neighbours in image axes (row down): E, SE, S, SW, W, NW, N, NE.
+_DR = np.array([0, 1, 1, 1, 0, -1, -1, -1], np.int64)
+_DC = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
+
+
+def _njit(f: Any) -> Any:
+    return numba.njit(cache=True, nogil=True)(f) if AVAILABLE else f
+
+
+@_njit
+def _direction(dr: int, dc: int) -> int:
+    for k in range(8):
+        if _DR[k] == dr and _DC[k] == dc:
+            return k
+    return -1
+
+
+@_njit
+def _exterior(pad: np.ndarray, ext: np.ndarray, qr: np.ndarray, qc: np.ndarray) -> None:
+    """Mark the background reachable from the frame through 4-connected background."""
+    hp, wp = pad.shape
+    ext[:, :] = 0
+    ext[0, 0] = 1
+    qr[0], qc[0] = 0, 0
+    n, head = 1, 0
+    while head < n:
+        r, c = qr[head], qc[head]
+        head += 1
+        for k in range(0, 8, 2):
+            rr, cc = r + _DR[k], c + _DC[k]
+            if 0 <= rr < hp and 0 <= cc < wp and pad[rr, cc] == 0 and ext[rr, cc] == 0:
+                ext[rr, cc] = 1
+                qr[n], qc[n] = rr, cc
+                n += 1
+
+
+@_njit
+def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
+          qc: np.ndarray, out: np.ndarray) -> bool:
+    """Largest external contour of the 0/1 image inside ``pad`` (a zero frame of one pixel
+    around it): out = (area, centroid u, centroid v).
+
+    Same choice as heuristic.largest_blob: contours with area 0 are ignored and the first of
+    equal largest areas in OpenCV's order (the last found in raster order) wins.
+    """
+    hp, wp = pad.shape
+    h, w = hp - 2, wp - 2
+    lab[:, :] = 0
+    have_ext = False
+    best_area = 0.0
+    found = False
+    for i in range(1, h + 1):
+        for j in range(1, w + 1):
+            if pad[i, j] == 0 or lab[i, j] != 0:
+                continue
+            # A new 8-connected component; (i, j) is its first pixel in raster order.
+            lab[i, j] = 1
+            qr[0], qc[0] = i, j
+            n, head = 1, 0
+            while head < n:
+                r, c = qr[head], qc[head]
+                head += 1
+                for k in range(8):
+                    rr, cc = r + _DR[k], c + _DC[k]
+                    if pad[rr, cc] != 0 and lab[rr, cc] == 0:
+                        lab[rr, cc] = 1
+                        qr[n], qc[n] = rr, cc
+                        n += 1
+            # External unless the background left of its first pixel is enclosed (a blob in
+            # another blob's hole). Background all the way to the left edge is exterior.
+            open_row = True
+            for jj in range(1, j):
+                if pad[i, jj] != 0:
+                    open_row = False
+                    break
+            if not open_row:
+                if not have_ext:
+                    _exterior(pad, ext, qr, qc)
+                    have_ext = True
+                if ext[i, j - 1] == 0:
+                    continue
+            # Border following (Suzuki & Abe) from (i, j), coming from its left neighbour.
+            d = 4
+            i1 = j1 = -1
+            for t in range(8):
+                k = (d + t) % 8
+                if pad[i + _DR[k], j + _DC[k]] != 0:
+                    i1, j1 = i + _DR[k], j + _DC[k]
+                    break
+            if i1 < 0:
+                continue  # a single pixel: area 0
+            # Shoelace sums in integers (x = column, y = row), as OpenCV's moments.
+            a00 = 0
+            a10 = 0
+            a01 = 0
+            i2, j2 = i1, j1
+            i3, j3 = i, j
+            px, py = j - 1, i - 1
+            x0, y0 = px, py
+            while True:
+                k0 = _direction(i2 - i3, j2 - j3)
+                i4 = j4 = -1
+                for t in range(1, 9):
+                    k = (k0 - t) % 8
+                    rr, cc = i3 + _DR[k], j3 + _DC[k]
+                    if pad[rr, cc] != 0:
+                        i4, j4 = rr, cc
+                        break
+                if i4 == i and j4 == j and i3 == i1 and j3 == j1:
+                    break
+                i2, j2 = i3, j3
+                i3, j3 = i4, j4
+                nx, ny = j3 - 1, i3 - 1
+                dxy = px * ny - nx * py
+                a00 += dxy
+                a10 += dxy * (px + nx)
+                a01 += dxy * (py + ny)
+                px, py = nx, ny
+            dxy = px * y0 - x0 * py
+            a00 += dxy
+            a10 += dxy * (px + x0)
+            a01 += dxy * (py + y0)
+            area = abs(a00) * 0.5
+            # ">=": OpenCV lists the contours last-found first, and the first of equal
+            # largest areas wins there.
+            if area > 0.0 and area >= best_area:
+                best_area = area
+                if a00 > 0:
+                    m00 = a00 * 0.5
+                    m10 = a10 * 0.16666666666666666
+                    m01 = a01 * 0.16666666666666666
+                else:
+                    m00 = a00 * -0.5
+                    m10 = a10 * -0.16666666666666666
+                    m01 = a01 * -0.16666666666666666
+                out[0] = area
+                out[1] = m10 / m00
+                out[2] = m01 / m00
+                found = True
+    return found
+
+
+_N_FS, _N_PRM, _N_LV = 5, 11, LEVELS + 1
+_N_IST = 5
+
+
+@_njit
+def _float_parts(fl: np.ndarray) -> tuple[np.ndarray, ...]:
+    a = _N_FS
+    b = a + _N_PRM
+    c = b + _N_LV
+    d = c + _N_LV
+    e = d + _N_LV
+    return fl[:a], fl[a:b], fl[b:c], fl[c:d], fl[d:e], fl[e:e + 3]
+
+
+@_njit
+def _int_parts(it: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
+    n = side * side
+    lab = it[_N_IST:_N_IST + n].reshape((side, side))
+    return it[:_N_IST], lab, it[_N_IST + n:_N_IST + 2 * n], it[_N_IST + 2 * n:_N_IST + 3 * n]
+
+
+@_njit
+def _apply(fs: np.ndarray, ist: np.ndarray, side: np.ndarray, xmax: float, ymax: float,
+           dx: float, dy: float, dlevel: int) -> int:
+    """Episode.step: count the action, stop out of bounds, else move and add the distance."""
+    ist[2] += 1
+    nx, ny = fs[0] + dx, fs[1] + dy
+    if not (0.0 <= nx <= xmax and 0.0 <= ny <= ymax):
+        ist[3] = _ST_OOB
+        return _DONE
+    level = ist[0]
+    new_level = min(LEVELS, max(0, level + dlevel))
+    dz = side[new_level] - side[level]
+    fs[2] += math.sqrt(dx * dx + dy * dy + dz * dz)
+    fs[0], fs[1] = nx, ny
+    ist[0] = new_level
+    return _RUNNING
+
+
+@_njit
+def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
+                    fl: np.ndarray, it: np.ndarray, wps: np.ndarray, pol: np.ndarray,
+                    work: np.ndarray) -> int:
+    """Threshold the new view, test found/truncated, decide and apply the next action.
+
+    Returns _DONE, _RUNNING (render the next view) or _EXPLORE (the caller computes the
+    waypoint distance with math.hypot and calls _explore). The state is packed into few
+    arrays because numba's call overhead grows with the number of arguments.
+    """
+    fs, prm, side, gamma, fprob, blob = _float_parts(fl)
+    ist, lab, qr, qc = _int_parts(it, work.shape[1])
+    pad, ext = work[0], work[1]
+    h, w = view.shape
+    threshold, frac = prm[0], prm[1]
+    keep = 1.0 - alpha
+    bump = 255.0 * alpha
+    count = 0
+    for r in range(h):
+        for c in range(w):
+            v = view[r, c] * keep
+            if uni[r, c] < frac:
+                v = v + bump
+            on = np.rint(v) >= threshold
+            pad[r + 1, c + 1] = 1 if on else 0
+            count += 1 if on else 0
+    level = ist[0]
+    if not first:
+        if level <= prm[3] and count >= prm[2]:
+            ist[3] = _ST_FOUND
+            return _DONE
+        if ist[2] >= prm[4]:
+            ist[3] = _ST_TRUNCATED
+            return _DONE
+    down = -1 if level > 0 else 0
+    up = 1 if level < LEVELS else 0
+    n_wp = wps.shape[0]
+    if prm[5] == 0:  # naive: next waypoint at the lowest height
+        i = ist[1] % n_wp
+        ist[1] += 1
+        return _apply(fs, ist, side, prm[6], prm[7], wps[i, 0] - fs[0], wps[i, 1] - fs[1],
+                      down)
+    if _blob(pad, lab, ext, qr, qc, blob):
+        g = gamma[level]
+        du = g * (blob[1] - prm[8])
+        dv = g * (blob[2] - prm[8])
+        # image_to_map_offset at yaw 0: cos = 1, sin = 0, the same float operations.
+        dx = du * 1.0 - dv * 0.0
+        dy = du * 0.0 + dv * 1.0
+        return _apply(fs, ist, side, prm[6], prm[7], dx, dy, down if prm[9] == 1 else up)
+    hit = pol[ist[4]] < fprob[level]
+    ist[4] += 1
+    dive = hit if prm[10] == 1 else not hit
+    if dive:
+        return _apply(fs, ist, side, prm[6], prm[7], 0.0, 0.0, down)
+    i = ist[1] % n_wp
+    fs[3] = wps[i, 0] - fs[0]
+    fs[4] = wps[i, 1] - fs[1]
+    return _EXPLORE
+
+
+@_njit
+def _explore(dist: float, fl: np.ndarray, it: np.ndarray) -> int:
+    """SearchPolicy._explore: at most one footprint toward the waypoint, climbing a level."""
+    fs, prm, side, _, _, _ = _float_parts(fl)
+    ist = it[:_N_IST]
+    dx, dy = fs[3], fs[4]
+    level = ist[0]
+    reach = side[level]
+    if dist <= reach:
+        ist[1] += 1
+    else:
+        dx, dy = dx * reach / dist, dy * reach / dist
+    return _apply(fs, ist, side, prm[6], prm[7], dx, dy, 1 if level < LEVELS else 0)
+
+
+@functools.lru_cache(maxsize=32)
+def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
+              ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    """The packed float state with every per-level constant (from the same Python functions
+    the plain path calls), the per-level noise weight and the crop sides."""
+    from uav_soil.search.episode import _found_count
+    from uav_soil.world.visibility import sigmoid
+
+    fp, vis = config.footprint, config.visibility
+    n_img = fp.image_px
+    levels = range(_N_LV)
+    prm = [vis.threshold, vis.noise_fraction,
+           _found_count(config.found_soil_fraction, n_img * n_img),
+           config.found_max_level, config.max_steps, kind, width - 1, height - 1,
+           (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
+           1 if heuristic.f_means == "dive" else 0]
+    fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
+                         [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
+                         [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
+                         np.zeros(3)))
+    alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
+    fl.flags.writeable = False
+    alpha.flags.writeable = False
+    return fl, alpha, tuple(fp.crop_px(lv) for lv in levels)
+
+
+def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
+    """(area, u, v) of the largest external contour, or None (for the tests)."""
+    if not AVAILABLE:
+        raise RuntimeError("numba is not installed")
+    h, w = binary.shape
+    out = np.zeros(3)
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = binary != 0
+    n = (h + 2) * (w + 2)
+    ok = _blob(pad, np.zeros((h + 2, w + 2), np.int64), np.zeros((h + 2, w + 2), np.uint8),
+               np.zeros(n, np.int64), np.zeros(n, np.int64), out)
+    return (float(out[0]), float(out[1]), float(out[2])) if ok else None
+
+
+def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
+             obs_rng: np.random.Generator, policy_rng: np.random.Generator
+             ) -> tuple[str, int, float, float, float, int] | None:
+    """(status, steps, distance, x, y, level) of one episode, or None when this path does not
+    cover the case (numba missing or the ``ours`` method)."""
+    if not AVAILABLE or spec.kind == "ours":
+        return None
+    kind = 0 if spec.kind == "naive" else 1
+    template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
+                                           world.height_px)
+    n_img = config.footprint.image_px
+    side = n_img + 2
+    fl = template.copy()
+    fl[0], fl[1] = world.center_px
+    it = np.zeros(_N_IST + 3 * side * side, np.int64)
+    it[0] = config.start_level
+    work = np.zeros((2, side, side), np.uint8)
+    # At most one decision draw per step; random(n) yields what n random() calls would.
+    pol = policy_rng.random(config.max_steps + 1) if kind else _NO_DRAWS
+    mask = world.mask
+    nu_sd = config.visibility.nu_sd
+    normal, uniform = obs_rng.normal, obs_rng.random
+    shape = (n_img, n_img)
+    first = True
+    h_px, w_px = mask.shape
+    while True:
+        level = int(it[0])
+        k = crop[level]
+        # render_view's interior case inline (round() as there); the rest goes through it.
+        x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
+        if 0 <= x0 and 0 <= y0 and x0 + k <= w_px and y0 + k <= h_px:
+            view = mask[y0:y0 + k, x0:x0 + k]
+            if k != n_img:
+                view = cv2.resize(view, shape, interpolation=cv2.INTER_AREA)
+        else:
+            view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
+        alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
+        code = _observe_decide(view, alpha, uniform(shape), first, fl, it, waypoints, pol,
+                               work)
+        first = False
+        if code == _EXPLORE:
+            code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
+        if code == _DONE:
+            break
+    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
+            int(it[0]))
+
+
+_NO_DRAWS = np.zeros(1)
