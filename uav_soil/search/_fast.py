@@ -368,7 +368,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         k = crop[level]
         # render_view's interior case inline (round() as there); the rest goes through it.
         x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
-        if 0 <= x0 and 0 <= y0 and x0 + k <= w_px and y0 + k <= h_px:
+        if x0 >= 0 and y0 >= 0 and x0 + k <= w_px and y0 + k <= h_px:
             view = mask[y0:y0 + k, x0:x0 + k]
             if k != n_img:
                 view = cv2.resize(view, shape, interpolation=cv2.INTER_AREA)
