@@ -119,6 +119,7 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     streams = trial_streams(cfg.seed, trial)
     world = generate_map(np.random.default_rng(streams.map), config=s.map_config)
     rows: list[Row] = []
+    views: dict[tuple[int, int, int], np.ndarray] = {}  # shared by this map's episodes
     for theta in cfg.thetas:
         for spec in s.specs:
             obs_rng = np.random.default_rng(streams.observation)
@@ -127,7 +128,7 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
             # The compiled loop gives run_episode's results bit for bit (tests/campaign);
             # it covers the naive and paper-heuristic methods when numba is installed.
             fast = run_fast(world, spec, s.episode_configs[theta], s.heuristics[theta], wps,
-                            obs_rng, policy_rng) if s.use_fast else None
+                            obs_rng, policy_rng, views) if s.use_fast else None
             if fast is None:
                 r = run_episode(world, spec, config=s.episode_configs[theta], obs_rng=obs_rng,
                                 policy_rng=policy_rng, heuristic=s.heuristics[theta],

@@ -182,7 +182,7 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
     return found
 
 
-_N_FS, _N_PRM, _N_LV = 5, 11, LEVELS + 1
+_N_FS, _N_PRM, _N_LV = 5, 12, LEVELS + 1
 _N_IST = 5
 
 
@@ -193,7 +193,8 @@ def _float_parts(fl: np.ndarray) -> tuple[np.ndarray, ...]:
     c = b + _N_LV
     d = c + _N_LV
     e = d + _N_LV
-    return fl[:a], fl[a:b], fl[b:c], fl[c:d], fl[d:e], fl[e:e + 3]
+    f = e + _N_LV
+    return fl[:a], fl[a:b], fl[b:c], fl[c:d], fl[d:e], fl[e:f], fl[f:f + 3]
 
 
 @_njit
@@ -232,7 +233,7 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     waypoint distance with math.hypot and calls _explore). The state is packed into few
     arrays because numba's call overhead grows with the number of arguments.
     """
-    fs, prm, side, gamma, fprob, blob = _float_parts(fl)
+    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
     ist, lab, qr, qc = _int_parts(it, work.shape[1])
     pad, ext = work[0], work[1]
     h, w = view.shape
@@ -286,7 +287,7 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
 @_njit
 def _explore(dist: float, fl: np.ndarray, it: np.ndarray) -> int:
     """SearchPolicy._explore: at most one footprint toward the waypoint, climbing a level."""
-    fs, prm, side, _, _, _ = _float_parts(fl)
+    fs, prm, side, _, _, _, _ = _float_parts(fl)
     ist = it[:_N_IST]
     dx, dy = fs[3], fs[4]
     level = ist[0]
@@ -313,11 +314,11 @@ def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
            _found_count(config.found_soil_fraction, n_img * n_img),
            config.found_max_level, config.max_steps, kind, width - 1, height - 1,
            (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
-           1 if heuristic.f_means == "dive" else 0]
+           1 if heuristic.f_means == "dive" else 0, vis.nu_sd]
     fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
                          [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
                          [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
-                         np.zeros(3)))
+                         [vis.base_alpha(lv) for lv in levels], np.zeros(3)))
     alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
     fl.flags.writeable = False
     alpha.flags.writeable = False
@@ -339,10 +340,14 @@ def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
 
 
 def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
-             obs_rng: np.random.Generator, policy_rng: np.random.Generator
+             obs_rng: np.random.Generator, policy_rng: np.random.Generator,
+             views: dict[tuple[int, int, int], np.ndarray] | None = None
              ) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing or the ``ours`` method)."""
+    cover the case (numba missing or the ``ours`` method).
+
+    ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
+    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map."""
     if not AVAILABLE or spec.kind == "ours":
         return None
     kind = 0 if spec.kind == "naive" else 1
@@ -369,11 +374,20 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         # render_view's interior case inline (round() as there); the rest goes through it.
         x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
         if x0 >= 0 and y0 >= 0 and x0 + k <= w_px and y0 + k <= h_px:
-            view = mask[y0:y0 + k, x0:x0 + k]
-            if k != n_img:
-                view = cv2.resize(view, shape, interpolation=cv2.INTER_AREA)
+            if k == n_img:
+                view = mask[y0:y0 + k, x0:x0 + k]
+            elif views is None:
+                view = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
+                                  interpolation=cv2.INTER_AREA)
+            else:
+                key = (k, x0, y0)
+                view = views.get(key)
+                if view is None:
+                    view = views[key] = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
+                                                   interpolation=cv2.INTER_AREA)
         else:
             view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
+        # VisibilityModel.observe's draws: nu, then the noise uniforms.
         alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
         code = _observe_decide(view, alpha, uniform(shape), first, fl, it, waypoints, pol,
                                work)
