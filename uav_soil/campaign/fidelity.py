@@ -147,8 +147,11 @@ def _c2(d: _Data) -> Claim:
             f"The expanding square fails in {_p(sparse_fail)} of sparse maps.")
     else:
         verdict = "does not hold"
+        trunc = d.cell(ES, HIGH, SPARSE)["truncated_share"] if d.has(ES) else math.nan
         reason = (
-            f"Only {_p(sparse_fail)} of sparse maps are failures. With the waypoint spacing "
+            f"Only {_p(sparse_fail)} of sparse maps are failures ({_p(trunc)} truncations: "
+            "the square is still spiralling when the 300 actions run out, having scanned "
+            "about 430 px around the start). With the waypoint spacing "
             "equal to the footprint at zh = 0 (25 px, no overlap, NOTES.md), successive scans "
             "tile the plane edge to edge: there are no gaps for a blob to hide in, and any "
             "blob that can fill a view to 95 % is eventually scanned. The expanding square "
@@ -237,7 +240,10 @@ def _c4(d: _Data) -> Claim:
         verdict, reason = "partly", ("The step counts are similar but the distance ratio is "
                                      "outside 0.7–0.9.")
     else:
-        verdict, reason = "does not hold", "Both the distance ratio and the steps differ."
+        verdict, reason = "does not hold", (
+            "Both differ: heuristic+Lissajous is much cheaper than heuristic+expanding square "
+            "in sparse maps, in distance and in steps alike, so the paper's 'similar steps' "
+            "does not hold either.")
     reason += (" Means are over successes only, so the two methods are compared on different "
                "(self-selected) sets of maps.")
     return Claim("C4", text, verdict, "; ".join(parts), reason)
@@ -259,14 +265,18 @@ def _c5(d: _Data) -> Claim:
     steps_ok = ds - ds_h <= 10 <= ds + ds_h
     if drop_ok and steps_ok and drop > 0 and ds > 0:
         verdict, reason = "holds", "Both intervals contain the paper's values."
-    elif drop > 0 and ds > 0:
+    elif ds > 0 or drop > 0:
         verdict = "partly"
-        reason = ("The direction holds (lower success, more steps at theta 0.2) but "
-                  + ("the success drop" if not drop_ok else "the step increase")
-                  + " is not the paper's size. At theta 0.2 nearly all soil is invisible above "
-                  "zh ≈ 0.4, so the agent dives more often before it sees anything; the "
-                  "looping failures, which dominate the misses, are the same in both "
-                  "visibilities because they happen at zh = 0 where theta has no effect.")
+        steps_txt = (f"low visibility costs {ds:+.1f} steps (paper ~10"
+                     + (", inside our interval)" if steps_ok else ", outside our interval)"))
+        drop_txt = (f"the success drop is {drop * 100:+.1f} pp (paper 2.6"
+                    + (", inside our interval)" if drop_ok else ", outside our interval)")
+                    + (", consistent with no drop" if drop - drop_h <= 0 else ""))
+        reason = (steps_txt[0].upper() + steps_txt[1:] + "; " + drop_txt + ". "
+                  "At theta 0.2 nearly all soil is invisible above zh ≈ 0.4, so the agent "
+                  "dives before it sees anything, which costs steps but not success; the "
+                  "misses are the looping truncations, which happen at zh = 0 where theta "
+                  "has no effect, so they are about as frequent in both visibilities.")
     else:
         verdict = "does not hold"
         reason = "Low visibility does not lower success and raise the steps here."
@@ -296,8 +306,15 @@ def _c6(d: _Data) -> Claim:
     elif up:
         verdict, reason = "partly", "The share rises, but not significantly for both methods."
     else:
-        verdict, reason = "does not hold", ("Out-of-bounds failures are not more common at "
-                                            "theta 0.2 in this campaign.")
+        verdict, reason = "does not hold", (
+            "Out-of-bounds failures are not more common at theta 0.2 in this campaign"
+            + (" — there are none: a centroid step lands on soil seen in the view, hence on "
+               "the map, and explore steps head for the pattern's waypoints, which the "
+               "heuristic never gets far enough along to leave the map before it finds soil "
+               "or loops. The paper's out-of-bounds failures need a mechanism it does not "
+               "describe." if up == 0 and all(
+                   d.cell(m, t, SPARSE)["out_of_bounds_share"] == 0
+                   for m in (H_ES, H_LI) for t in (HIGH, LOW)) else "."))
     return Claim("C6", text, verdict, "; ".join(parts), reason)
 
 

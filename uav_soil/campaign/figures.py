@@ -40,9 +40,11 @@ def _binned(rows: Sequence[Row], method: str, theta: float, value: str
     """x (bin centre), y, lo, hi per 5 % abundance bin for success / steps / distance."""
     xs, ys, los, his = [], [], [], []
     sel = [r for r in rows if r["method"] == method and r["theta"] == theta]
+    # A bin with a handful of maps (measured abundance just under 5 %) is noise, not a point.
+    min_n = 10 if len(sel) >= 500 else 1
     for lo_e, hi_e in itertools.pairwise(_EDGES):
         b = [r for r in sel if lo_e <= r["abundance"] < hi_e]
-        if not b:
+        if len(b) < min_n:
             continue
         found = [r for r in b if r["status"] == "found"]
         xs.append(100 * (lo_e + hi_e) / 2)
