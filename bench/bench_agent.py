@@ -67,13 +67,14 @@ def bench_decide(n: int) -> dict[str, float]:
             "decide_p95_ms": _pct(decide_only, 95)}
 
 
-def bench_fly(seeds: list[int]) -> list[dict[str, object]]:
+def bench_fly(seeds: list[int], mission: Path | None = None) -> list[dict[str, object]]:
     out = []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as d:
+            extra = ["--mission", str(mission)] if mission else []
             t0 = time.monotonic()
             r = subprocess.run([sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--seed",
-                                str(seed), "--out", d, "--json"], capture_output=True,
+                                str(seed), "--out", d, "--json", *extra], capture_output=True,
                                text=True, timeout=300, cwd=REPO)
             wall = time.monotonic() - t0
             s = json.loads((Path(d) / "summary.json").read_text())
@@ -89,6 +90,8 @@ def main() -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--images", type=int, default=3000)
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3, 4, 5, 6, 7, 8])
+    ap.add_argument("--no-worst", dest="worst", action="store_false",
+                    help="skip the 300-step never-found flight")
     args = ap.parse_args()
     d = bench_decide(args.images)
     print(f"image in -> setpoint out over {d['images']} simulated images "
@@ -106,6 +109,17 @@ def main() -> int:
         walls = [float(r["wall_s"]) for r in runs]  # type: ignore[arg-type]
         print(f"  median {statistics.median(walls):.2f} s  max {max(walls):.2f} s   "
               f"target <= 30 s: {'OK' if max(walls) <= 30 else 'MISSED'}")
+    if args.worst:
+        # The worst case: a field without soil, so all max_steps are flown.
+        with tempfile.TemporaryDirectory() as d:
+            cv2.imwrite(str(Path(d) / "bare.png"), np.zeros((1000, 1000), np.uint8))
+            m = Path(d) / "never.toml"
+            m.write_text((REPO / "missions" / "paper-high-visibility.toml").read_text()
+                         .replace("size_px = 1000", 'size_px = 1000\nmap = "bare.png"'))
+            (w,) = bench_fly([3], m)
+        print(f"worst case (all {w['steps']} steps, never found): wall {w['wall_s']:.2f} s, "
+              f"vehicle {w['vehicle_s'] or 0:.1f} s, status {w['status']}   target <= 30 s: "
+              f"{'OK' if float(w['wall_s']) <= 30 else 'MISSED'}")  # type: ignore[arg-type]
     return 0
 
 
