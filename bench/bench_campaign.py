@@ -9,8 +9,9 @@ visibilities. It is a different random stream, so only its speed is compared, ne
 
     .venv/bin/python bench/bench_campaign.py [--trials N] [--workers W] [--full N]
 
-prints episodes/s, µs per step and ms per map for both, and the wall time of the full default
-campaign (``--full`` trials, 5 methods × 2 thetas, all workers) through ``run_campaign``.
+prints episodes/s (one core, and all workers), µs per step and ms per map for both, and the
+wall time of the full default campaign (``--full`` trials, 5 methods × 2 thetas, all
+workers) through ``run_campaign``. The machine should be otherwise idle.
 Figures, not a test: nothing here asserts a speed.
 """
 
@@ -26,7 +27,7 @@ import cv2
 import numpy as np
 
 from uav_soil.campaign.config import CampaignConfig
-from uav_soil.campaign.runner import run_campaign, trial_streams
+from uav_soil.campaign.runner import fast_available, run_campaign, run_trial, trial_streams
 from uav_soil.search.policy import PAPER_METHODS
 from uav_soil.world.soilmap import MapConfig, generate_map
 
@@ -176,40 +177,59 @@ def _split(n: int, workers: int) -> list[range]:
     return [range(i, min(n, i + k)) for i in range(0, n, k)]
 
 
+def ours_in_process(trials: int) -> tuple[int, int, float]:
+    """(episodes, steps, seconds) of the paper's 4 methods x 2 thetas, one process."""
+    cv2.setNumThreads(0)
+    cfg = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS)
+    run_trial(cfg, 0)  # compile / load the numba cache
+    t0 = time.perf_counter()
+    rows = [r for t in range(trials) for r in run_trial(cfg, t)]
+    return len(rows), sum(r["steps"] for r in rows), time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=60, help="trials for the side-by-side")
+    ap.add_argument("--trials", type=int, default=30,
+                    help="reference trials (ours runs 10x as many)")
     ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--full", type=int, default=5000,
                     help="trials of the full default campaign (0 to skip)")
     args = ap.parse_args()
-    w = args.workers
-    print(f"{w} workers, {args.trials} trials side by side (the paper's 4 methods x 2 thetas)")
+    w, n = args.workers, args.trials
+    print(f"the paper's 4 methods x 2 thetas; reference {n} trials, ours {10 * n}; "
+          f"numba loop: {'yes' if fast_available() else 'no'}")
 
+    # One core.
+    t0 = time.perf_counter()
+    r_ep, r_steps, r_map_s, r_maps = ref_trials(range(n))
+    r_wall1 = time.perf_counter() - t0
+    o_ep, o_steps, o_wall1 = ours_in_process(10 * n)
+    o_map = ours_maps(4 * n, "fast")
+    r_step_us = (r_wall1 - r_map_s) / r_steps * 1e6
+    o_step_us = (o_wall1 - o_map * 10 * n) / o_steps * 1e6
+
+    # All workers.
     t0 = time.perf_counter()
     with ProcessPoolExecutor(w) as pool:
-        parts = list(pool.map(ref_trials, _split(args.trials, w)))
-    ref_wall = time.perf_counter() - t0
-    r_ep, r_steps, r_map_s, r_maps = (sum(p[i] for p in parts) for i in range(4))
-    r_step_us = (ref_wall * w - r_map_s) / r_steps * 1e6
-
-    cfg = CampaignConfig(trials=args.trials, seed=12345, methods=PAPER_METHODS)
+        parts = list(pool.map(ref_trials, _split(2 * n, w)))
+    r_wall = time.perf_counter() - t0
+    r_ep_w = sum(p[0] for p in parts)
+    cfg = CampaignConfig(trials=10 * n, seed=12345, methods=PAPER_METHODS)
+    run_campaign(CampaignConfig(trials=2 * w, seed=1), workers=w)  # start-up, warm caches
     t0 = time.perf_counter()
-    rows = run_campaign(cfg, workers=w)
-    ours_wall = time.perf_counter() - t0
-    o_ep = len(rows)
-    o_steps = sum(r["steps"] for r in rows)
-    o_map_s = ours_maps(max(20, args.trials // 2), "fast")
-    o_step_us = (ours_wall * w - o_map_s * args.trials) / o_steps * 1e6
+    o_ep_w = len(run_campaign(cfg, workers=w))
+    o_wall = time.perf_counter() - t0
 
-    print(f"{'':12s} {'episodes/s':>11s} {'us/step':>9s} {'ms/map':>8s} {'steps/ep':>9s}")
-    print(f"{'reference':12s} {r_ep / ref_wall:11.0f} {r_step_us:9.1f} "
-          f"{r_map_s / r_maps * 1e3:8.1f} {r_steps / r_ep:9.1f}")
-    print(f"{'ours':12s} {o_ep / ours_wall:11.0f} {o_step_us:9.1f} {o_map_s * 1e3:8.1f} "
-          f"{o_steps / o_ep:9.1f}")
-    print(f"speed-up: {o_ep / ours_wall / (r_ep / ref_wall):.1f}x episodes/s "
-          "(us/step and ms/map are per core)")
-    print(f"ours, literal generator: {ours_maps(10, 'literal') * 1e3:.1f} ms/map")
+    print(f"{'':10s} {'ep/s 1 core':>12s} {f'ep/s {w} workers':>15s} {'us/step':>8s} "
+          f"{'ms/map':>7s} {'steps/ep':>9s}")
+    print(f"{'reference':10s} {r_ep / r_wall1:12.0f} {r_ep_w / r_wall:15.0f} "
+          f"{r_step_us:8.1f} {r_map_s / r_maps * 1e3:7.1f} {r_steps / r_ep:9.1f}")
+    print(f"{'ours':10s} {o_ep / o_wall1:12.0f} {o_ep_w / o_wall:15.0f} {o_step_us:8.1f} "
+          f"{o_map * 1e3:7.1f} {o_steps / o_ep:9.1f}")
+    print(f"speed-up: {(o_ep / o_wall1) / (r_ep / r_wall1):.1f}x on one core, "
+          f"{(o_ep_w / o_wall) / (r_ep_w / r_wall):.1f}x with {w} workers "
+          "(us/step excludes map generation)")
+    print(f"ours, literal generator: {ours_maps(5, 'literal') * 1e3:.1f} ms/map")
 
     if args.full:
         cfg = CampaignConfig(trials=args.full, seed=0)

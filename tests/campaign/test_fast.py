@@ -53,6 +53,8 @@ def test_largest_blob_matches_opencv() -> None:
     {"visibility": "paper", "thetas": (0.45,)},
     {"lissajous_ratio": "golden", "methods": ("lissajous", "heuristic+lissajous",
                                               "heuristic+lawnmower")},
+    {"methods": ("ours+lissajous", "ours+expanding_square", "ours+lawnmower"),
+     "thetas": (0.7, 0.2)},
 ])
 def test_fast_campaign_equals_run_episode(kw: dict) -> None:
     cfg = CampaignConfig(trials=40, seed=17, **kw)

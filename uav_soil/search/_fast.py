@@ -1,4 +1,4 @@
-"""A compiled episode loop for the naive and paper-heuristic methods (numba, optional).
+"""A compiled episode loop for the search methods (numba, optional).
 
 Bit-identical to :func:`uav_soil.search.episode.run_episode` for the same Generators: the
 random draws are the same calls in the same order (``normal`` then ``random(25, 25)`` per
@@ -9,7 +9,9 @@ the same Python functions, and the distance to a waypoint is computed with Pytho
 ``math.hypot`` (numba's differs in the last bit). What the compiled part replaces is the
 Python overhead: the blend and threshold, the found test, the largest external contour with
 its area and centroid (border following on the binary image, exact in integer arithmetic,
-checked against cv2.findContours/contourArea/moments in the tests) and the decision rule.
+checked against cv2.findContours/contourArea/moments in the tests) and the decision rules
+(naive, heuristic, ours; ours' rare deepest-pixel step is handed back to the policy's own
+OpenCV code).
 
 Without numba, :func:`run_fast` returns None and callers use the plain path.
 """
@@ -23,6 +25,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uav_soil.search.heuristic import largest_blob
+from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.view import render_view
 
@@ -36,7 +40,7 @@ except ImportError:  # pragma: no cover - exercised when numba is not installed
     numba = None  # type: ignore[assignment]
     AVAILABLE = False
 
-_RUNNING, _DONE, _EXPLORE = 0, 1, 2
+_RUNNING, _DONE, _EXPLORE, _DEEPEST = 0, 1, 2, 3
 _ST_RUNNING, _ST_FOUND, _ST_TRUNCATED, _ST_OOB = 0, 1, 2, 3
 _STATUS_NAMES = ("running", "found", "truncated", "out_of_bounds")
 
@@ -182,8 +186,9 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
     return found
 
 
-_N_FS, _N_PRM, _N_LV = 5, 12, LEVELS + 1
-_N_IST = 5
+_N_FS, _N_PRM, _N_LV = 5, 15, LEVELS + 1
+_N_IST = 7
+_N_FIXED = _N_FS + _N_PRM + 4 * _N_LV + 3  # fs, prm, four level tables, blob
 
 
 @_njit
@@ -229,8 +234,9 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
                     work: np.ndarray) -> int:
     """Threshold the new view, test found/truncated, decide and apply the next action.
 
-    Returns _DONE, _RUNNING (render the next view) or _EXPLORE (the caller computes the
-    waypoint distance with math.hypot and calls _explore). The state is packed into few
+    Returns _DONE, _RUNNING (render the next view), _EXPLORE (the caller computes the
+    waypoint distance with math.hypot and calls _explore) or _DEEPEST (the caller finds the
+    blob's deepest pixel and calls _toward). The state is packed into few
     arrays because numba's call overhead grows with the number of arguments.
     """
     fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
@@ -265,7 +271,10 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
         ist[1] += 1
         return _apply(fs, ist, side, prm[6], prm[7], wps[i, 0] - fs[0], wps[i, 1] - fs[1],
                       down)
-    if _blob(pad, lab, ext, qr, qc, blob):
+    has = _blob(pad, lab, ext, qr, qc, blob)
+    if prm[5] == 2:
+        return _ours(has, fl, ist, pad, wps, pol)
+    if has:
         g = gamma[level]
         du = g * (blob[1] - prm[8])
         dv = g * (blob[2] - prm[8])
@@ -282,6 +291,99 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     fs[3] = wps[i, 0] - fs[0]
     fs[4] = wps[i, 1] - fs[1]
     return _EXPLORE
+
+
+@_njit
+def _to_explore(fs: np.ndarray, ist: np.ndarray, wps: np.ndarray) -> int:
+    i = ist[1] % wps.shape[0]
+    fs[3] = wps[i, 0] - fs[0]
+    fs[4] = wps[i, 1] - fs[1]
+    return _EXPLORE
+
+
+@_njit
+def _toward(u: float, v: float, fl: np.ndarray, ist: np.ndarray) -> int:
+    """SearchPolicy._toward_centroid: gamma * (point - image centre), one level down/up."""
+    fs, prm, side, gamma, _, _, _ = _float_parts(fl)
+    level = ist[0]
+    g = gamma[level]
+    du = g * (u - prm[8])
+    dv = g * (v - prm[8])
+    dx = du * 1.0 - dv * 0.0
+    dy = du * 0.0 + dv * 1.0
+    down = -1 if level > 0 else 0
+    up = 1 if level < LEVELS else 0
+    return _apply(fs, ist, side, prm[6], prm[7], dx, dy, down if prm[9] == 1 else up)
+
+
+@_njit
+def _ours(has: bool, fl: np.ndarray, ist: np.ndarray, pad: np.ndarray, wps: np.ndarray,
+          pol: np.ndarray) -> int:
+    """SearchPolicy._ours: exhausted blobs, stall detection, deepest point (via Python)."""
+    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
+    n_stall = int(prm[12])
+    n_exh = int(prm[4]) + 1
+    mem = fl[_N_FIXED:]
+    rx, ry = mem[:n_stall], mem[n_stall:2 * n_stall]
+    exx = mem[2 * n_stall:2 * n_stall + n_exh]
+    exy = mem[2 * n_stall + n_exh:2 * n_stall + 2 * n_exh]
+    level = ist[0]
+    if has:
+        g = gamma[level]
+        du = g * (blob[1] - prm[8])
+        dv = g * (blob[2] - prm[8])
+        cx = fs[0] + (du * 1.0 - dv * 0.0)
+        cy = fs[1] + (du * 0.0 + dv * 1.0)
+        for k in range(ist[6]):
+            ax, ay = cx - exx[k], cy - exy[k]
+            if ax * ax + ay * ay <= prm[14]:
+                ist[5] = 0
+                return _to_explore(fs, ist, wps)
+        if level == 0:
+            n = ist[5]
+            if n == n_stall:  # keep the last n_stall positions, oldest first
+                for k in range(n_stall - 1):
+                    rx[k], ry[k] = rx[k + 1], ry[k + 1]
+                n -= 1
+            rx[n], ry[n] = fs[0], fs[1]
+            ist[5] = n + 1
+            if ist[5] == n_stall:
+                mx = 0.0
+                my = 0.0
+                for k in range(n_stall):
+                    mx += rx[k]
+                for k in range(n_stall):
+                    my += ry[k]
+                mx = mx / n_stall
+                my = my / n_stall
+                stalled = True
+                for k in range(n_stall):
+                    ax, ay = rx[k] - mx, ry[k] - my
+                    if not ax * ax + ay * ay <= prm[13]:
+                        stalled = False
+                        break
+                if stalled:
+                    e = ist[6]
+                    exx[e], exy[e] = mx, my
+                    ist[6] = e + 1
+                    ist[5] = 0
+                    return _to_explore(fs, ist, wps)
+        else:
+            ist[5] = 0
+        col, row = int(np.rint(blob[1])), int(np.rint(blob[2]))
+        if not (0 <= row < pad.shape[0] - 2 and 0 <= col < pad.shape[1] - 2
+                and pad[row + 1, col + 1] != 0):
+            return _DEEPEST  # a C-shaped blob: the caller finds its deepest pixel
+        return _toward(blob[1], blob[2], fl, ist)
+    ist[5] = 0
+    if level == 0:
+        return _to_explore(fs, ist, wps)  # a dive cannot go lower
+    hit = pol[ist[4]] < fprob[level]
+    ist[4] += 1
+    dive = hit if prm[10] == 1 else not hit
+    if dive:
+        return _apply(fs, ist, side, prm[6], prm[7], 0.0, 0.0, -1)
+    return _to_explore(fs, ist, wps)
 
 
 @_njit
@@ -314,11 +416,15 @@ def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
            _found_count(config.found_soil_fraction, n_img * n_img),
            config.found_max_level, config.max_steps, kind, width - 1, height - 1,
            (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
-           1 if heuristic.f_means == "dive" else 0, vis.nu_sd]
+           1 if heuristic.f_means == "dive" else 0, vis.nu_sd, heuristic.stall_steps,
+           heuristic.stall_radius ** 2, heuristic.exhausted_radius ** 2]
     fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
                          [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
                          [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
-                         [vis.base_alpha(lv) for lv in levels], np.zeros(3)))
+                         [vis.base_alpha(lv) for lv in levels], np.zeros(3),
+                         # ours: the last positions and the exhausted blobs
+                         np.zeros(2 * heuristic.stall_steps + 2 * (config.max_steps + 1))))
+    assert fl.size == _N_FIXED + 2 * heuristic.stall_steps + 2 * (config.max_steps + 1)
     alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
     fl.flags.writeable = False
     alpha.flags.writeable = False
@@ -344,13 +450,13 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
              views: dict[tuple[int, int, int], np.ndarray] | None = None
              ) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing or the ``ours`` method).
+    cover the case (numba missing).
 
     ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
     (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map."""
-    if not AVAILABLE or spec.kind == "ours":
+    if not AVAILABLE:
         return None
-    kind = 0 if spec.kind == "naive" else 1
+    kind = {"naive": 0, "heuristic": 1, "ours": 2}[spec.kind]
     template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
                                            world.height_px)
     n_img = config.footprint.image_px
@@ -394,6 +500,12 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         first = False
         if code == _EXPLORE:
             code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
+        elif code == _DEEPEST:
+            binary = work[0, 1:-1, 1:-1] != 0
+            sighting = largest_blob(binary)
+            assert sighting is not None
+            u, v = _deepest_point(binary, sighting.contour)
+            code = _toward(u, v, fl, it)
         if code == _DONE:
             break
     return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
