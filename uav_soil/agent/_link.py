@@ -108,7 +108,8 @@ class _Udp(asyncio.DatagramProtocol):
 
     MAX_PEERS = 8
 
-    def __init__(self, on_data: Callable[[bytes], None], peer_ttl_s: float = 10.0) -> None:
+    def __init__(self, on_data: Callable[[bytes, tuple[str, int]], None],
+                 peer_ttl_s: float = 10.0) -> None:
         self.on_data = on_data
         self.peer: tuple[str, int] | None = None
         self.peers: dict[tuple[str, int], float] = {}
@@ -124,7 +125,7 @@ class _Udp(asyncio.DatagramProtocol):
             self.peers.pop(min(self.peers, key=self.peers.__getitem__))
         self.peers[addr] = now
         self.peer = addr
-        self.on_data(data)
+        self.on_data(data, addr)
 
     def live_peers(self) -> list[tuple[str, int]]:
         now = time.monotonic()
@@ -153,6 +154,7 @@ class MavLink:
         self._enc = mavlink.MAVLink(self._sink, srcSystem=sysid, srcComponent=compid)
         self._dec = mavlink.MAVLink(_Sink(), srcSystem=sysid, srcComponent=compid)
         self._dec.robust_parsing = True
+        self._peer_decoders: dict[tuple[str, int], Any] = {}
         self._tlog_path = Path(tlog) if tlog else None
         self._tlog: Any = None
         self._listeners: list[Callable[[Msg], None]] = []
@@ -183,7 +185,7 @@ class MavLink:
         ep = self.endpoint
         try:
             if ep.kind in ("udpin", "udpout"):
-                proto = _Udp(self._on_bytes)
+                proto = _Udp(self._on_datagram)
                 if ep.kind == "udpin":
                     await self._loop.create_datagram_endpoint(
                         lambda: proto, local_addr=(ep.host, ep.port), family=socket.AF_INET)
@@ -271,18 +273,44 @@ class MavLink:
     def add_listener(self, fn: Callable[[Msg], None]) -> None:
         self._listeners.append(fn)
 
+    def _new_decoder(self) -> Any:
+        dec = mavlink.MAVLink(_Sink(), srcSystem=self._enc.srcSystem,
+                              srcComponent=self._enc.srcComponent)
+        dec.robust_parsing = True
+        return dec
+
+    def _on_datagram(self, data: bytes, peer: tuple[str, int]) -> None:
+        """A UDP datagram holds whole packets: each peer has its own decoder, and a partial
+        packet left by one datagram is dropped, so garbage from one peer (or one datagram)
+        cannot swallow the next good packet."""
+        dec = self._peer_decoders.get(peer)
+        if dec is None:
+            if len(self._peer_decoders) >= 8:
+                self._peer_decoders.pop(next(iter(self._peer_decoders)))
+            dec = self._peer_decoders[peer] = self._new_decoder()
+        dec.buf = bytearray()
+        dec.buf_index = 0
+        dec.expected_length = mavlink.HEADER_LEN_V1 + 2
+        dec.have_prefix_error = False
+        self._parse(dec, data, peer)
+
     def _on_bytes(self, data: bytes) -> None:
+        """A stream (TCP, serial): one decoder, packets may span reads."""
+        self._parse(self._dec, data, None)
+
+    def _parse(self, dec: Any, data: bytes, peer: tuple[str, int] | None) -> None:
         try:
-            msgs = self._dec.parse_buffer(data) or []
+            msgs = dec.parse_buffer(data) or []
         except Exception:  # pymavlink raises a zoo of errors on hostile input
             self.bad += 1
-            self._dec = mavlink.MAVLink(_Sink(), srcSystem=self._enc.srcSystem,
-                                        srcComponent=self._enc.srcComponent)
-            self._dec.robust_parsing = True
+            if peer is None:
+                self._dec = self._new_decoder()
+            else:
+                self._peer_decoders.pop(peer, None)
             return
         now = time.monotonic()
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
+            if m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
                 self.bad += 1
                 continue
             self.received += 1
