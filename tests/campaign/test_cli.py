@@ -101,3 +101,13 @@ def test_ray_missing_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "uav-soil[ray]" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_plain_engine_gives_the_same_csv(tmp_path: Path) -> None:
+    base = ["experiment", "--trials", "3", "--seed", "8", "--quiet", "--no-figures",
+            "--workers", "1"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    assert main([*base, "--plain", "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "a" / "results.csv").read_bytes() == (
+        tmp_path / "b" / "results.csv").read_bytes()
+    assert json.loads((tmp_path / "b" / "config.json").read_text())["engine"] == "plain"

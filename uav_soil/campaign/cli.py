@@ -97,6 +97,9 @@ def register(sub: Any) -> None:
                    help="Lissajous frequencies (golden = the irrational ratio near 0.8)")
     p.add_argument("--only-trial", type=int, action="append", default=[], metavar="I",
                    help="re-run only trial I (repeatable); the CSV's seed column is SEED/I")
+    p.add_argument("--plain", action="store_true",
+                   help="run every episode through run_episode instead of the compiled loop "
+                   "(identical results, about 3x slower)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -127,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from uav_soil.campaign.figures import write_figures
-    from uav_soil.campaign.runner import default_workers, run_campaign
+    from uav_soil.campaign.runner import default_workers, fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
     cfg = CampaignConfig(
@@ -147,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"cannot create output directory {out}: {exc}") from exc
     meta: dict[str, Any] = {
         "config": cfg.to_json(), "workers": workers, "backend": args.backend,
+        "engine": "plain" if args.plain or not fast_available() else "compiled",
         "address": args.address, "versions": _versions(),
         "command": " ".join(sys.argv), "started_utc": time.strftime(
             "%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -158,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
-                            batch_size=args.batch_size, progress=bar.update)
+                            batch_size=args.batch_size, progress=bar.update,
+                            use_fast=not args.plain)
     finally:
         bar.close()
     wall = time.perf_counter() - t0

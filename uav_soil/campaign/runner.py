@@ -145,12 +145,13 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     return rows
 
 
-def run_batch(cfg_json: dict[str, Any], trials: Sequence[int]) -> list[Row]:
+def run_batch(cfg_json: dict[str, Any], trials: Sequence[int], use_fast: bool = True
+              ) -> list[Row]:
     """One task: a batch of trials (the config travels as JSON so any backend can ship it)."""
     cfg = CampaignConfig.from_json(cfg_json)
     rows: list[Row] = []
     for t in trials:
-        rows.extend(run_trial(cfg, t))
+        rows.extend(run_trial(cfg, t, use_fast=use_fast))
     return rows
 
 
@@ -171,11 +172,11 @@ def _init_worker() -> None:
     cv2.setNumThreads(0)
 
 
-def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int
-                ) -> Iterator[tuple[int, list[Row]]]:
+def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int,
+                use_fast: bool) -> Iterator[tuple[int, list[Row]]]:
     if workers == 1:
         for part in parts:
-            yield len(part), run_batch(cfg_json, part)
+            yield len(part), run_batch(cfg_json, part, use_fast)
         return
     # forkserver, not fork: a forked child of a process whose OpenCV thread pool already ran
     # can deadlock in its first cv2 call.
@@ -188,7 +189,7 @@ def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers:
         todo = iter(parts)
         # Keep a bounded queue in flight so a Ctrl-C does not leave thousands of tasks queued.
         for part in todo:
-            f = pool.submit(run_batch, cfg_json, part)
+            f = pool.submit(run_batch, cfg_json, part, use_fast)
             pending.add(f)
             sizes[f] = len(part)
             if len(pending) >= 4 * workers:
@@ -199,7 +200,7 @@ def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers:
                 yield sizes.pop(f), f.result()
                 nxt = next(todo, None)
                 if nxt is not None:
-                    g = pool.submit(run_batch, cfg_json, nxt)
+                    g = pool.submit(run_batch, cfg_json, nxt, use_fast)
                     pending.add(g)
                     sizes[g] = len(nxt)
 
@@ -213,7 +214,7 @@ def _import_ray() -> Any:
 
 
 def _iter_ray(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int,
-              address: str | None) -> Iterator[tuple[int, list[Row]]]:
+              address: str | None, use_fast: bool) -> Iterator[tuple[int, list[Row]]]:
     ray = _import_ray()
     started = False
     if not ray.is_initialized():
@@ -224,7 +225,7 @@ def _iter_ray(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: i
         started = True
     try:
         remote = ray.remote(num_cpus=1)(run_batch)
-        refs = {remote.remote(cfg_json, part): len(part) for part in parts}
+        refs = {remote.remote(cfg_json, part, use_fast): len(part) for part in parts}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
@@ -237,10 +238,12 @@ def _iter_ray(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: i
 
 def run_campaign(cfg: CampaignConfig, *, workers: int = 1, backend: str = "local",
                  address: str | None = None, batch_size: int | None = None,
-                 progress: Callable[[int], None] | None = None) -> list[Row]:
+                 progress: Callable[[int], None] | None = None,
+                 use_fast: bool = True) -> list[Row]:
     """Run the campaign and return its rows sorted by (trial, theta, method) in config order.
 
-    ``progress(n)`` is called with the number of trials each finished batch held.
+    ``progress(n)`` is called with the number of trials each finished batch held;
+    ``use_fast=False`` runs every episode through run_episode (same rows, slower).
     """
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -250,9 +253,9 @@ def run_campaign(cfg: CampaignConfig, *, workers: int = 1, backend: str = "local
     parts = batches(cfg.trial_indices, workers, batch_size)
     it: Iterable[tuple[int, list[Row]]]
     if backend == "ray":
-        it = _iter_ray(cfg_json, parts, workers, address)
+        it = _iter_ray(cfg_json, parts, workers, address, use_fast)
     else:
-        it = _iter_local(cfg_json, parts, workers)
+        it = _iter_local(cfg_json, parts, workers, use_fast)
     rows: list[Row] = []
     for n, part_rows in it:
         rows.extend(part_rows)
