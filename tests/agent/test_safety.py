@@ -359,3 +359,32 @@ def test_ardupilot_mode_change_to_loiter_makes_the_agent_yield(tmp_path: Path) -
     assert code == 4
     assert hb is not None and hb.custom_mode == 5
     assert json.loads((out / "summary.json").read_text())["status"] == "pilot_override"
+
+
+def test_taking_over_an_airborne_vehicle_needs_allow_arm(tmp_path: Path) -> None:
+    px4_rtl = (4 << 16) | (5 << 24)
+    with sim(seed=6) as s:
+        first = _agent(s, tmp_path / "first")
+        try:
+            assert s.wait_mode(_in_offboard, 30) is not None
+            time.sleep(1.0)
+            first.send_signal(signal.SIGKILL)
+            first.communicate(timeout=10)
+        finally:
+            if first.poll() is None:
+                first.kill()
+                first.communicate(timeout=5)
+        # the failsafe returns the vehicle; the ground station holds it in the air
+        assert s.wait_mode(lambda h: h.custom_mode == px4_rtl, 15) is not None
+        s.set_mode(4, 3)
+        assert s.wait_mode(lambda h: h.custom_mode == PX4_HOLD, 5) is not None
+        r = run_fly("--connect", f"udpin://127.0.0.1:{s.agent_port}", "--out",
+                    str(tmp_path / "refused"), timeout=60)
+        assert r.returncode == 2 and "take control of an airborne vehicle" in r.stderr
+        hb = s.latest_heartbeat()
+        assert hb is not None and not _in_offboard(hb)  # left to its failsafe
+        second = _agent(s, tmp_path / "second")  # with --allow-arm
+        code = _wait_exit(second, 60)
+    assert code == 0
+    kinds = [e["event"] for e in _events(tmp_path / "second")]
+    assert "already_airborne" in kinds and "armed" not in kinds

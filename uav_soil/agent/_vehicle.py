@@ -667,17 +667,20 @@ class Vehicle:
 
     async def arm_and_takeoff(self, height_m: float, timeout_s: float) -> None:
         """Arm (refused on a vehicle we did not start unless allowed) and climb to a height
-        above home. Already airborne and armed: nothing to do."""
+        above home. Already airborne and armed: nothing to do (taking control of it needs the
+        same permission)."""
         assert self.home is not None
-        if self.tel.armed and self.tel.height_m > 1.0:
+        airborne = self.tel.armed and self.tel.height_m > 1.0
+        if not self.started_by_us and not self.allow_arm:
+            from uav_soil.errors import ConfigError
+            what = ("take control of an airborne vehicle" if airborne else "arm a vehicle")
+            raise ConfigError(f"refusing to {what} this agent did not start: pass "
+                              "--allow-arm if you are sure it is safe to fly")
+        if airborne:
             self.events.emit("already_airborne", height_m=self.tel.height_m)
             self._expect_armed = True
             self._set_state(VehicleState.AIRBORNE)
             return
-        if not self.started_by_us and not self.allow_arm:
-            from uav_soil.errors import ConfigError
-            raise ConfigError("refusing to arm a vehicle this agent did not start: pass "
-                              "--allow-arm if you are sure it is safe to fly")
         if self.autopilot == "ardupilot":
             await self.set_mode(FlightMode.OFFBOARD)  # GUIDED before arming
         await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
