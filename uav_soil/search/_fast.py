@@ -81,6 +81,31 @@ def _exterior(pad: np.ndarray, ext: np.ndarray, qr: np.ndarray, qc: np.ndarray) 
 
 
 @_njit
+def _open_ray(pad: np.ndarray, i: int, j: int) -> bool:
+    """Whether background (i, j) sees the frame along its row to the left or its column."""
+    free = True
+    for jj in range(1, j):
+        if pad[i, jj] != 0:
+            free = False
+            break
+    if free:
+        return True
+    free = True
+    for ii in range(1, i):
+        if pad[ii, j] != 0:
+            free = False
+            break
+    if free:
+        return True
+    free = True
+    for ii in range(i + 1, pad.shape[0] - 1):
+        if pad[ii, j] != 0:
+            free = False
+            break
+    return free
+
+
+@_njit
 def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
           qc: np.ndarray, out: np.ndarray) -> bool:
     """Largest external contour of the 0/1 image inside ``pad`` (a zero frame of one pixel
@@ -113,13 +138,9 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
                         qr[n], qc[n] = rr, cc
                         n += 1
             # External unless the background left of its first pixel is enclosed (a blob in
-            # another blob's hole). Background all the way to the left edge is exterior.
-            open_row = True
-            for jj in range(1, j):
-                if pad[i, jj] != 0:
-                    open_row = False
-                    break
-            if not open_row:
+            # another blob's hole). A straight run of background from it to the frame (left,
+            # up or down) settles it without the flood fill.
+            if not _open_ray(pad, i, j - 1):
                 if not have_ext:
                     _exterior(pad, ext, qr, qc)
                     have_ext = True
@@ -244,6 +265,10 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     pad, ext = work[0], work[1]
     h, w = view.shape
     threshold, frac = prm[0], prm[1]
+    # np.rint(v) >= t without a ufunc call per pixel: v > t - 0.5, or exactly t - 0.5 when
+    # rounding half to even goes up (t even). t - 0.5 is exact in binary.
+    half_below = threshold - 0.5
+    tie_up = int(threshold) % 2 == 0
     keep = 1.0 - alpha
     bump = 255.0 * alpha
     count = 0
@@ -252,7 +277,7 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
             v = view[r, c] * keep
             if uni[r, c] < frac:
                 v = v + bump
-            on = np.rint(v) >= threshold
+            on = v > half_below or (v == half_below and tie_up)
             pad[r + 1, c + 1] = 1 if on else 0
             count += 1 if on else 0
     level = ist[0]
