@@ -45,6 +45,11 @@ def test_fly_sim_finds_soil_inside_a_soil_region(tmp_path: Path, seed: int) -> N
     assert abs(f["north_m"]) <= 49.0 and abs(f["east_m"]) <= 49.0
     assert s["steps"] >= 1 and s["distance_m"] > 0 and s["duration_vehicle_s"] > 0
     assert not pid_alive(s["sim"]["pid"])  # the simulator child is gone
+    counters = s["sim"]["final"]["counters"]  # the simulator's own view of the flight
+    assert counters["setpoints_accepted"] > 0
+    assert counters["setpoints_rejected"] == 0  # never NaN, never outside its fence
+    assert counters["failsafes"] == []
+    assert s["sim"]["final"]["mode"] == "HOLD"  # the hover end action
     assert "found" in r.stdout and "IS in soil" in r.stdout
 
 

@@ -270,7 +270,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     url = f"udpin://127.0.0.1:{link.local_port}"
                     sim_context.update(pid=sim.pid, seed=sim.seed, speedup=sim.speedup,
                                        autopilot=sim.autopilot, loss=sim.loss,
-                                       ready=sim.ready, world=sim.world())
+                                       ready=sim.ready, world=sim.world(), process=sim)
                     w = sim_context["world"]
                     sim_context["world_matches"] = bool(
                         abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
@@ -434,7 +434,13 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
     if flight is not None and isinstance(flight.cam, MavlinkCamera):
         out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries}
     if sim_context is not None:
-        out["sim"] = {k: v for k, v in sim_context.items() if k != "world"}
+        out["sim"] = {k: v for k, v in sim_context.items() if k not in ("world", "process")}
+        proc = sim_context.get("process")
+        final = getattr(proc, "final", None)
+        if isinstance(final, dict) and final.get("vehicles"):
+            v0 = final["vehicles"][0]
+            out["sim"]["final"] = {"mode": v0.get("mode"), "armed": v0.get("armed"),
+                                   "counters": v0.get("counters")}
         world = sim_context.get("world")
         if world is not None and status == "found" and cap is not None:
             out["sim"]["found_in_soil"] = world.is_soil_ne(cap.north_m, cap.east_m)
