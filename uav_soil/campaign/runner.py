@@ -10,6 +10,7 @@ and the trial indices, and rows are sorted before they are written.
 
 from __future__ import annotations
 
+import logging
 import math
 import multiprocessing
 import os
@@ -218,10 +219,12 @@ def _iter_ray(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: i
     ray = _import_ray()
     started = False
     if not ray.is_initialized():
+        # A cluster's workers need uav-soil installed in the same version.
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                     logging_level=logging.WARNING)
         started = True
     try:
         remote = ray.remote(num_cpus=1)(run_batch)
