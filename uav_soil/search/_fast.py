@@ -497,6 +497,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     nu_sd = config.visibility.nu_sd
     normal, uniform = obs_rng.normal, obs_rng.random
     shape = (n_img, n_img)
+    uni = np.empty(shape)
     first = True
     h_px, w_px = mask.shape
     while True:
@@ -520,8 +521,8 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
             view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
         # VisibilityModel.observe's draws: nu, then the noise uniforms.
         alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
-        code = _observe_decide(view, alpha, uniform(shape), first, fl, it, waypoints, pol,
-                               work)
+        uniform(out=uni)  # fills in place: the same numbers as random(shape)
+        code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
         first = False
         if code == _EXPLORE:
             code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
