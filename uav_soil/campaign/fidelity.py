@@ -385,6 +385,22 @@ AMBIGUITIES: tuple[tuple[str, str, str], ...] = (
 """(ambiguity, our default, the option that selects the literal reading or why none)."""
 
 
+def _command(cfg: CampaignConfig) -> str:
+    """The experiment command line that reproduces ``cfg`` (non-default options only)."""
+    default = CampaignConfig()
+    parts = ["uav-soil experiment", f"--trials {cfg.trials}", f"--seed {cfg.seed}"]
+    if cfg.method_names != default.method_names:
+        parts.append("--methods " + " ".join(cfg.method_names))
+    if cfg.thetas != default.thetas:
+        parts.append("--thetas " + " ".join(str(t) for t in cfg.thetas))
+    for name in ("generator", "visibility", "on_sighting", "f_means", "max_steps",
+                 "lissajous_ratio"):
+        v = getattr(cfg, name)
+        if v != getattr(default, name):
+            parts.append(f"--{name.replace('_', '-')} {v}")
+    return " ".join(parts)
+
+
 def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, Any],
                       figure_dir: str) -> str:
     claims = evaluate_claims(rows, cfg)
@@ -398,7 +414,7 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
         f"Generated from a campaign of **{trials} trials** ({len(rows)} episodes), root seed "
         f"{cfg.seed}, methods {', '.join(cfg.method_names)}, theta "
         f"{', '.join(str(t) for t in cfg.thetas)}, generator `{cfg.generator}`, visibility "
-        f"`{cfg.visibility}`. Reproduce with `{meta.get('command') or 'uav-soil experiment'}` "
+        f"`{cfg.visibility}`. Reproduce with `{_command(cfg)} --out RUN_DIR` "
         "then `uav-soil fidelity RUN_DIR --out docs/paper-fidelity.md`. Intervals are 95 % "
         "(Wilson for proportions, normal for means and differences).",
         "",
