@@ -196,7 +196,8 @@ def main() -> None:
                     help="trials of the full default campaign (0 to skip)")
     args = ap.parse_args()
     w, n = args.workers, args.trials
-    print(f"the paper's 4 methods x 2 thetas; reference {n} trials, ours {10 * n}; "
+    print(f"the paper's 4 methods x 2 thetas; reference {n} trials (x2 on all workers), "
+          f"ours {10 * n} (x4 on all workers); "
           f"numba loop: {'yes' if fast_available() else 'no'}")
 
     # One core.
@@ -214,8 +215,10 @@ def main() -> None:
         parts = list(pool.map(ref_trials, _split(2 * n, w)))
     r_wall = time.perf_counter() - t0
     r_ep_w = sum(p[0] for p in parts)
-    cfg = CampaignConfig(trials=10 * n, seed=12345, methods=PAPER_METHODS)
-    run_campaign(CampaignConfig(trials=2 * w, seed=1), workers=w)  # start-up, warm caches
+    # 40x the reference's trials so that the pool's start-up (~0.5 s) is amortised as it is
+    # in a real campaign.
+    cfg = CampaignConfig(trials=40 * n, seed=12345, methods=PAPER_METHODS)
+    run_campaign(CampaignConfig(trials=2 * w, seed=1), workers=w)  # warm numba's cache
     t0 = time.perf_counter()
     o_ep_w = len(run_campaign(cfg, workers=w))
     o_wall = time.perf_counter() - t0
