@@ -57,3 +57,21 @@ def test_fast_matches_literal(a: float) -> None:
     # The same statistics do see a wrong correlation length (half the sigma).
     _, hc, ha, hf = _stats("fast", a, sigma=12.5)
     assert _z(hc, lc) > 4.0 and _z(ha, la) > 4.0 and _z(hf, lf) > 4.0
+
+
+def test_fast_and_literal_maps_give_the_same_success_rates() -> None:
+    """The search does not notice the generator: success rates of the paper's methods on
+    fast and on literal maps agree (a pooled two-proportion z test; 48 maps each)."""
+    from uav_soil.campaign import CampaignConfig, run_campaign
+
+    rates = {}
+    for gen in ("fast", "literal"):
+        cfg = CampaignConfig(trials=48, seed=31, generator=gen,  # type: ignore[arg-type]
+                             thetas=(0.7,))
+        rows = run_campaign(cfg, workers=1)
+        found = np.array([r["status"] == "found" for r in rows], float)
+        rates[gen] = found
+    f, lit = rates["fast"], rates["literal"]
+    p = (f.sum() + lit.sum()) / (f.size + lit.size)
+    se = np.sqrt(p * (1 - p) * (1 / f.size + 1 / lit.size))
+    assert abs(f.mean() - lit.mean()) / se < 4.0, (f.mean(), lit.mean())
