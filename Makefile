@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -U pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,ray]'
 	# MAVProxy's wheel pulls opencv-python (which breaks opencv-python-headless) and VTK:
 	# install it without them; the router needs only these.
 	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
