@@ -12,9 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -U pip
 	$(PY) -m pip install -q -e '.[test,ray]'
 	# MAVProxy's wheel pulls opencv-python (which breaks opencv-python-headless) and VTK:
-	# install it without them; the router needs only these.
-	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
+	# install what its router needs, then MAVProxy itself without its GUI dependencies.
 	$(PY) -m pip install -q pyserial pynmeagps defusedxml
+	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
 	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt"
 	touch $(STAMP)
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, TrackWriter
+from uav_soil.agent._events import EventLog, TrackWriter, json_safe
 from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
@@ -386,16 +386,6 @@ def _json_default(o: Any) -> Any:
     return str(o)
 
 
-def _clean(v: Any) -> Any:
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
-    return v
-
-
 def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flight | None,
              vehicle: Vehicle | None, url: str, sim_context: dict[str, Any] | None
              ) -> dict[str, Any]:
@@ -446,4 +436,4 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             out["sim"]["found_in_soil"] = world.is_soil_ne(cap.north_m, cap.east_m)
             out["sim"]["soil_fraction_true"] = world.soil_fraction_ne(
                 cap.north_m, cap.east_m, mission.camera.model.footprint_m(cap.height_m))
-    return _clean(out)
+    return json_safe(out)

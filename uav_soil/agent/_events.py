@@ -13,13 +13,14 @@ from typing import Any, TextIO
 __all__ = ["EventLog", "TrackWriter"]
 
 
-def _clean(v: Any) -> Any:
+def json_safe(v: Any) -> Any:
+    """``v`` with non-finite floats as None and tuples as lists (strict JSON)."""
     if isinstance(v, float):
         return v if math.isfinite(v) else None
     if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
+        return {str(k): json_safe(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
+        return [json_safe(x) for x in v]
     return v
 
 
@@ -40,7 +41,7 @@ class EventLog:
 
     def emit(self, kind: str, **data: Any) -> dict[str, Any]:
         rec = {"t_wall": time.time(), "t_rel_s": round(time.monotonic() - self._t0, 4),
-               "event": kind, **_clean(data)}
+               "event": kind, **json_safe(data)}
         self.count += 1
         if self._fh is not None:
             self._fh.write(json.dumps(rec) + "\n")

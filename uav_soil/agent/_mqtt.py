@@ -11,14 +11,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import random
 import time
 from collections import deque
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
-from uav_soil.agent._events import EventLog
+from uav_soil.agent._events import EventLog, json_safe
 from uav_soil.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -42,16 +41,6 @@ def parse_mqtt_url(url: str) -> tuple[str, int, str | None, str | None]:
     if not parts.hostname:
         raise ConfigError(f"--mqtt {url!r}: needs a host")
     return parts.hostname, port, parts.username, parts.password
-
-
-def _clean(v: Any) -> Any:
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
-    return v
 
 
 class MqttBridge:
@@ -85,7 +74,7 @@ class MqttBridge:
 
     def publish(self, sub: str, payload: Any, *, qos: int = 0, retain: bool | None = None
                 ) -> None:
-        data = json.dumps(_clean(payload)).encode()
+        data = json.dumps(json_safe(payload)).encode()
         if len(self._queue) == self._queue.maxlen:
             self.dropped += 1
         self._queue.append((f"{self.prefix}/{sub}", data, qos,
