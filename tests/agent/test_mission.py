@@ -99,6 +99,7 @@ BAD = [
     ("on_found.action", lambda d: _set(d, "on_found.action", "explode"), "one of"),
     ("speeds.horizontal_m_s", lambda d: _set(d, "speeds.horizontal_m_s", True), "number"),
     ("vehicle.name", lambda d: _set(d, "vehicle.name", "a/b"), "without"),
+    ("vehicle.reserve_fraction", lambda d: _set(d, "vehicle.reserve_fraction", 0.95), "<="),
     ("safety.setpoint_rate_hz", lambda d: _set(d, "safety.setpoint_rate_hz", 5.0), ">= 10"),
     ("safety.stall_timeout_s", lambda d: _set(d, "safety.stall_timeout_s", 0.0), ">="),
     ("sim.home", lambda d: _set(d, "sim.home", [100.0, 8.0, 0.0]), "latitude"),
@@ -152,3 +153,33 @@ def test_cli_bad_flags_exit_2(tmp_path: Path) -> None:
     r = run_fly("--sim", "--out", "/proc/no/such/dir")
     assert r.returncode == 2 and "--out" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_a_mission_that_only_fits_without_its_battery_reserve_is_refused(tmp_path: Path
+                                                                         ) -> None:
+    from uav_soil.agent._planner import plan_summary
+
+    plan = plan_summary(load_mission(PAPER))
+    worst = float(plan["worst_case_time_s"])  # type: ignore[arg-type]
+    # the full battery covers the worst case, the battery less its 20 % reserve does not
+    endurance = worst / 0.9
+    tight = tmp_path / "tight.toml"
+    tight.write_text(PAPER.read_text().replace("endurance_s = 1500.0",
+                                               f"endurance_s = {endurance:.1f}"))
+    refused = plan_summary(load_mission(tight))
+    assert refused["fits_endurance"] is False
+    assert refused["usable_s"] == pytest.approx(0.8 * endurance, abs=0.1)
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(tight), "--out", str(out), timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "vehicle.endurance_s" in r.stderr and "reserve" in r.stderr
+    assert not out.exists()
+
+
+def test_the_simulated_battery_lasts_the_mission_endurance() -> None:
+    from uav_soil.agent._sim import SimProcess
+
+    mission = load_mission(PAPER)
+    argv = SimProcess(mission, seed=1, speedup=40.0, out_port=14540).argv()
+    i = argv.index("--param")
+    assert argv[i + 1] == f"SIM_BAT_DRAIN={1.0 / 1500.0!r}"

@@ -231,7 +231,10 @@ class VehicleSpec:
     name: str = "uav1"
     """Name used in MQTT topics (uav-soil/<name>/...)."""
     endurance_s: float = 1200.0
-    """Flight time on a full battery, seconds."""
+    """Flight time on a full battery, seconds (in ``--sim`` also the simulated battery's)."""
+    reserve_fraction: float = 0.2
+    """Share of the battery kept in reserve: the worst case must fit in
+    ``endurance_s * (1 - reserve_fraction)`` or the mission is refused."""
     power_w: float = 250.0
     """Mean electrical power in flight, watts (energy = time × power)."""
     takeoff_timeout_s: float = 60.0
@@ -553,7 +556,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         arrive_tolerance_m=r.num("speeds", sp, "arrive_tolerance_m", 0.25, lo=0.01, hi=10.0))
 
     v = r.section("vehicle")
-    r.check_keys("vehicle", v, ("name", "endurance_s", "power_w", "takeoff_timeout_s"))
+    r.check_keys("vehicle", v, ("name", "endurance_s", "reserve_fraction", "power_w",
+                                "takeoff_timeout_s"))
     vname = r.str_("vehicle", v, "name", "uav1")
     if not vname or any(ch in vname for ch in "/#+ ") or len(vname) > 64:
         raise r.fail("vehicle.name", f"must be 1-64 characters without / # + or spaces, "
@@ -561,6 +565,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     vehicle = VehicleSpec(
         name=vname,
         endurance_s=r.num("vehicle", v, "endurance_s", 1200.0, lo=1.0),
+        reserve_fraction=r.num("vehicle", v, "reserve_fraction", 0.2, lo=0.0, hi=0.9),
         power_w=r.num("vehicle", v, "power_w", 250.0, lo=0.0),
         takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0))
 

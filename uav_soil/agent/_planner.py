@@ -186,6 +186,7 @@ def plan_summary(mission: Mission) -> dict[str, object]:
     worst_s = takeoff_s + m.search.max_steps * step_s + return_s
     energy_wh = worst_s * m.vehicle.power_w / 3600.0
     endurance_wh = m.vehicle.endurance_s * m.vehicle.power_w / 3600.0
+    usable_s = m.vehicle.endurance_s * (1.0 - m.vehicle.reserve_fraction)
     return {
         "mission": m.name,
         "file": m.path,
@@ -211,5 +212,7 @@ def plan_summary(mission: Mission) -> dict[str, object]:
         "worst_case_energy_wh": energy_wh,
         "endurance_s": m.vehicle.endurance_s,
         "endurance_energy_wh": endurance_wh,
-        "fits_endurance": worst_s <= m.vehicle.endurance_s,
+        "reserve_fraction": m.vehicle.reserve_fraction,
+        "usable_s": usable_s,
+        "fits_endurance": worst_s <= usable_s,
     }

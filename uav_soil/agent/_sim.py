@@ -95,7 +95,9 @@ class SimProcess:
                 "--speedup", repr(self.speedup), "--resolution", repr(s.resolution_m_px),
                 "--map-size", str(s.size_px), "--visibility", repr(s.theta),
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
-                "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}"]
+                "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}",
+                # the simulated battery lasts the mission vehicle's endurance in hover
+                "--param", f"SIM_BAT_DRAIN={1.0 / m.vehicle.endurance_s!r}"]
         if s.image_mode != "gray":
             args += ["--image-mode", s.image_mode]
         if s.map_png:

@@ -107,7 +107,9 @@ def _print_plan(plan: dict[str, Any]) -> None:
         f"max steps    {plan['max_steps']}; found: > {100 * plan['found']['soil_fraction']:.0f}"
         f" % soil at level <= {plan['found']['max_level']}; then {plan['on_found']}",
         f"worst case   {plan['worst_case_time_s']:.0f} s, {plan['worst_case_energy_wh']:.1f} "
-        f"Wh; endurance {plan['endurance_s']:.0f} s, {plan['endurance_energy_wh']:.1f} Wh -> "
+        f"Wh; endurance {plan['endurance_s']:.0f} s, {plan['endurance_energy_wh']:.1f} Wh, "
+        f"usable {plan['usable_s']:.0f} s with a {100 * plan['reserve_fraction']:.0f} % "
+        "reserve -> "
         + ("fits" if plan["fits_endurance"] else "DOES NOT FIT"),
     ]
     print("\n".join(lines))
@@ -173,8 +175,10 @@ def run(args: argparse.Namespace) -> int:
     if not plan["fits_endurance"]:
         raise MissionError(mission.path, "vehicle.endurance_s",
                            f"the worst case ({plan['worst_case_time_s']:.0f} s) exceeds the "
-                           f"endurance ({mission.vehicle.endurance_s:.0f} s); lower "
-                           "search.max_steps or raise the endurance")
+                           f"usable endurance ({plan['usable_s']:.0f} s of "
+                           f"{mission.vehicle.endurance_s:.0f} s, keeping "
+                           f"{100 * mission.vehicle.reserve_fraction:.0f} % in reserve); "
+                           "lower search.max_steps or raise the endurance")
     if not args.sim and not args.connect:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
     if args.connect:
