@@ -379,24 +379,3 @@ class MavLink:
         self._listeners.append(check)
         fut.add_done_callback(unhook)
         return fut
-
-    async def wait_for(self, predicate: Callable[[Msg], bool], timeout: float) -> Msg:
-        """The next message for which ``predicate`` holds; TimeoutError after ``timeout``."""
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[Msg] = loop.create_future()
-
-        def check(m: Msg) -> None:
-            if not fut.done():
-                try:
-                    ok = predicate(m)
-                except Exception:
-                    ok = False
-                if ok:
-                    fut.set_result(m)
-        self._listeners.append(check)
-        try:
-            async with asyncio.timeout(timeout):
-                return await fut
-        finally:
-            with contextlib.suppress(ValueError):
-                self._listeners.remove(check)
