@@ -80,24 +80,20 @@ class _Geometry:
     crop: tuple[int, ...]
     side: tuple[float, ...]
     image_px: int
-    found_fraction: float
-
-    def found_count(self, size: int) -> int:
-        return _found_count(self.found_fraction, size)
+    found_min_soil: int
+    """The smallest soil pixel count k of an image with k / size > found_soil_fraction."""
 
 
-@functools.lru_cache(maxsize=64)
 def _found_count(fraction: float, size: int) -> int:
-    # The smallest soil count k with k / size > fraction, with the same float division as
-    # binary.mean() > fraction.
-    return next(k for k in range(size + 1) if k / size > fraction) if fraction < 1 else size + 1
+    # the same float division as binary.mean() > fraction, so the count test is exact
+    return next((k for k in range(size + 1) if k / size > fraction), size + 1)
 
 
 @functools.lru_cache(maxsize=64)
 def _geometry(fp: Footprint, found_fraction: float) -> _Geometry:
     levels = range(LEVELS + 1)
     return _Geometry(tuple(fp.crop_px(lv) for lv in levels), tuple(fp.side_px(lv) for lv in levels),
-                     fp.image_px, found_fraction)
+                     fp.image_px, _found_count(found_fraction, fp.image_px * fp.image_px))
 
 
 @functools.lru_cache(maxsize=64)
@@ -155,7 +151,7 @@ class Episode:
         self.last_observation = obs
         cfg = self.config
         if (obs.level <= cfg.found_max_level
-                and np.count_nonzero(obs.binary) >= self._geo.found_count(obs.binary.size)):
+                and np.count_nonzero(obs.binary) >= self._geo.found_min_soil):
             self.status = "found"
         elif self.steps >= cfg.max_steps:
             self.status = "truncated"
