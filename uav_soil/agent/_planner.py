@@ -129,9 +129,9 @@ class FlightPlanner:
         return Setpoint(0.0, 0.0, -band.altitude(band.start_level), self.mission.search.yaw_deg)
 
     def clamp(self, sp: Setpoint) -> tuple[Setpoint, bool]:
-        """Keep a setpoint inside the area (with its margin) and the band; a non-finite one
-        becomes None upstream — here it is replaced by the nearest safe value (home north/east,
-        h_min height)."""
+        """Keep a setpoint inside the area (with its margin) and the band. Capture poses are
+        validated before they get here; a non-finite coordinate that still arrives is replaced
+        (home north/east, h_min height, the mission's yaw) so the stream never carries NaN."""
         m = self.mission
         n = sp.north_m if math.isfinite(sp.north_m) else 0.0
         e = sp.east_m if math.isfinite(sp.east_m) else 0.0
