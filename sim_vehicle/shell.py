@@ -285,7 +285,8 @@ class Simulation:
                 "speed_factor": round(self.sim_time_s / self.wall_elapsed_s, 3)
                 if self.wall_elapsed_s > 0 else None,
                 "lag_events": self.lag_events,
-                "vehicles": [v.status() for v in self.vehicles]}
+                "vehicles": [{**v.status(), "packets_dropped": link.dropped}
+                             for v, link in zip(self.vehicles, self.links, strict=True)]}
 
     def request_stop(self) -> None:
         """Thread-safe: ask the loop to finish."""

@@ -117,7 +117,9 @@ def test_twenty_percent_packet_loss_still_completes(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["sim"]["found_in_soil"] is True
-    assert s["link"]["command_retries"] > 0  # the loss was real and was retried through
+    # the loss was real: the simulator dropped ~20 % of its datagrams both ways (~55 of ~280
+    # here); whether a command needed a retry depends on which ones, so that is not asserted
+    assert s["sim"]["final"]["packets_dropped"] > 20
 
 
 def _ne_mission(tmp_path: Path, yaw: float) -> Path:

@@ -430,7 +430,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         if isinstance(final, dict) and final.get("vehicles"):
             v0 = final["vehicles"][0]
             out["sim"]["final"] = {"mode": v0.get("mode"), "armed": v0.get("armed"),
-                                   "counters": v0.get("counters")}
+                                   "counters": v0.get("counters"),
+                                   "packets_dropped": v0.get("packets_dropped")}
         world = sim_context.get("world")
         if world is not None and status == "found" and cap is not None:
             out["sim"]["found_in_soil"] = world.is_soil_ne(cap.north_m, cap.east_m)
