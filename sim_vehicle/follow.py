@@ -12,10 +12,8 @@ must match the SITL's home for the soil to be where the agent expects it).
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
-import signal
 import sys
 from typing import TextIO
 
@@ -28,7 +26,7 @@ from sim_vehicle.endpoint import Endpoint
 from sim_vehicle.errors import ConfigError
 from sim_vehicle.http import ImageServer, ImageStore
 from sim_vehicle.mav import COMPID_AUTOPILOT, COMPID_CAMERA, Msg, euler_to_quaternion, mavlink
-from sim_vehicle.shell import Addr, Link, open_link
+from sim_vehicle.shell import Addr, Link, close_all, open_link, stop_on_signals
 from sim_vehicle.tlog import TlogWriter
 from sim_vehicle.world import World, WorldConfig
 
@@ -188,20 +186,12 @@ class FollowCamera:
             self._loop.call_soon_threadsafe(self._stop.set)
 
     async def close(self) -> None:
-        for link in self.links:
-            if link.transport is not None:
-                link.transport.close()
-        if self.http is not None:
-            self.http.close()
-        if self.tlog is not None:
-            self.tlog.close()
+        close_all(self.links, self.http, self.tlog)
 
     async def main(self) -> dict[str, object]:
         loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, self._stop.set)
+        stop_on_signals(loop, self._stop)
         try:
             await self.start()
             await self.run()

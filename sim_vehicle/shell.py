@@ -207,6 +207,24 @@ async def open_link(loop: asyncio.AbstractEventLoop, factory: Callable[[], Link]
     return proto
 
 
+def stop_on_signals(loop: asyncio.AbstractEventLoop, stop: asyncio.Event) -> None:
+    """SIGINT and SIGTERM set ``stop`` (where the loop supports signal handlers)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+
+
+def close_all(links: list[Link], http: Any, tlog: Any) -> None:
+    """Close what a process opened so far: sockets, the image server, the tlog."""
+    for link in links:
+        if link.transport is not None:
+            link.transport.close()
+    if http is not None:
+        http.close()
+    if tlog is not None:
+        tlog.close()
+
+
 class Simulation:
     """The simulator process: world, image server, vehicles, links, the tick loop."""
 
@@ -330,13 +348,7 @@ class Simulation:
             link.broadcast(v.due(wall_s))
 
     async def close(self) -> None:
-        for link in self.links:
-            if link.transport is not None:
-                link.transport.close()
-        if self.http is not None:
-            self.http.close()
-        if self.tlog is not None:
-            self.tlog.close()
+        close_all(self.links, self.http, self.tlog)
 
     async def main(self, *, install_signals: bool = True) -> dict[str, object]:
         """Start, run until SIGINT/SIGTERM (or :meth:`request_stop`), close; returns status."""
@@ -344,9 +356,7 @@ class Simulation:
         loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
         if install_signals:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.add_signal_handler(sig, self._stop.set)
+            stop_on_signals(loop, self._stop)
         try:
             await self.start()
             await self.run()
