@@ -12,16 +12,18 @@ import argparse
 import asyncio
 import contextlib
 import json
-import math
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
 from sim_vehicle.errors import ConfigError, SimVehicleError
 from sim_vehicle.world import WorldConfig
+from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, float_in, int_in, seed
+from uav_soil._args import finite_float as _float
+from uav_soil.errors import EXIT_INTERNAL, UavSoilError
 
 __all__ = ["build_parser", "main", "sim_config_from_args"]
 
@@ -40,20 +42,11 @@ fence_margin_m, image_mode, rgb_px; explicit flags override it.
 
 Output: one JSON line {"event": "ready", ..., "vehicles": [{"sysid", "bind", "out",
 "camera_url"}]} on start; on SIGINT/SIGTERM a {"event": "stopped", ...} line with each
-vehicle's counters, exit code 0. A malformed flag: exit code 2 and argparse's usage message;
-a value out of range or an unusable world: exit code 2 and one {"event": "error"} JSON line on
-stderr. `sim-vehicle run ...` is the same as `sim-vehicle ...`;
+vehicle's counters, exit code 0. A malformed flag, a value out of range or an unusable world:
+exit code 2 and one {"event": "error"} JSON line on stderr naming the flag or field; an
+internal error (a bug): exit code 70 and the same line. `sim-vehicle run ...` is the same as
+`sim-vehicle ...`;
 `sim-vehicle camera --help` documents the camera-only follower. See docs/sim_vehicle.md."""
-
-
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
-    return v
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -71,18 +64,29 @@ def _param(text: str) -> tuple[str, float]:
     return name.strip(), _float(value)
 
 
-def _add_world_flags(p: argparse.ArgumentParser) -> None:
+class _Parser(argparse.ArgumentParser):
+    """Errors as the one JSON line of the other errors, exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, json.dumps({"event": "error", "error": message,
+                                 "usage": f"{self.prog} --help"}) + "\n")
+
+
+def _add_world_flags(p: argparse.ArgumentParser, *, fence: bool = True) -> None:
     g = p.add_argument_group("world")
     g.add_argument("--world-json", metavar="FILE",
                    help="world description as JSON (keys in the epilog); flags override it")
-    g.add_argument("--seed", type=int, default=None,
-                   help="seed of the map generator and camera noise (default 0)")
+    g.add_argument("--seed", type=seed, default=None,
+                   help="seed of the map generator and camera noise, >= 0 (default "
+                        f"{DEFAULT_SEED}, as `uav-soil fly --sim`: the same seed draws the "
+                        "same map)")
     g.add_argument("--abundance", type=_float, default=None,
                    help="target soil fraction of the generated map, (0, 1) "
                         "(default: drawn from U(0.05, 0.50))")
     g.add_argument("--map", metavar="PNG", default=None,
-                   help="use this soil mask (>= 128 is soil) instead of generating one")
-    g.add_argument("--map-size", type=int, default=None, metavar="PX",
+                   help="use this binary soil mask (white is soil, black is not; a colour or "
+                        "grey image is refused) instead of generating one")
+    g.add_argument("--map-size", type=int_in(32, 20000), default=None, metavar="PX",
                    help="side of a generated map in pixels (default 1000)")
     g.add_argument("--resolution", type=_float, default=None, metavar="M_PER_PX",
                    help="ground size of a map pixel in metres (default 0.1: a 100 m field)")
@@ -92,12 +96,13 @@ def _add_world_flags(p: argparse.ArgumentParser) -> None:
                    help="camera field of view in degrees (default 60)")
     g.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
                    help="geodetic home at the map centre (default 47.397742,8.545594,488)")
-    g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
-                   help="geofence = map extent plus this margin (default 10 m)")
+    if fence:  # the vehicle's geofence; the camera follower has none
+        g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
+                       help="geofence = map extent plus this margin (default 10 m)")
     g.add_argument("--image-mode", choices=("gray", "rgb"), default=None,
                    help="gray: observed binary 25 px segmentation [default]; rgb: textured "
                         "colour image for a real segmenter")
-    g.add_argument("--rgb-px", type=int, default=None, metavar="PX",
+    g.add_argument("--rgb-px", type=int_in(16, 2000), default=None, metavar="PX",
                    help="side of RGB images (default 200)")
 
 
@@ -109,22 +114,22 @@ def _add_link_flags(p: argparse.ArgumentParser, *, default_bind: str) -> None:
                         "vehicle is answered too")
     g.add_argument("--bind", default=default_bind, metavar="HOST:PORT",
                    help=f"local UDP address (port 0 = a free port; default {default_bind})")
-    g.add_argument("--http-port", type=int, default=0,
+    g.add_argument("--http-port", type=int_in(0, 65535), default=0,
                    help="image server port (0 = a free port, the default)")
     g.add_argument("--http-host", default="127.0.0.1", help="image server address")
     g.add_argument("--signing-key", metavar="HEX", default=None,
                    help="MAVLink 2 signing secret, 64 hex digits; unsigned commands are "
                         "then rejected (heartbeats excepted)")
-    g.add_argument("--loss", type=_float, default=0.0, metavar="P",
+    g.add_argument("--loss", type=float_in(0.0, 1.0, hi_open=True), default=0.0, metavar="P",
                    help="drop each datagram with probability P, both ways (seeded)")
-    g.add_argument("--latency-ms", type=_float, default=0.0, metavar="MS",
+    g.add_argument("--latency-ms", type=float_in(0.0, 10000.0), default=0.0, metavar="MS",
                    help="delay every datagram by MS milliseconds, both ways")
     g.add_argument("--log", metavar="FILE", default=None,
                    help="write a .tlog of every packet sent and received")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="sim-vehicle",
         description="A PX4-compatible kinematic multicopter speaking MAVLink 2 on UDP, with a "
                     "bird's-eye camera over a soil map. Prints one JSON ready line on start.",
@@ -133,13 +138,18 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="autopilot semantics: px4 [default] or ardupilot (Copter: GUIDED, "
                         "requested streams only, EKF wait, auto-disarm)")
-    v.add_argument("--speedup", type=_float, default=1.0, metavar="F",
-                   help="sim seconds per wall second (default 1)")
-    v.add_argument("--physics-hz", type=_float, default=50.0, help="physics rate (default 50)")
-    v.add_argument("--sysid", type=int, default=1, help="system id of vehicle 0 (default 1)")
-    v.add_argument("--instance", type=int, default=0, metavar="N",
+    v.add_argument("--speedup", type=float_in(SPEEDUP_MIN, SPEEDUP_MAX), default=1.0,
+                   metavar="F",
+                   help=f"sim seconds per wall second, in [{SPEEDUP_MIN}, {SPEEDUP_MAX:.0f}] "
+                        "(default 1; the cap of `uav-soil fly`: beyond it the physics cannot "
+                        "keep up)")
+    v.add_argument("--physics-hz", type=float_in(10.0, 1000.0), default=50.0,
+                   help="physics rate, in [10, 1000] (default 50)")
+    v.add_argument("--sysid", type=int_in(1, 254), default=1,
+                   help="system id of vehicle 0 (default 1)")
+    v.add_argument("--instance", type=int_in(0, 200), default=0, metavar="N",
                    help="offset ports and system id by N, like PX4 SITL's -i (default 0)")
-    v.add_argument("--count", type=int, default=1, metavar="N",
+    v.add_argument("--count", type=int_in(1, 100), default=1, metavar="N",
                    help="run N vehicles in this process (instances instance..instance+N-1)")
     v.add_argument("--no-camera", action="store_true", help="run without the camera component")
     v.add_argument("--ekf-ready-s", type=_float, default=None, metavar="S",
@@ -155,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def build_camera_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="sim-vehicle camera",
         description="Run only the camera component (compid 100) beside a real autopilot: it "
                     "follows that autopilot's GLOBAL_POSITION_INT/ATTITUDE and renders the "
@@ -163,9 +173,9 @@ def build_camera_parser() -> argparse.ArgumentParser:
     p.add_argument("--follow", required=True, metavar="URL",
                    help="udpin:HOST:PORT to listen where the SITL sends, or udpout:HOST:PORT "
                         "to send to an autopilot that waits for a peer")
-    p.add_argument("--sysid", type=int, default=1,
+    p.add_argument("--sysid", type=int_in(1, 254), default=1,
                    help="system id of the followed autopilot; the camera joins it (default 1)")
-    _add_world_flags(p)
+    _add_world_flags(p, fence=False)
     _add_link_flags(p, default_bind="127.0.0.1:0")
     return p
 
@@ -183,9 +193,11 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
     explicit = {"seed": args.seed, "abundance": args.abundance, "map": args.map,
                 "resolution_m_px": args.resolution, "visibility_theta": args.visibility,
                 "hfov_deg": args.hfov, "home": args.home, "map_size_px": args.map_size,
-                "fence_margin_m": args.fence_margin, "image_mode": args.image_mode,
+                "fence_margin_m": getattr(args, "fence_margin", None),
+                "image_mode": args.image_mode,
                 "rgb_px": args.rgb_px}
     data.update({k: v for k, v in explicit.items() if v is not None})
+    data.setdefault("seed", DEFAULT_SEED)
     kw: dict[str, Any] = {}
     try:
         for key in ("seed", "map_size_px", "rgb_px"):
@@ -204,7 +216,18 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
             kw.update(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"bad world description: {exc}") from exc
-    return WorldConfig(**kw)
+    if kw.get("seed", 0) < 0:
+        raise ConfigError(f"--world-json: seed must be an integer >= 0, got {kw['seed']}")
+    world = WorldConfig(**kw)
+    if world.map_path is not None:  # refuse a bad mask here, naming where it came from
+        from uav_soil.world.soilmap import load_map_png
+
+        try:
+            load_map_png(world.map_path, world.resolution_m_px)
+        except UavSoilError as exc:
+            source = "--map" if args.map is not None else "--world-json map"
+            raise ConfigError(f"{source}: {exc}") from exc
+    return world
 
 
 def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
@@ -244,9 +267,10 @@ def _print_result(result: dict[str, object]) -> None:
         print(json.dumps(result), flush=True)
 
 
-def _fail(exc: BaseException) -> int:
-    print(json.dumps({"event": "error", "error": str(exc)}), file=sys.stderr, flush=True)
-    return 2
+def _fail(exc: BaseException, code: int = 2) -> int:
+    error = str(exc) if code == 2 else f"internal error (a bug): {type(exc).__name__}: {exc}"
+    print(json.dumps({"event": "error", "error": error}), file=sys.stderr, flush=True)
+    return code
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -265,6 +289,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(exc)
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # a bug, not bad input
+        return _fail(exc, EXIT_INTERNAL)
     _print_result(result)
     return 0
 
@@ -284,5 +310,7 @@ def _camera_main(argv: list[str]) -> int:
         return _fail(exc)
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # a bug, not bad input
+        return _fail(exc, EXIT_INTERNAL)
     _print_result(result)
     return 0

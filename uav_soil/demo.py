@@ -1,4 +1,11 @@
-"""``uav-soil demo``: one episode drawn over its map (the paper's Figure 1)."""
+"""``uav-soil demo``: one episode drawn over its map (the paper's Figure 1).
+
+``--seed N`` draws the same soil map as ``uav-soil fly --sim --seed N`` and ``sim-vehicle
+--seed N`` with the default 1000 px map (``numpy.random.default_rng(N)`` into
+:func:`~uav_soil.world.generate_map`); the episode itself is not the flight: the demo moves
+in the paper's pixel steps with seeded observation noise, the flight through a simulated
+vehicle and camera.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from uav_soil.errors import ConfigError
+from uav_soil._args import DEFAULT_SEED, finite_float, seed
+from uav_soil.errors import ConfigError, MapError
 from uav_soil.search.episode import EpisodeConfig, EpisodeResult, run_episode
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
 from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map, load_map_png
@@ -22,11 +30,14 @@ def register(sub: Any) -> None:
     p = sub.add_parser("demo", help="run one search episode and draw it over its map",
                        description="Run one simulated search episode and draw its track, "
                        "scans, start and found point over the soil map (the paper's Fig. 1).")
-    p.add_argument("--seed", type=int, default=1, help="seed of the map and the episode")
+    p.add_argument("--seed", type=seed, default=DEFAULT_SEED,
+                   help=f"seed of the map and the episode, >= 0 (default {DEFAULT_SEED}); the map "
+                        "is the one `uav-soil fly --sim --seed N` flies over")
     p.add_argument("--method", default="ours+lissajous",
                    help="search method, e.g. heuristic+lissajous (default: ours+lissajous)")
-    p.add_argument("--theta", type=float, default=0.7, help="visibility factor (0.7 high, 0.2 low)")
-    p.add_argument("--abundance", type=float, default=None,
+    p.add_argument("--theta", type=finite_float, default=0.7,
+                   help="visibility factor (0.7 high, 0.2 low)")
+    p.add_argument("--abundance", type=finite_float, default=None,
                    help="target soil fraction (default: drawn from U(0.05, 0.5))")
     p.add_argument("--map", type=Path, default=None, help="use a PNG soil mask instead")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
@@ -34,18 +45,33 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    spec = MethodSpec.parse(args.method)
-    vis = VisibilityModel(theta=args.theta)  # rejects theta <= 0
+    try:
+        spec = MethodSpec.parse(args.method)
+    except ConfigError as exc:
+        raise ConfigError(f"--method: {exc}") from exc
+    try:
+        vis = VisibilityModel(theta=args.theta)  # rejects theta <= 0
+    except ConfigError as exc:
+        raise ConfigError(f"--theta: {exc}") from exc
     if args.abundance is not None and not 0.0 < args.abundance < 1.0:
         raise ConfigError(f"--abundance must be in (0, 1), got {args.abundance}")
-    map_rng, obs_rng, policy_rng = (np.random.default_rng(s)
-                                    for s in np.random.SeedSequence(args.seed).spawn(3))
-    world = (load_map_png(args.map) if args.map is not None
-             else generate_map(map_rng, config=MapConfig(), abundance=args.abundance))
+    if args.map is not None:
+        try:
+            world = load_map_png(args.map)
+        except MapError as exc:
+            raise ConfigError(f"--map: {exc}") from exc
+    else:  # the simulator's recipe (sim_vehicle.world.World): one seed, one map
+        world = generate_map(np.random.default_rng(args.seed), config=MapConfig(),
+                             abundance=args.abundance)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {args.out}: cannot create it: {exc.strerror or exc}") from exc
+    obs_rng, policy_rng = (np.random.default_rng(s)
+                           for s in np.random.SeedSequence(args.seed).spawn(3)[1:])
     cfg = EpisodeConfig(visibility=vis)
     result = run_episode(world, spec, config=cfg, obs_rng=obs_rng, policy_rng=policy_rng,
                          record=True, heuristic=HeuristicConfig(theta=args.theta))
-    args.out.mkdir(parents=True, exist_ok=True)
     png = args.out / "demo.png"
     draw_episode(world, result, cfg, png, title=f"{spec.name}, θ = {args.theta}, "
                  f"seed {args.seed}: {result.status} in {result.steps} steps")

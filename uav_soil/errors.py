@@ -13,11 +13,15 @@ Every error this package raises on purpose is a :class:`UavSoilError`; third-par
     │   └── CommandError     a command was refused or not acknowledged in time
     ├── PilotOverrideError   someone else took control of the vehicle (exit code 4)
     └── TelemetryError       the MQTT side failed (never fatal to a flight)
+
+Any other exception is a bug: the commands report it in one line and exit with
+:data:`EXIT_INTERNAL` (70, sysexits.h's EX_SOFTWARE), never with 1, which means "not found".
 """
 
 from __future__ import annotations
 
 __all__ = [
+    "EXIT_INTERNAL",
     "CommandError",
     "ConfigError",
     "LinkLostError",
@@ -28,6 +32,9 @@ __all__ = [
     "UavSoilError",
     "VehicleError",
 ]
+
+EXIT_INTERNAL = 70
+"""Exit code of an unexpected exception (a bug): 0, 1, 2, 3, 4 and 130 mean something else."""
 
 
 class UavSoilError(Exception):

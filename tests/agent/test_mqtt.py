@@ -1,10 +1,13 @@
 """MQTT against a real broker (mosquitto, else amqtt): telemetry, state changes, every step
 and the retained found event arrive as JSON under uav-soil/<vehicle>/...; `abort` returns the
-vehicle home; the queue is bounded and drops oldest."""
+vehicle home; the queue is bounded and drops oldest; the retained state is this flight's
+(the last flight's is cleared, `online` is false after a clean exit); broker trouble is
+reported on the status line, in the end report and in summary.json."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from pathlib import Path
 
@@ -25,6 +28,19 @@ async def _collect(broker: Broker, topic: str, until, timeout: float) -> list[tu
     return got
 
 
+async def _retained(broker: Broker, topic: str, window_s: float = 1.5) -> dict[str, object]:
+    """The retained messages under ``topic`` (a fresh subscriber gets them at once)."""
+    got: dict[str, object] = {}
+    async with aiomqtt.Client(broker.host, broker.port) as c:
+        await c.subscribe(topic, qos=1)
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(window_s):
+                async for m in c.messages:
+                    if m.retain and m.payload:
+                        got[m.topic.value] = json.loads(m.payload)
+    return got
+
+
 def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Broker) -> None:
     out = tmp_path / "run"
 
@@ -39,8 +55,11 @@ def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Brok
             try:
                 async with asyncio.timeout(90):
                     async for m in c.messages:
+                        if not m.payload:  # the last flight's retained topic deleted
+                            continue
                         got.append((m.topic.value, json.loads(m.payload)))
-                        if m.topic.value == "uav-soil/uav1/status":
+                        if (m.topic.value == "uav-soil/uav1/status"
+                                and got[-1][1].get("event") == "end"):
                             break
                 code = await asyncio.wait_for(proc.wait(), 30)
             finally:
@@ -128,11 +147,74 @@ def test_unreachable_broker_never_blocks_the_flight(tmp_path: Path) -> None:
     from tests.agent.conftest import free_tcp_port, run_fly
 
     out = tmp_path / "run"
+    port = free_tcp_port()
     r = run_fly("--sim", "--seed", "5", "--speedup", "25", "--mqtt",
-                f"mqtt://127.0.0.1:{free_tcp_port()}", "--out", str(out))
+                f"mqtt://127.0.0.1:{port}", "--out", str(out), "--live")
     assert r.returncode == 0, r.stderr
     ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "mqtt_disconnected" for e in ev)  # it kept trying, in the back
+    # ... and says so: in summary.json, the end report and the live status line
+    mq = json.loads((out / "summary.json").read_text())["mqtt"]
+    assert mq["broker"] == f"127.0.0.1:{port}" and mq["ever_connected"] is False
+    assert mq["failures"] >= 1 and mq["last_error"] and mq["published"] == 0
+    assert mq["unsent"] + mq["dropped"] > 0
+    assert f"mqtt         127.0.0.1:{port}: NEVER connected" in r.stdout
+    assert "mqtt DOWN (never connected)" in r.stderr
+
+
+def test_retained_state_is_this_flights_and_offline_after_clean_exit(
+        tmp_path: Path, mqtt_broker: Broker) -> None:
+    """The last flight left found/status/state retained and online true; a new flight must
+    not show them, and its clean exit must leave online false."""
+    out = tmp_path / "run"
+    stale = {"stale": True, "found": True, "status": "found", "state": "closed"}
+
+    async def main() -> tuple[int, dict[str, object], dict[str, object]]:
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            for sub in ("found", "status", "state"):
+                await c.publish(f"uav-soil/uav1/{sub}", json.dumps(stale), qos=1, retain=True)
+            await c.publish("uav-soil/uav1/online", b"true", qos=1, retain=True)
+        assert len(await _retained(mqtt_broker, "uav-soil/uav1/#")) == 4  # the stale flight
+        during: dict[str, object] = {}
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/uav1/online", qos=1)
+            await c.subscribe("uav-soil/uav1/step", qos=1)
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
+                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
+                stderr=asyncio.subprocess.DEVNULL)
+            try:
+                async with asyncio.timeout(60):
+                    async for m in c.messages:
+                        if m.topic.value.endswith("/online") and not m.retain:
+                            # the agent is connected: what would a new subscriber believe?
+                            during = await _retained(mqtt_broker, "uav-soil/uav1/#")
+                        elif m.topic.value.endswith("/step") and during:
+                            await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
+                            break
+                code = await asyncio.wait_for(proc.wait(), 30)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        after = await _retained(mqtt_broker, "uav-soil/uav1/#")
+        return code, during, after
+
+    code, during, after = asyncio.run(main())
+    assert code == 1
+    assert not any(isinstance(p, dict) and p.get("stale") for p in during.values()), during
+    assert "uav-soil/uav1/found" not in during  # deleted, this flight found nothing yet
+    assert during["uav-soil/uav1/online"] is True
+    status = during["uav-soil/uav1/status"]
+    assert isinstance(status, dict) and status["status"] in ("running", "aborted")
+    assert after["uav-soil/uav1/online"] is False  # a clean exit, like the will on a crash
+    end = after["uav-soil/uav1/status"]
+    assert isinstance(end, dict) and end["event"] == "end" and end["status"] == "aborted"
+    assert "uav-soil/uav1/found" not in after
+    assert not any(isinstance(p, dict) and p.get("stale") for p in after.values()), after
+    mq = json.loads((out / "summary.json").read_text())["mqtt"]
+    assert mq["ever_connected"] is True and mq["connects"] >= 1
+    assert mq["unsent"] == 0 and mq["dropped"] == 0 and mq["published"] > 0
 
 
 def test_pause_holds_between_steps_and_resume_continues(tmp_path: Path,

@@ -26,7 +26,13 @@ from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
-from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
+from uav_soil.errors import (
+    EXIT_INTERNAL,
+    LinkLostError,
+    PilotOverrideError,
+    UavSoilError,
+    VehicleError,
+)
 
 __all__ = ["Control", "FlightResult", "fly_mission"]
 
@@ -85,6 +91,10 @@ class _Flight:
         self.stats = _Stats()
         self.phase = "connecting"
         self.landed: bool | None = None
+        self.not_found_reason: dict[str, Any] | None = None
+        """Why the search ended without soil (summary ``not_found_reason``)."""
+        self.mqtt: Any = None
+        """The MQTT bridge, for the status line (None without --mqtt)."""
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -116,7 +126,8 @@ class _Flight:
             soil = f"{100 * d.soil_fraction:4.0f}%" if d else "   -"
             line = (f"\r[{self.phase:>9}] step {self.stats.steps:3d}/{self.m.search.max_steps} "
                     f"{tel.mode.value:>8} N{tel.north_m:+7.1f} E{tel.east_m:+7.1f} "
-                    f"h{tel.height_m:5.1f} soil {soil} dist {self.stats.distance_m:6.1f} m ")
+                    f"h{tel.height_m:5.1f} soil {soil} dist {self.stats.distance_m:6.1f} m "
+                    + (f"{self.mqtt.status_text()} " if self.mqtt is not None else ""))
             sys.stderr.write(line)
             sys.stderr.flush()
 
@@ -191,7 +202,7 @@ class _Flight:
             self.stats.last_decision, self.stats.last_capture = d, cap
             self.stats.captures.append({"north_m": cap.north_m, "east_m": cap.east_m,
                                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg,
-                                        "level": d.level})
+                                        "level": d.level, "soil_fraction": d.soil_fraction})
             self.events.emit(
                 "step", step=self.stats.steps, found=d.found, soil_fraction=d.soil_fraction,
                 level=d.level, reason=d.action.reason if d.action else "found",
@@ -203,7 +214,29 @@ class _Flight:
             if d.found:
                 return "found"
             await self.move_to(d.setpoint)
+        self.not_found_reason = self._why_not_found()
+        self.events.emit("not_found", **self.not_found_reason)
         return "not_found"
+
+    def _why_not_found(self) -> dict[str, Any]:
+        """The step budget ran out (setpoints are clamped, so the agent never leaves the area
+        as a campaign episode can): what the search covered and the best image it saw."""
+        m, st, pl = self.m, self.stats, self.pl
+        best = max(st.captures, key=lambda c: c["soil_fraction"], default=None)
+        n_wp = len(pl.waypoints)
+        laps = pl.policy.waypoint_index / n_wp if n_wp else 0.0
+        text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil at level "
+                f"<= {m.found.max_level} in {st.steps} steps (search.max_steps)")
+        if best is not None:
+            text += (f"; best {100 * best['soil_fraction']:.0f} % soil at level "
+                     f"{best['level']} (N {best['north_m']:+.1f} E {best['east_m']:+.1f} m)")
+        text += (f"; {laps:.2f} laps of the {m.search.spec.pattern} pattern's {n_wp} "
+                 f"waypoints; {st.clamped} setpoints clamped to the area")
+        return {"reason": "truncated", "text": text, "steps": st.steps,
+                "max_steps": m.search.max_steps, "pattern_laps": round(laps, 3),
+                "clamped_setpoints": st.clamped,
+                "best_soil_fraction": best["soil_fraction"] if best else None,
+                "best_level": best["level"] if best else None}
 
 
 _Interrupted = InterruptRequested
@@ -290,6 +323,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
                 if bridge is not None:
                     bridge.vehicle = vehicle
+                    flight.mqtt = bridge
                 async with asyncio.TaskGroup() as tg:
                     side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
                     if live:
@@ -345,11 +379,16 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 status, code, error = "vehicle_error", EXIT_VEHICLE, str(leaf)
             else:
                 status, error = "error", f"{type(leaf).__name__}: {leaf}"
-                _finish(run_dir, mission, status, 2, error, flight, vehicle, url, sim_context,
-                        events, track, live)
+                _finish(run_dir, mission, status,
+                        2 if isinstance(leaf, UavSoilError) else EXIT_INTERNAL, error, flight,
+                        vehicle, url, sim_context, events, track, live)
                 raise leaf from None
         result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
                          events, track, live)
+    if bridge is not None:  # closed now: what reached the broker, what did not
+        result.summary["mqtt"] = bridge.report()
+        (run_dir / "summary.json").write_text(json.dumps(result.summary, indent=2,
+                                                         default=_json_default) + "\n")
     return result
 
 
@@ -365,7 +404,8 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
             live: bool) -> FlightResult:
     track.close()
     summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
-    events.emit("end", status=status, exit_code=code, error=error)
+    events.emit("end", status=status, exit_code=code, error=error,
+                reason=(summary.get("not_found_reason") or {}).get("text"))
     events.close()
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default)
                                           + "\n")
@@ -403,6 +443,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
     }
     if flight is not None and flight.landed is not None:
         out["landed"] = flight.landed
+    if flight is not None and flight.not_found_reason is not None and status == "not_found":
+        out["not_found_reason"] = flight.not_found_reason
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction

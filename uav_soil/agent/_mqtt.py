@@ -4,6 +4,14 @@ Publishing never blocks flight: the flight side only appends to a bounded deque 
 message is dropped when it is full, and counted); one publisher task drains it while
 connected. The connection is re-established with jittered exponential backoff. Topics and
 payloads: docs/mqtt.md. aiomqtt errors are translated here and never reach the flight.
+
+Retained state a subscriber can believe: the first connection of a flight deletes the last
+flight's retained ``state`` and ``found`` (an empty retained payload) and replaces ``status``
+with ``running``; every (re)connection publishes the newest value of each retained topic (a
+restarted broker has lost them) and ``online = true``; a clean exit publishes ``online =
+false`` as the will does on a crash. How the broker fared (connected or not, messages
+published, dropped, never sent) is :meth:`MqttBridge.report`, in summary.json and the end
+report, and :meth:`MqttBridge.status_text` on the live status line.
 """
 
 from __future__ import annotations
@@ -27,6 +35,9 @@ if TYPE_CHECKING:
 __all__ = ["MqttBridge", "parse_mqtt_url"]
 
 _RETAINED = frozenset({"state", "found", "status", "online"})
+_PER_FLIGHT = ("state", "found")
+"""Retained topics deleted at a flight's first connection unless it has set them already
+(``status`` is replaced by ``running`` instead)."""
 
 
 def parse_mqtt_url(url: str) -> tuple[str, int, str | None, str | None]:
@@ -64,9 +75,19 @@ class MqttBridge:
         self.dropped = 0
         """Messages dropped because the queue was full (oldest first)."""
         self.published = 0
+        """Messages the broker acknowledged (QoS 1) or that were written (QoS 0)."""
         self.connects = 0
+        """Successful connections."""
+        self.failures = 0
+        """Connection attempts that failed and connections that were lost."""
+        self.last_error: str | None = None
+        """The last connection error, as aiomqtt or the OS worded it."""
         self.commands: list[str] = []
         self.connected = False
+        self._latest: dict[str, bytes] = {}
+        """The newest payload of each retained topic this flight has published."""
+        self._cleared = False
+        self._closed_unsent: int | None = None
         self._task: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
 
@@ -75,11 +96,46 @@ class MqttBridge:
     def publish(self, sub: str, payload: Any, *, qos: int = 0, retain: bool | None = None
                 ) -> None:
         data = json.dumps(json_safe(payload)).encode()
+        retained = sub in _RETAINED if retain is None else retain
+        topic = f"{self.prefix}/{sub}"
+        if retained:
+            self._latest[topic] = data
         if len(self._queue) == self._queue.maxlen:
             self.dropped += 1
-        self._queue.append((f"{self.prefix}/{sub}", data, qos,
-                            sub in _RETAINED if retain is None else retain))
+        self._queue.append((topic, data, qos, retained))
         self._wake.set()
+
+    # -- how the broker fared -------------------------------------------------------------------
+
+    @property
+    def broker(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    def status_text(self) -> str:
+        """A few characters for the live status line: ``mqtt ok`` or ``mqtt DOWN …``."""
+        lost = self.dropped
+        if self.connected:
+            return "mqtt ok" + (f" ({lost} dropped)" if lost else "")
+        return (f"mqtt DOWN{'' if self.connects else ' (never connected)'} "
+                f"{len(self._queue)} queued {lost} dropped")
+
+    def report(self) -> dict[str, Any]:
+        """Broker trouble for summary.json: connected or not, messages dropped or unsent."""
+        unsent = len(self._queue) if self._closed_unsent is None else self._closed_unsent
+        if self.connects == 0:
+            text = (f"{self.broker}: NEVER connected ({self.failures} attempts"
+                    + (f", last error: {self.last_error}" if self.last_error else "")
+                    + f"); {self.dropped + unsent} messages not delivered")
+        else:
+            text = (f"{self.broker}: connected {self.connects}x, {self.failures} failed or lost "
+                    f"connections; {self.published} published, {self.dropped} dropped (queue "
+                    f"full), {unsent} unsent at exit"
+                    + (f"; last error: {self.last_error}" if self.failures else ""))
+        return {"broker": self.broker, "ever_connected": self.connects > 0,
+                "connected_at_exit": self.connected, "connects": self.connects,
+                "failures": self.failures, "last_error": self.last_error,
+                "published": self.published, "dropped": self.dropped, "unsent": unsent,
+                "text": text}
 
     def _on_event(self, rec: dict[str, Any]) -> None:
         kind = rec.get("event")
@@ -106,6 +162,8 @@ class MqttBridge:
     # -- network side -------------------------------------------------------------------------
 
     async def __aenter__(self) -> MqttBridge:
+        self.publish("status", {"event": "start", "status": "running", "t_wall": time.time()},
+                     qos=1)
         self.events.subscribe(self._on_event)
         self._tg = asyncio.TaskGroup()
         await self._tg.__aenter__()
@@ -113,10 +171,13 @@ class MqttBridge:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        # Give the final state/status a moment to go out, then stop (bounded).
+        # A clean exit says so (the broker sends the will only when the connection dies);
+        # give it and the final state/status a moment to go out, then stop (bounded).
+        self.publish("online", False, qos=1)
         end = time.monotonic() + 2.0
         while self._queue and self.connected and time.monotonic() < end:
             await asyncio.sleep(0.05)
+        self._closed_unsent = len(self._queue)
         if self._task is not None:
             self._task.cancel()
         assert self._tg is not None
@@ -133,29 +194,47 @@ class MqttBridge:
                 async with aiomqtt.Client(self.host, self.port, username=self.user,
                                           password=self.password, will=will, keepalive=10,
                                           timeout=5.0) as client:
-                    self.connected = True
-                    self.connects += 1
+                    await self._handshake(client)
                     attempt = 0
-                    self.events.emit("mqtt_connected", broker=f"{self.host}:{self.port}",
-                                     connects=self.connects, queued=len(self._queue),
-                                     dropped=self.dropped)
-                    await client.subscribe(f"{self.prefix}/cmd", qos=1)
-                    await client.publish(f"{self.prefix}/online", b"true", qos=1, retain=True)
                     async with asyncio.TaskGroup() as tg:
                         tg.create_task(self._publisher(client), name="mqtt-publisher")
                         tg.create_task(self._commands(client), name="mqtt-commands")
             except* aiomqtt.MqttError as eg:
-                self.connected = False
-                self.events.emit("mqtt_disconnected", error=str(eg.exceptions[0]),
-                                 attempt=attempt + 1)
+                self._lost(str(eg.exceptions[0]), attempt)
             except* OSError as eg:
-                self.connected = False
-                self.events.emit("mqtt_disconnected", error=str(eg.exceptions[0]),
-                                 attempt=attempt + 1)
+                self._lost(str(eg.exceptions[0]), attempt)
             self.connected = False
             delay = min(self.backoff_max_s, self.backoff_min_s * 2 ** attempt)
             attempt += 1
             await asyncio.sleep(delay * self._rng.uniform(0.5, 1.5))
+
+    def _lost(self, error: str, attempt: int) -> None:
+        self.connected = False
+        self.failures += 1
+        self.last_error = error
+        self.events.emit("mqtt_disconnected", error=error, attempt=attempt + 1,
+                         connects=self.connects)
+
+    async def _handshake(self, client: Any) -> None:
+        """On every connection: commands in; on the first, delete the last flight's
+        per-flight retained topics; then the newest retained values not queued (a restarted
+        broker has lost them) and ``online``."""
+        await client.subscribe(f"{self.prefix}/cmd", qos=1)
+        if not self._cleared:
+            for sub in _PER_FLIGHT:
+                topic = f"{self.prefix}/{sub}"
+                if topic not in self._latest:
+                    await client.publish(topic, b"", qos=1, retain=True, timeout=5.0)
+            self._cleared = True
+        queued = {item[0] for item in self._queue}
+        for topic, data in list(self._latest.items()):
+            if topic not in queued and not topic.endswith("/online"):
+                await client.publish(topic, data, qos=1, retain=True, timeout=5.0)
+        await client.publish(f"{self.prefix}/online", b"true", qos=1, retain=True, timeout=5.0)
+        self.connected = True
+        self.connects += 1
+        self.events.emit("mqtt_connected", broker=self.broker, connects=self.connects,
+                         queued=len(self._queue), dropped=self.dropped)
 
     async def _publisher(self, client: Any) -> None:
         while True:

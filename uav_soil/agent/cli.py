@@ -1,7 +1,10 @@
 """``uav-soil fly``: the mission agent's command line.
 
 Exit codes: 0 found, 1 not found (or aborted), 2 bad input, 3 vehicle/link failure, 4 pilot
-override, 130 interrupted (after hold → RTL).
+override, 70 internal error (a bug), 130 interrupted (after hold → RTL).
+
+Every flag and the mission are checked before anything starts, with ``--dry-run`` too: a bad
+one is exit 2 and one line naming the flag or the mission field.
 """
 
 from __future__ import annotations
@@ -9,19 +12,28 @@ from __future__ import annotations
 import argparse
 import asyncio
 import dataclasses
+import glob
 import json
-import math
+import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+from urllib.parse import urlsplit
 
-from uav_soil.errors import ConfigError, MissionError
+from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN
+from uav_soil._args import finite_float as _float
+from uav_soil._args import seed as _seed
+from uav_soil.errors import EXIT_INTERNAL, ConfigError, MapError, MissionError
+
+if TYPE_CHECKING:
+    from uav_soil.agent._mission import Mission
 
 __all__ = ["DEFAULT_MISSION", "register", "run"]
 
 _REPO = Path(__file__).resolve().parents[2]
 DEFAULT_MISSION = "missions/paper-high-visibility.toml"
+_CAMERA_SCHEMES = ("rtsp", "rtsps", "rtmp", "http", "https", "udp", "tcp")
 
 
 def _resolve_mission(text: str) -> Path:
@@ -32,14 +44,30 @@ def _resolve_mission(text: str) -> Path:
     return alt if alt.exists() else p
 
 
-def _float(text: str) -> float:
+def _check_camera(source: str) -> None:
+    """The --camera source must exist: a glob that matches, a device or file that is there,
+    or a stream URL (whether a stream answers is only known when it is opened: exit 3)."""
+    if any(ch in source for ch in "*?[") or source.endswith((".png", ".jpg", ".jpeg")):
+        if not glob.glob(source):
+            raise ConfigError(f"--camera {source!r}: no files match")
+        return
+    scheme = urlsplit(source).scheme.lower()
+    if scheme in _CAMERA_SCHEMES:
+        return
+    if not os.path.exists(source):
+        raise ConfigError(f"--camera {source!r}: no such device or file (use /dev/videoN, "
+                          "rtsp://..., or a glob like 'frames/*.png')")
+
+
+def _check_sim_map(mission: Mission) -> None:
+    if not mission.sim.map_png:
+        return
+    from uav_soil.world.soilmap import load_map_png
+
     try:
-        v = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite: {text!r}")
-    return v
+        load_map_png(mission.sim.map_png, mission.sim.resolution_m_px)
+    except MapError as exc:
+        raise MissionError(mission.path, "sim.map", str(exc)) from exc
 
 
 def register(sub: Any) -> None:
@@ -48,8 +76,9 @@ def register(sub: Any) -> None:
         description="Take off, search for soil with the paper's method or ours, stop over the "
                     "centre of the soil and report where it is. See docs/flying.md.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input, 3 vehicle or link "
-               "failure, 4 pilot override, 130 interrupted")
+        epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input (one line naming the "
+               "flag or mission field), 3 vehicle or link failure, 4 pilot override, "
+               f"{EXIT_INTERNAL} internal error (a bug), 130 interrupted")
     p.add_argument("--mission", default=DEFAULT_MISSION, metavar="FILE",
                    help=f"mission TOML (default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
@@ -61,9 +90,12 @@ def register(sub: Any) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
     p.add_argument("--allow-arm", action="store_true",
                    help="allow arming a vehicle this agent did not start (--connect)")
-    p.add_argument("--seed", type=int, default=1, help="simulator world seed (default 1)")
+    p.add_argument("--seed", type=_seed, default=DEFAULT_SEED,
+                   help=f"simulator world seed, >= 0 (default {DEFAULT_SEED}); `uav-soil demo "
+                        "--seed N` draws the same map")
     p.add_argument("--speedup", type=_float, default=None, metavar="F",
-                   help="simulation speed-up (default: the mission's [sim] speedup)")
+                   help="simulation speed-up in [0.05, 1000] (default: the mission's [sim] "
+                        "speedup)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="simulator flavour (default px4)")
     p.add_argument("--loss", type=_float, default=0.0, metavar="P",
@@ -123,6 +155,9 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
           f"wall {summary.get('duration_wall_s', 0):.1f} s"
           + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
              if summary.get("duration_vehicle_s") is not None else ""))
+    why = summary.get("not_found_reason")
+    if why:
+        print(f"why          {why['text']}")
     f = summary.get("found")
     if f:
         print(f"found        N {f['north_m']:+.2f} m, E {f['east_m']:+.2f} m"
@@ -134,6 +169,9 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     if sim and "found_in_soil" in sim:
         print(f"simulator    found point {'IS' if sim['found_in_soil'] else 'is NOT'} in soil "
               f"(true soil {100 * sim['soil_fraction_true']:.0f} % under the footprint)")
+    mq = summary.get("mqtt")
+    if mq:
+        print(f"mqtt         {mq['text']}")
     print(f"artefacts    {run_dir}")
 
 
@@ -165,6 +203,19 @@ def run(args: argparse.Namespace) -> int:
         parse_mqtt_url(args.mqtt)
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
+    if args.connect:
+        from uav_soil.agent._link import parse_url
+        try:
+            parse_url(args.connect)  # bad URL -> ConfigError before anything starts
+        except ConfigError as exc:
+            raise ConfigError(f"--connect: {exc}") from exc
+    speedup = args.speedup if args.speedup is not None else mission.sim.speedup
+    if not SPEEDUP_MIN <= speedup <= SPEEDUP_MAX:
+        raise ConfigError(f"--speedup must be in [{SPEEDUP_MIN}, {SPEEDUP_MAX:.0f}], got "
+                          f"{speedup}")
+    if args.camera is not None:
+        _check_camera(args.camera)
+    _check_sim_map(mission)
     plan = plan_summary(mission)
     if args.dry_run:
         if args.json:
@@ -181,12 +232,6 @@ def run(args: argparse.Namespace) -> int:
                            "lower search.max_steps or raise the endurance")
     if not args.sim and not args.connect:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
-    if args.connect:
-        from uav_soil.agent._link import parse_url
-        parse_url(args.connect)  # bad URL -> ConfigError before anything starts
-    speedup = args.speedup if args.speedup is not None else mission.sim.speedup
-    if not 0.05 <= speedup <= 1000:
-        raise ConfigError(f"--speedup must be in [0.05, 1000], got {speedup}")
     run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
         "%Y%m%dT%H%M%SZ", time.gmtime())
     if args.out is None and run_dir.exists():

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uav_soil._args import seed as _seed
 from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search.policy import DEFAULT_METHODS
@@ -47,16 +48,6 @@ def _method(text: str) -> str:
         return MethodSpec.parse(text).name
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {v}")
-    return v
 
 
 def register(sub: Any) -> None:
@@ -133,6 +124,10 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.campaign.runner import default_workers, fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
+    for i in args.only_trial:
+        if not 0 <= i < args.trials:
+            raise ConfigError(f"--only-trial {i}: trial index {i} is outside "
+                              f"0..{args.trials - 1} (--trials {args.trials})")
     cfg = CampaignConfig(
         trials=args.trials, seed=args.seed, methods=tuple(args.methods),
         thetas=tuple(args.thetas), generator=args.generator, visibility=args.visibility,
@@ -147,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"cannot create output directory {out}: {exc}") from exc
+        raise ConfigError(f"--out {out}: cannot create it: {exc.strerror or exc}") from exc
     meta: dict[str, Any] = {
         "config": cfg.to_json(), "workers": workers, "backend": args.backend,
         "engine": "plain" if args.plain or not fast_available() else "compiled",

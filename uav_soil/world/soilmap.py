@@ -216,8 +216,21 @@ def generate_map(rng: np.random.Generator, *, config: MapConfig | None = None,
                    f"(abundance {abundance:.3f})")
 
 
+_GREY_LO, _GREY_HI = 32, 223
+"""A mask pixel is black (not soil) at <= 32 and white (soil) at >= 223; between is grey."""
+_MAX_GREY_FRACTION = 0.01
+"""A mask may have this share of grey pixels (anti-aliased or JPEG edges), no more."""
+
+
 def load_map_png(path: str | Path, resolution_m_px: float = 1.0) -> SoilMap:
-    """Load a soil mask from an image: pixels >= 128 (grey) are soil."""
+    """Load a binary soil mask from an image: white (>= 128 after the check) is soil.
+
+    The image must be a mask, not a photo: a colour image (channels that differ by more than
+    32 on more than 1 % of its pixels) or a grey one with more than 1 % of its pixels
+    between 32 and 223 is refused with a :class:`MapError` saying so, instead of being read
+    as some arbitrary soil share (a photo of a field reads as abundance 0). A 0/1 mask is
+    read as 0/255; an alpha channel is ignored; 16-bit images are scaled to 8 bits.
+    """
     p = Path(path)
     if not (math.isfinite(resolution_m_px) and resolution_m_px > 0):
         raise ConfigError(f"resolution must be a positive number of m/px, got {resolution_m_px}")
@@ -225,10 +238,30 @@ def load_map_png(path: str | Path, resolution_m_px: float = 1.0) -> SoilMap:
         data = p.read_bytes()
     except OSError as exc:
         raise MapError(f"cannot read map {p}: {exc.strerror or exc}") from exc
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise MapError(f"{p} is not a readable image")
+    if img.dtype == np.uint16:
+        img = (np.asarray(img, np.uint32) // 257).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise MapError(f"{p}: a soil mask must be an 8- or 16-bit image, got {img.dtype}")
+    if img.ndim == 3:
+        colour = img[..., :3] if img.shape[2] >= 3 else img[..., :1]
+        spread = colour.max(axis=2).astype(np.int16) - colour.min(axis=2)
+        coloured = float(np.count_nonzero(spread > _GREY_LO)) / spread.size
+        if coloured > _MAX_GREY_FRACTION:
+            raise MapError(f"{p} is a colour image ({100 * coloured:.0f} % of its pixels "
+                           "coloured), not a soil mask: save soil as white (255) and the rest "
+                           "as black (0)")
+        img = colour[..., 0]
     if min(img.shape) < 25:
         raise MapError(f"{p} is {img.shape[1]}x{img.shape[0]} px; a map needs at least 25x25")
+    if int(img.max()) == 1:  # a 0/1 mask (a boolean array saved as it is)
+        img = img * np.uint8(255)
+    grey = float(np.count_nonzero((img > _GREY_LO) & (img < _GREY_HI))) / img.size
+    if grey > _MAX_GREY_FRACTION:
+        raise MapError(f"{p} is not a binary soil mask: {100 * grey:.0f} % of its pixels are "
+                       f"grey (between {_GREY_LO} and {_GREY_HI}); save soil as white (255) "
+                       "and the rest as black (0)")
     mask = np.where(img >= 128, np.uint8(255), np.uint8(0))
     return SoilMap(mask, float(resolution_m_px))
