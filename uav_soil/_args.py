@@ -46,16 +46,18 @@ def seed(text: str) -> int:
     return v
 
 
-def int_in(lo: int, hi: int) -> Callable[[str], int]:
-    """An integer in [lo, hi]."""
+def int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    """An integer in [lo, hi], or >= lo without ``hi``."""
+    span = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi}], got "
-                                             f"{text!r}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"must be in [{lo}, {hi}], got {v}")
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {text!r}"
+                                             ) from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be {span}, got {v}")
         return v
     return parse
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+from collections.abc import AsyncIterator
 from pathlib import Path
 
 import aiomqtt
@@ -26,6 +27,21 @@ async def _collect(broker: Broker, topic: str, until, timeout: float) -> list[tu
                 if until(got):
                     break
     return got
+
+
+@contextlib.asynccontextmanager
+async def _flying(broker: Broker, out: Path, *args: str
+                  ) -> AsyncIterator[asyncio.subprocess.Process]:
+    """``fly --sim`` at 10x with --mqtt as a child process, killed if still running."""
+    proc = await asyncio.create_subprocess_exec(
+        *fly_cmd("--sim", "--speedup", "10", "--mqtt", broker.url, "--out", str(out), *args),
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+    try:
+        yield proc
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
 
 
 async def _retained(broker: Broker, topic: str, window_s: float = 1.5) -> dict[str, object]:
@@ -48,11 +64,7 @@ def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Brok
         got: list[tuple[str, dict]] = []
         async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
             await c.subscribe("uav-soil/uav1/#", qos=1)
-            proc = await asyncio.create_subprocess_exec(
-                *fly_cmd("--sim", "--seed", "6", "--speedup", "10", "--mqtt", mqtt_broker.url,
-                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
-                stderr=asyncio.subprocess.DEVNULL)
-            try:
+            async with _flying(mqtt_broker, out, "--seed", "6") as proc:
                 async with asyncio.timeout(90):
                     async for m in c.messages:
                         if not m.payload:  # the last flight's retained topic deleted
@@ -62,10 +74,6 @@ def test_messages_arrive_and_found_is_retained(tmp_path: Path, mqtt_broker: Brok
                                 and got[-1][1].get("event") == "end"):
                             break
                 code = await asyncio.wait_for(proc.wait(), 30)
-            finally:
-                if proc.returncode is None:
-                    proc.kill()
-                    await proc.wait()
         # a late subscriber still gets the retained found event
         late = await _collect(mqtt_broker, "uav-soil/uav1/found",
                               lambda g: g[-1][0] == "uav-soil/uav1/found", 10)
@@ -96,11 +104,7 @@ def test_abort_returns_to_launch(tmp_path: Path, mqtt_broker: Broker) -> None:
         async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
             await c.subscribe("uav-soil/uav1/step", qos=1)
             await c.subscribe("uav-soil/uav1/cmd/ack", qos=1)
-            proc = await asyncio.create_subprocess_exec(
-                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
-                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
-                stderr=asyncio.subprocess.DEVNULL)
-            try:
+            async with _flying(mqtt_broker, out, "--seed", "3") as proc:
                 async with asyncio.timeout(60):
                     async for m in c.messages:
                         if m.topic.value.endswith("/step"):
@@ -111,10 +115,6 @@ def test_abort_returns_to_launch(tmp_path: Path, mqtt_broker: Broker) -> None:
                             acks.append(json.loads(m.payload)["command"])
                             break
                 code = await asyncio.wait_for(proc.wait(), 30)
-            finally:
-                if proc.returncode is None:
-                    proc.kill()
-                    await proc.wait()
         return code, acks
 
     code, acks = asyncio.run(main())
@@ -179,11 +179,7 @@ def test_retained_state_is_this_flights_and_offline_after_clean_exit(
         async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
             await c.subscribe("uav-soil/uav1/online", qos=1)
             await c.subscribe("uav-soil/uav1/step", qos=1)
-            proc = await asyncio.create_subprocess_exec(
-                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
-                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
-                stderr=asyncio.subprocess.DEVNULL)
-            try:
+            async with _flying(mqtt_broker, out, "--seed", "3") as proc:
                 async with asyncio.timeout(60):
                     async for m in c.messages:
                         if m.topic.value.endswith("/online") and not m.retain:
@@ -193,10 +189,6 @@ def test_retained_state_is_this_flights_and_offline_after_clean_exit(
                             await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
                             break
                 code = await asyncio.wait_for(proc.wait(), 30)
-            finally:
-                if proc.returncode is None:
-                    proc.kill()
-                    await proc.wait()
         after = await _retained(mqtt_broker, "uav-soil/uav1/#")
         return code, during, after
 
@@ -228,13 +220,9 @@ def test_pause_holds_between_steps_and_resume_continues(tmp_path: Path,
             await c.subscribe("uav-soil/uav1/step", qos=1)
             await c.subscribe("uav-soil/uav1/event", qos=0)
             await c.subscribe("uav-soil/uav1/telemetry", qos=0)  # a 4 Hz clock tick
-            proc = await asyncio.create_subprocess_exec(
-                *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
-                         "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
-                stderr=asyncio.subprocess.DEVNULL)
             phase = "before"
             paused_at = 0.0
-            try:
+            async with _flying(mqtt_broker, out, "--seed", "3") as proc:
                 async with asyncio.timeout(60):
                     async for m in c.messages:
                         p = json.loads(m.payload)
@@ -256,10 +244,6 @@ def test_pause_holds_between_steps_and_resume_continues(tmp_path: Path,
                             await c.publish("uav-soil/uav1/cmd", b"resume", qos=1)
                             phase = "resumed"
                 code = await asyncio.wait_for(proc.wait(), 30)
-            finally:
-                if proc.returncode is None:
-                    proc.kill()
-                    await proc.wait()
         return code, during, after
 
     code, during, after = asyncio.run(main())
@@ -288,24 +272,21 @@ def test_broker_restart_mid_flight_reconnects(tmp_path: Path, mqtt_broker: Broke
         raise AssertionError("no step message")
 
     async def main() -> int:
-        proc = await asyncio.create_subprocess_exec(
-            *fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--mqtt", mqtt_broker.url,
-                     "--out", str(out)), stdout=asyncio.subprocess.DEVNULL,
-            stderr=asyncio.subprocess.DEVNULL)
-        try:
+        async with _flying(mqtt_broker, out, "--seed", "3") as proc:
             first = await steps_after(2, 30)
             await asyncio.to_thread(mqtt_broker.stop)
             await asyncio.sleep(1.0)  # the flight goes on without a broker
             await asyncio.to_thread(mqtt_broker.start)
             later = await steps_after(first + 3, 30)
             assert later > first
+            # the restarted broker lost the retained state; the agent has published it again
+            kept = await _retained(mqtt_broker, "uav-soil/uav1/#")
+            assert kept["uav-soil/uav1/online"] is True, kept
+            assert kept["uav-soil/uav1/state"]["state"] == "commanding", kept  # type: ignore[index]
+            assert kept["uav-soil/uav1/status"]["status"] == "running", kept  # type: ignore[index]
             async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
                 await c.publish("uav-soil/uav1/cmd", b"abort", qos=1)
             return await asyncio.wait_for(proc.wait(), 30)
-        finally:
-            if proc.returncode is None:
-                proc.kill()
-                await proc.wait()
 
     code = asyncio.run(main())
     assert code == 1

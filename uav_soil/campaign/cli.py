@@ -11,24 +11,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uav_soil._args import int_in
 from uav_soil._args import seed as _seed
 from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search.policy import DEFAULT_METHODS
 
 __all__ = ["register", "run", "run_fidelity"]
-
-
-def _positive_int(name: str) -> Any:
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {v}")
-        return v
-    return parse
 
 
 def _theta(text: str) -> float:
@@ -55,7 +44,7 @@ def register(sub: Any) -> None:
         "experiment", help="run the paper's Monte Carlo campaign",
         description="Run methods x visibilities x trials with common random numbers and write "
         "results.csv, summary.json, summary.md, config.json and PNG figures into --out.")
-    p.add_argument("--trials", type=_positive_int("--trials"), default=5000,
+    p.add_argument("--trials", type=int_in(1), default=5000,
                    help="number of maps (default 5000, as the paper)")
     p.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("runs/experiment"),
@@ -66,13 +55,13 @@ def register(sub: Any) -> None:
                    "ours+lissajous)")
     p.add_argument("--thetas", nargs="+", type=_theta, default=list(PAPER_THETAS),
                    metavar="THETA", help="visibility factors (default 0.7 0.2)")
-    p.add_argument("--workers", type=_positive_int("--workers"), default=None,
+    p.add_argument("--workers", type=int_in(1), default=None,
                    help="processes (default: the usable CPUs)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local processes (default) or a Ray cluster")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (default: start a local Ray)")
-    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=None,
+    p.add_argument("--batch-size", type=int_in(1), default=None,
                    help="trials per task (default: about 16 tasks per worker)")
     p.add_argument("--generator", choices=("fast", "literal"), default="fast",
                    help="soil map generator (literal = the paper's full-resolution pipeline)")
@@ -82,7 +71,7 @@ def register(sub: Any) -> None:
                    help="height change on a sighting (Algorithm 1 literally: ascend)")
     p.add_argument("--f-means", choices=("dive", "explore"), default="dive",
                    help="the action of probability f (Eq. 4 literally: explore)")
-    p.add_argument("--max-steps", type=_positive_int("--max-steps"), default=300,
+    p.add_argument("--max-steps", type=int_in(1), default=300,
                    help="actions before truncation (default 300)")
     p.add_argument("--lissajous-ratio", choices=("3:4", "golden"), default="3:4",
                    help="Lissajous frequencies (golden = the irrational ratio near 0.8)")
