@@ -199,7 +199,8 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
     data.update({k: v for k, v in explicit.items() if v is not None})
     data.setdefault("seed", DEFAULT_SEED)
     kw: dict[str, Any] = {}
-    try:
+    key = ""
+    try:  # flags are checked by argparse already: a failure here is the JSON's
         for key in ("seed", "map_size_px", "rgb_px"):
             if key in data:
                 kw[key] = int(data[key])
@@ -207,17 +208,21 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
                     "fence_margin_m"):
             if key in data and data[key] is not None:
                 kw[key] = float(data[key])
+        key = "map"
         if "map" in data and data["map"] is not None:
             kw["map_path"] = str(data["map"])
+        key = "image_mode"
         if "image_mode" in data:
             kw["image_mode"] = str(data["image_mode"])
+        key = "home"
         if "home" in data:
             lat, lon, alt = (float(x) for x in data["home"])
             kw.update(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"bad world description: {exc}") from exc
+        raise ConfigError(f"--world-json {key}: {data.get(key)!r} is not valid: {exc}"
+                          ) from exc
     if kw.get("seed", 0) < 0:
-        raise ConfigError(f"--world-json: seed must be an integer >= 0, got {kw['seed']}")
+        raise ConfigError(f"--world-json seed: must be an integer >= 0, got {kw['seed']}")
     world = WorldConfig(**kw)
     if world.map_path is not None:  # refuse a bad mask here, naming where it came from
         from uav_soil.world.soilmap import load_map_png

@@ -62,6 +62,10 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         assert "map = " in text
         (d / f"mission-{name}.toml").write_text(text)
         files[f"mission_{name}"] = d / f"mission-{name}.toml"
+    for name, world in (("world_seed", {"seed": -1}), ("world_home", {"home": [1, "x", 3]}),
+                        ("world_map", {"map": str(colour)})):
+        files[name] = d / f"{name}.json"
+        files[name].write_text(json.dumps(world))
     files["dir"] = d
     return files
 
@@ -111,6 +115,9 @@ CASES: list[tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = [
     (SIM, ("--http-port", "70000", *SIM_NET), ("--http-port",)),
     (SIM, ("--map", "{not_image}", *SIM_NET), ("--map", "not a readable")),
     (SIM, ("--map", "{colour}", *SIM_NET), ("--map", "colour image")),
+    (SIM, ("--world-json", "{world_seed}", *SIM_NET), ("--world-json seed",)),
+    (SIM, ("--world-json", "{world_home}", *SIM_NET), ("--world-json home",)),
+    (SIM, ("--world-json", "{world_map}", *SIM_NET), ("--world-json map", "colour image")),
     (SIM, ("--no-such-flag",), ("--no-such-flag",)),
     (SIM, ("camera", "--follow", "udpin:127.0.0.1:0", "--seed", "-1"), ("--seed",)),
     (SIM, ("camera", "--follow", "udpin:127.0.0.1:0", "--sysid", "-1"), ("--sysid",)),

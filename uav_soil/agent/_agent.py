@@ -230,8 +230,8 @@ class _Flight:
         if best is not None:
             text += (f"; best {100 * best['soil_fraction']:.0f} % soil at level "
                      f"{best['level']} (N {best['north_m']:+.1f} E {best['east_m']:+.1f} m)")
-        text += (f"; {laps:.2f} laps of the {m.search.spec.pattern} pattern's {n_wp} "
-                 f"waypoints; {st.clamped} setpoints clamped to the area")
+        text += (f"; {m.search.spec.pattern} pattern at waypoint {pl.policy.waypoint_index} "
+                 f"of {n_wp} ({laps:.2f} laps); {st.clamped} setpoints clamped to the area")
         return {"reason": "truncated", "text": text, "steps": st.steps,
                 "max_steps": m.search.max_steps, "pattern_laps": round(laps, 3),
                 "clamped_setpoints": st.clamped,
