@@ -296,3 +296,26 @@ def test_broker_restart_mid_flight_reconnects(tmp_path: Path, mqtt_broker: Broke
     connects = [e for e in ev if e["event"] == "mqtt_connected"]
     assert len(connects) >= 2
     assert json.loads((out / "summary.json").read_text())["status"] == "aborted"
+
+
+def test_a_retained_command_is_not_obeyed(tmp_path: Path, mqtt_broker: Broker) -> None:
+    """Someone once published `abort` retained: every later flight would abort at take-off."""
+    from tests.agent.conftest import MISSIONS
+
+    mission = tmp_path / "three-steps.toml"
+    mission.write_text((MISSIONS / "paper-high-visibility.toml").read_text().replace(
+        "max_steps = 300", "max_steps = 3"))
+    out = tmp_path / "run"
+
+    async def main() -> int:
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.publish("uav-soil/uav1/cmd", b"abort", qos=1, retain=True)
+        async with _flying(mqtt_broker, out, "--seed", "3", "--mission", str(mission)) as proc:
+            return await asyncio.wait_for(proc.wait(), 90)
+
+    code = asyncio.run(main())
+    summary = json.loads((out / "summary.json").read_text())
+    assert (code, summary["status"]) == (1, "not_found")  # flown to the end, not aborted
+    ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "mqtt_command_ignored" for e in ev)
+    assert not any(e["event"] == "abort_requested" for e in ev)

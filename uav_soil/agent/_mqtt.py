@@ -250,6 +250,10 @@ class MqttBridge:
 
     async def _commands(self, client: Any) -> None:
         async for message in client.messages:
+            if message.retain:  # stored by the broker earlier: not a command given to us now
+                self.events.emit("mqtt_command_ignored", topic=str(message.topic),
+                                 reason="retained")
+                continue
             raw = message.payload
             text = raw.decode(errors="replace") if isinstance(raw, bytes | bytearray) else str(raw)
             cmd = text.strip().strip('"').lower()
