@@ -21,7 +21,15 @@ from typing import Any, NoReturn
 from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
 from sim_vehicle.errors import ConfigError, SimVehicleError
 from sim_vehicle.world import WorldConfig
-from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, float_in, int_in, seed
+from uav_soil._args import (
+    DEFAULT_SEED,
+    SPEEDUP_MAX,
+    SPEEDUP_MIN,
+    float_in,
+    int_in,
+    nonempty,
+    seed,
+)
 from uav_soil._args import finite_float as _float
 from uav_soil.errors import EXIT_INTERNAL, UavSoilError
 
@@ -74,7 +82,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_world_flags(p: argparse.ArgumentParser, *, fence: bool = True) -> None:
     g = p.add_argument_group("world")
-    g.add_argument("--world-json", metavar="FILE",
+    g.add_argument("--world-json", type=nonempty, metavar="FILE",
                    help="world description as JSON (keys in the epilog); flags override it")
     g.add_argument("--seed", type=seed, default=None,
                    help="seed of the map generator and camera noise, >= 0 (default "
@@ -83,7 +91,7 @@ def _add_world_flags(p: argparse.ArgumentParser, *, fence: bool = True) -> None:
     g.add_argument("--abundance", type=_float, default=None,
                    help="target soil fraction of the generated map, (0, 1) "
                         "(default: drawn from U(0.05, 0.50))")
-    g.add_argument("--map", metavar="PNG", default=None,
+    g.add_argument("--map", type=nonempty, metavar="PNG", default=None,
                    help="use this binary soil mask (white is soil, black is not; a colour or "
                         "grey image is refused) instead of generating one")
     g.add_argument("--map-size", type=int_in(32, 20000), default=None, metavar="PX",
@@ -124,7 +132,7 @@ def _add_link_flags(p: argparse.ArgumentParser, *, default_bind: str) -> None:
                    help="drop each datagram with probability P, both ways (seeded)")
     g.add_argument("--latency-ms", type=float_in(0.0, 10000.0), default=0.0, metavar="MS",
                    help="delay every datagram by MS milliseconds, both ways")
-    g.add_argument("--log", metavar="FILE", default=None,
+    g.add_argument("--log", type=nonempty, metavar="FILE", default=None,
                    help="write a .tlog of every packet sent and received")
 
 

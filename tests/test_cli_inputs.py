@@ -92,6 +92,11 @@ CASES: list[tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = [
     (UAV, ("fly", "--dry-run", "--command-timeout", "0"), ("--command-timeout",)),
     (UAV, ("fly", "--dry-run", "--no-such-flag"), ("--no-such-flag",)),
     (UAV, ("fly", "--sim", "--out", "/proc/none/run"), ("--out",)),
+    (UAV, ("fly", "--sim", "--out", ""), ("--out", "empty")),  # it flew into the cwd
+    (UAV, ("fly", "--dry-run", "--mission", ""), ("--mission", "empty")),
+    (UAV, ("demo", "--out", ""), ("--out", "empty")),
+    (UAV, ("experiment", "--out", ""), ("--out", "empty")),
+    (SIM, ("--log", "", *SIM_NET), ("--log", "empty")),
     (UAV, ("demo", "--seed", "-1"), ("--seed",)),
     (UAV, ("demo", "--theta", "nan"), ("--theta",)),
     (UAV, ("demo", "--theta", "0"), ("--theta",)),

@@ -9,9 +9,10 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 __all__ = ["DEFAULT_SEED", "SPEEDUP_MAX", "SPEEDUP_MIN", "finite_float", "float_in", "int_in",
-           "seed"]
+           "nonempty", "path_arg", "seed"]
 
 DEFAULT_SEED = 1
 """The world seed when none is given, the same for ``uav-soil fly --sim``, ``uav-soil demo``
@@ -71,3 +72,15 @@ def float_in(lo: float, hi: float, *, hi_open: bool = False) -> Callable[[str], 
                 f"must be in [{lo:g}, {hi:g}{')' if hi_open else ']'}, got {v:g}")
         return v
     return parse
+
+
+def nonempty(text: str) -> str:
+    """A file or directory name that is not empty (``''`` would silently mean ``.``)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty")
+    return text
+
+
+def path_arg(text: str) -> Path:
+    """A non-empty path."""
+    return Path(nonempty(text))

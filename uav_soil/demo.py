@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from uav_soil._args import DEFAULT_SEED, finite_float, seed
+from uav_soil._args import DEFAULT_SEED, finite_float, path_arg, seed
 from uav_soil.errors import ConfigError, MapError
 from uav_soil.search.episode import EpisodeConfig, EpisodeResult, run_episode
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
@@ -39,8 +39,8 @@ def register(sub: Any) -> None:
                    help="visibility factor (0.7 high, 0.2 low)")
     p.add_argument("--abundance", type=finite_float, default=None,
                    help="target soil fraction (default: drawn from U(0.05, 0.5))")
-    p.add_argument("--map", type=Path, default=None, help="use a PNG soil mask instead")
-    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    p.add_argument("--map", type=path_arg, default=None, help="use a PNG soil mask instead")
+    p.add_argument("--out", type=path_arg, default=Path("runs/demo"), help="output folder")
     p.set_defaults(func=run)
 
 

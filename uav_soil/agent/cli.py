@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
-from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN
+from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, nonempty
 from uav_soil._args import finite_float as _float
 from uav_soil._args import seed as _seed
 from uav_soil.errors import EXIT_INTERNAL, ConfigError, MapError, MissionError
@@ -79,7 +79,7 @@ def register(sub: Any) -> None:
         epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input (one line naming the "
                "flag or mission field), 3 vehicle or link failure, 4 pilot override, "
                f"{EXIT_INTERNAL} internal error (a bug), 130 interrupted")
-    p.add_argument("--mission", default=DEFAULT_MISSION, metavar="FILE",
+    p.add_argument("--mission", type=nonempty, default=DEFAULT_MISSION, metavar="FILE",
                    help=f"mission TOML (default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true",
@@ -110,7 +110,7 @@ def register(sub: Any) -> None:
                         "/dev/video0 or 'frames/*.png' (colour-segmented)")
     p.add_argument("--mqtt", default=None, metavar="URL", help="mqtt://HOST:PORT telemetry "
                    "and commands (see docs/mqtt.md)")
-    p.add_argument("--out", default=None, metavar="DIR",
+    p.add_argument("--out", type=nonempty, default=None, metavar="DIR",
                    help="artefact directory (default runs/<UTC time>)")
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
                    help="one-line live status on stderr (default: when stderr is a terminal)")

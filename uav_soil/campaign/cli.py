@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from uav_soil._args import int_in
+from uav_soil._args import int_in, path_arg
 from uav_soil._args import seed as _seed
 from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
 from uav_soil.errors import ConfigError
@@ -47,7 +47,7 @@ def register(sub: Any) -> None:
     p.add_argument("--trials", type=int_in(1), default=5000,
                    help="number of maps (default 5000, as the paper)")
     p.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
-    p.add_argument("--out", type=Path, default=Path("runs/experiment"),
+    p.add_argument("--out", type=path_arg, default=Path("runs/experiment"),
                    help="output directory (default runs/experiment)")
     p.add_argument("--methods", nargs="+", type=_method, default=list(DEFAULT_METHODS),
                    metavar="METHOD",
@@ -88,8 +88,8 @@ def register(sub: Any) -> None:
         "fidelity", help="write the paper-fidelity report from a campaign directory",
         description="Check the paper's claims C1-C7 against a campaign's results and list the "
         "ambiguities with the defaults chosen; copies the figures next to the report.")
-    f.add_argument("run_dir", type=Path, help="a directory written by `uav-soil experiment`")
-    f.add_argument("--out", type=Path, default=Path("docs/paper-fidelity.md"),
+    f.add_argument("run_dir", type=path_arg, help="a directory written by `uav-soil experiment`")
+    f.add_argument("--out", type=path_arg, default=Path("docs/paper-fidelity.md"),
                    help="Markdown file to write (figures go to its folder's figures/)")
     f.set_defaults(func=run_fidelity)
 
