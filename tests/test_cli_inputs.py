@@ -178,6 +178,17 @@ def test_internal_error_has_its_own_exit_code() -> None:
     assert "**70** internal error" in (REPO / "docs/flying.md").read_text()
 
 
+def test_internal_error_of_the_simulator_has_its_own_exit_code() -> None:
+    code = ("import sys, sim_vehicle.cli as c\n"
+            "def boom(args): raise KeyError('no such thing')\n"
+            "c.sim_config_from_args = boom\n"
+            "sys.exit(c.main([]))\n")
+    r = _run("-c", code)
+    assert r.returncode == 70, r.stderr
+    err = json.loads(_one_line(r.stderr))["error"]
+    assert "internal error" in err and "KeyError" in err
+
+
 def test_internal_error_in_a_flight_is_recorded_as_70(tmp_path: Path) -> None:
     import asyncio
 
