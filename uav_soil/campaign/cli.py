@@ -11,23 +11,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uav_soil._args import int_in, path_arg
+from uav_soil._args import seed as _seed
 from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search.policy import DEFAULT_METHODS
 
 __all__ = ["register", "run", "run_fidelity"]
-
-
-def _positive_int(name: str) -> Any:
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {v}")
-        return v
-    return parse
 
 
 def _theta(text: str) -> float:
@@ -49,25 +39,15 @@ def _method(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {v}")
-    return v
-
-
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "experiment", help="run the paper's Monte Carlo campaign",
         description="Run methods x visibilities x trials with common random numbers and write "
         "results.csv, summary.json, summary.md, config.json and PNG figures into --out.")
-    p.add_argument("--trials", type=_positive_int("--trials"), default=5000,
+    p.add_argument("--trials", type=int_in(1), default=5000,
                    help="number of maps (default 5000, as the paper)")
     p.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
-    p.add_argument("--out", type=Path, default=Path("runs/experiment"),
+    p.add_argument("--out", type=path_arg, default=Path("runs/experiment"),
                    help="output directory (default runs/experiment)")
     p.add_argument("--methods", nargs="+", type=_method, default=list(DEFAULT_METHODS),
                    metavar="METHOD",
@@ -75,13 +55,13 @@ def register(sub: Any) -> None:
                    "ours+lissajous)")
     p.add_argument("--thetas", nargs="+", type=_theta, default=list(PAPER_THETAS),
                    metavar="THETA", help="visibility factors (default 0.7 0.2)")
-    p.add_argument("--workers", type=_positive_int("--workers"), default=None,
+    p.add_argument("--workers", type=int_in(1), default=None,
                    help="processes (default: the usable CPUs)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local processes (default) or a Ray cluster")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (default: start a local Ray)")
-    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=None,
+    p.add_argument("--batch-size", type=int_in(1), default=None,
                    help="trials per task (default: about 16 tasks per worker)")
     p.add_argument("--generator", choices=("fast", "literal"), default="fast",
                    help="soil map generator (literal = the paper's full-resolution pipeline)")
@@ -91,7 +71,7 @@ def register(sub: Any) -> None:
                    help="height change on a sighting (Algorithm 1 literally: ascend)")
     p.add_argument("--f-means", choices=("dive", "explore"), default="dive",
                    help="the action of probability f (Eq. 4 literally: explore)")
-    p.add_argument("--max-steps", type=_positive_int("--max-steps"), default=300,
+    p.add_argument("--max-steps", type=int_in(1), default=300,
                    help="actions before truncation (default 300)")
     p.add_argument("--lissajous-ratio", choices=("3:4", "golden"), default="3:4",
                    help="Lissajous frequencies (golden = the irrational ratio near 0.8)")
@@ -108,8 +88,8 @@ def register(sub: Any) -> None:
         "fidelity", help="write the paper-fidelity report from a campaign directory",
         description="Check the paper's claims C1-C7 against a campaign's results and list the "
         "ambiguities with the defaults chosen; copies the figures next to the report.")
-    f.add_argument("run_dir", type=Path, help="a directory written by `uav-soil experiment`")
-    f.add_argument("--out", type=Path, default=Path("docs/paper-fidelity.md"),
+    f.add_argument("run_dir", type=path_arg, help="a directory written by `uav-soil experiment`")
+    f.add_argument("--out", type=path_arg, default=Path("docs/paper-fidelity.md"),
                    help="Markdown file to write (figures go to its folder's figures/)")
     f.set_defaults(func=run_fidelity)
 
@@ -133,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.campaign.runner import default_workers, fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
+    for i in args.only_trial:
+        if not 0 <= i < args.trials:
+            raise ConfigError(f"--only-trial {i}: trial index {i} is outside "
+                              f"0..{args.trials - 1} (--trials {args.trials})")
     cfg = CampaignConfig(
         trials=args.trials, seed=args.seed, methods=tuple(args.methods),
         thetas=tuple(args.thetas), generator=args.generator, visibility=args.visibility,
@@ -147,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError(f"cannot create output directory {out}: {exc}") from exc
+        raise ConfigError(f"--out {out}: cannot create it: {exc.strerror or exc}") from exc
     meta: dict[str, Any] = {
         "config": cfg.to_json(), "workers": workers, "backend": args.backend,
         "engine": "plain" if args.plain or not fast_available() else "compiled",
