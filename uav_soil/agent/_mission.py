@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from uav_soil.agent._area import Area, parse_area
 from uav_soil.errors import ConfigError, MissionError
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.search.policy import MethodSpec
@@ -34,96 +35,6 @@ __all__ = [
 ]
 
 EndAction = Literal["hover", "land", "rtl"]
-
-
-@dataclass(frozen=True, kw_only=True)
-class Area:
-    """The search area in local NED metres around home (a polygon is converted on load)."""
-
-    north_min_m: float
-    """Southern edge, metres north of home (negative = south)."""
-    north_max_m: float
-    """Northern edge, metres north of home."""
-    east_min_m: float
-    """Western edge, metres east of home."""
-    east_max_m: float
-    """Eastern edge, metres east of home."""
-    polygon_ne: tuple[tuple[float, float], ...] = ()
-    """The polygon's vertices in (north, east) metres when the area was given as lat/lon;
-    empty for a box. The box above is then its bounding box."""
-    geofence_margin_m: float = 1.0
-    """Setpoints are kept this far inside the area."""
-
-    def contains(self, north: float, east: float, margin: float = 0.0) -> bool:
-        if not (self.north_min_m + margin <= north <= self.north_max_m - margin
-                and self.east_min_m + margin <= east <= self.east_max_m - margin):
-            return False
-        if self.polygon_ne:
-            return _point_in_polygon(north, east, self.polygon_ne) and (
-                margin <= 0 or _distance_to_polygon(north, east, self.polygon_ne) >= margin)
-        return True
-
-    def clamp(self, north: float, east: float) -> tuple[float, float]:
-        """The nearest point at least ``geofence_margin_m`` inside the area."""
-        m = self.geofence_margin_m
-        n = min(max(north, self.north_min_m + m), self.north_max_m - m)
-        e = min(max(east, self.east_min_m + m), self.east_max_m - m)
-        if self.polygon_ne and not self.contains(n, e, m):
-            n, e = _project_inside(n, e, self.polygon_ne, m)
-        return n, e
-
-    @property
-    def width_m(self) -> float:
-        return self.east_max_m - self.east_min_m
-
-    @property
-    def height_m(self) -> float:
-        return self.north_max_m - self.north_min_m
-
-
-def _point_in_polygon(n: float, e: float, poly: tuple[tuple[float, float], ...]) -> bool:
-    inside = False
-    k = len(poly)
-    for i in range(k):
-        n1, e1 = poly[i]
-        n2, e2 = poly[(i + 1) % k]
-        if (n1 > n) != (n2 > n):
-            e_cross = e1 + (n - n1) * (e2 - e1) / (n2 - n1)
-            if e < e_cross:
-                inside = not inside
-    return inside
-
-
-def _nearest_on_segment(n: float, e: float, a: tuple[float, float], b: tuple[float, float]
-                        ) -> tuple[float, float]:
-    an, ae = a
-    bn, be = b
-    dn, de = bn - an, be - ae
-    ll = dn * dn + de * de
-    t = 0.0 if ll == 0 else max(0.0, min(1.0, ((n - an) * dn + (e - ae) * de) / ll))
-    return an + t * dn, ae + t * de
-
-
-def _distance_to_polygon(n: float, e: float, poly: tuple[tuple[float, float], ...]) -> float:
-    best = math.inf
-    for i in range(len(poly)):
-        pn, pe = _nearest_on_segment(n, e, poly[i], poly[(i + 1) % len(poly)])
-        best = min(best, math.hypot(n - pn, e - pe))
-    return best
-
-
-def _project_inside(n: float, e: float, poly: tuple[tuple[float, float], ...], margin: float
-                    ) -> tuple[float, float]:
-    # Walk from the point toward the polygon's centroid until it is `margin` inside: robust
-    # for the convex and mildly concave fields a mission describes.
-    cn = sum(p[0] for p in poly) / len(poly)
-    ce = sum(p[1] for p in poly) / len(poly)
-    for i in range(1, 201):
-        t = i / 200.0
-        qn, qe = n + (cn - n) * t, e + (ce - e) * t
-        if _point_in_polygon(qn, qe, poly) and _distance_to_polygon(qn, qe, poly) >= margin:
-            return qn, qe
-    return cn, ce
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -406,80 +317,6 @@ class _Reader:
         return v
 
 
-def _home(r: _Reader, sec: dict[str, Any]) -> GeoPoint | None:
-    if "home" not in sec:
-        return None
-    v = sec["home"]
-    if (not isinstance(v, list) or len(v) != 3
-            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)):
-        raise r.fail("area.home", f"must be [lat_deg, lon_deg, alt_m], got {v!r}")
-    try:
-        return LocalFrame(GeoPoint(float(v[0]), float(v[1]), float(v[2]))).home
-    except ConfigError as exc:
-        raise r.fail("area.home", str(exc)) from exc
-
-
-def _area(r: _Reader) -> tuple[Area, GeoPoint | None]:
-    sec = r.section("area", required=True)
-    r.check_keys("area", sec, ("north_min_m", "north_max_m", "east_min_m", "east_max_m",
-                               "polygon", "home", "geofence_margin_m"))
-    margin = r.num("area", sec, "geofence_margin_m", 1.0, lo=0.0)
-    home = _home(r, sec)
-    if "polygon" in sec:
-        if any(k in sec for k in ("north_min_m", "north_max_m", "east_min_m", "east_max_m")):
-            raise r.fail("area.polygon", "give either a polygon or a north/east box, not both")
-        if home is None:
-            raise r.fail("area.home", "a lat/lon polygon needs home = [lat, lon, alt]")
-        pts = sec["polygon"]
-        if not isinstance(pts, list) or len(pts) < 3:
-            raise r.fail("area.polygon", "must be a list of at least 3 [lat, lon] points")
-        frame = LocalFrame(home)
-        poly: list[tuple[float, float]] = []
-        for i, p in enumerate(pts):
-            if (not isinstance(p, list) or len(p) != 2
-                    or not all(isinstance(c, int | float) and not isinstance(c, bool)
-                               for c in p)
-                    or not all(math.isfinite(float(c)) for c in p)
-                    or not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180)):
-                raise r.fail(f"area.polygon[{i}]", f"must be [lat_deg, lon_deg], got {p!r}")
-            n, e, _ = frame.to_ned(GeoPoint(float(p[0]), float(p[1]), home.alt_m))
-            poly.append((n, e))
-        ns = [p[0] for p in poly]
-        es = [p[1] for p in poly]
-        poly_t = tuple(poly)
-        if _polygon_area(poly_t) < 1.0:
-            raise r.fail("area.polygon", "encloses less than 1 m²")
-        if not _point_in_polygon(0.0, 0.0, poly_t):
-            raise r.fail("area.polygon", "home must lie inside the polygon")
-        area = Area(north_min_m=min(ns), north_max_m=max(ns), east_min_m=min(es),
-                    east_max_m=max(es), polygon_ne=poly_t, geofence_margin_m=margin)
-    else:
-        vals = {k: r.num("area", sec, k, None) for k in
-                ("north_min_m", "north_max_m", "east_min_m", "east_max_m")}
-        if not vals["north_min_m"] < 0.0 < vals["north_max_m"]:
-            raise r.fail("area.north_min_m", "the box must contain home: north_min_m < 0 < "
-                         f"north_max_m, got {vals['north_min_m']}, {vals['north_max_m']}")
-        if not vals["east_min_m"] < 0.0 < vals["east_max_m"]:
-            raise r.fail("area.east_min_m", "the box must contain home: east_min_m < 0 < "
-                         f"east_max_m, got {vals['east_min_m']}, {vals['east_max_m']}")
-        area = Area(north_min_m=vals["north_min_m"], north_max_m=vals["north_max_m"],
-                    east_min_m=vals["east_min_m"], east_max_m=vals["east_max_m"],
-                    geofence_margin_m=margin)
-    if 2 * margin >= min(area.width_m, area.height_m):
-        raise r.fail("area.geofence_margin_m", f"margin {margin} m leaves no room in a "
-                     f"{area.width_m:.1f} × {area.height_m:.1f} m area")
-    return area, home
-
-
-def _polygon_area(poly: tuple[tuple[float, float], ...]) -> float:
-    s = 0.0
-    for i in range(len(poly)):
-        n1, e1 = poly[i]
-        n2, e2 = poly[(i + 1) % len(poly)]
-        s += n1 * e2 - n2 * e1
-    return abs(s) / 2.0
-
-
 def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     """Validate a parsed TOML document into a :class:`Mission`."""
     r = _Reader(path, data)
@@ -492,7 +329,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     name = r.str_("mission", m, "name", Path(path).stem)
     description = r.str_("mission", m, "description", "")
 
-    area, home = _area(r)
+    area, home = parse_area(r)
 
     a = r.section("altitude", required=True)
     r.check_keys("altitude", a, ("h_min_m", "h_max_m", "start_level"))

@@ -1,0 +1,189 @@
+"""The mission's ``[area]``: where the agent may fly, with the field package's geometry.
+
+An area is a north/east box, a lat/lon polygon, or a field boundary file (GeoJSON, KML or a
+QGroundControl plan, read by :mod:`uav_soil.field.boundary`). Containment, clamping and the
+area are :class:`uav_soil.field.FieldShape`'s (shapely): concave fields and holes included.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from uav_soil.errors import ConfigError
+from uav_soil.field import FieldShape, RingNE, load_boundary
+from uav_soil.frames import GeoPoint, LocalFrame
+
+if TYPE_CHECKING:
+    from uav_soil.agent._mission import _Reader
+
+__all__ = ["Area", "parse_area"]
+
+_BOX_KEYS = ("north_min_m", "north_max_m", "east_min_m", "east_max_m")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Area:
+    """The search area in local NED metres around home (a polygon is converted on load)."""
+
+    north_min_m: float
+    """Southern edge, metres north of home (negative = south)."""
+    north_max_m: float
+    """Northern edge, metres north of home."""
+    east_min_m: float
+    """Western edge, metres east of home."""
+    east_max_m: float
+    """Eastern edge, metres east of home."""
+    polygon_ne: RingNE = ()
+    """The polygon's exterior vertices in (north, east) metres when the area was given as
+    lat/lon or a boundary file; empty for a box. The box above is then its bounding box."""
+    holes_ne: tuple[RingNE, ...] = ()
+    """Holes (pond, building, tree line) in (north, east) metres; never flown over."""
+    geofence_margin_m: float = 1.0
+    """Setpoints are kept this far inside the area (from every edge, holes included)."""
+    boundary_path: str = ""
+    """The boundary file the polygon came from ("" when given in the mission)."""
+    shape: FieldShape = field(init=False, repr=False, compare=False)
+    """The area as a shapely polygon (x east, y north), built from the fields above."""
+
+    def __post_init__(self) -> None:
+        vals = (self.north_min_m, self.north_max_m, self.east_min_m, self.east_max_m,
+                self.geofence_margin_m)
+        if not all(math.isfinite(v) for v in vals):
+            raise ConfigError(f"area bounds and margin must be finite, got {vals}")
+        if self.geofence_margin_m < 0:
+            raise ConfigError(f"geofence margin must be >= 0 m, got {self.geofence_margin_m}")
+        if self.holes_ne and not self.polygon_ne:
+            raise ConfigError("holes need a polygon area")
+        if self.polygon_ne:
+            shape = FieldShape.from_rings(self.polygon_ne, self.holes_ne)
+        else:
+            shape = FieldShape.box(north_min_m=self.north_min_m, north_max_m=self.north_max_m,
+                                   east_min_m=self.east_min_m, east_max_m=self.east_max_m)
+        object.__setattr__(self, "shape", shape)
+
+    @classmethod
+    def from_shape(cls, shape: FieldShape, *, geofence_margin_m: float,
+                   boundary_path: str = "") -> Area:
+        """An area of a field shape (its bounding box filled in)."""
+        n0, n1, e0, e1 = shape.bounds_ne
+        return cls(north_min_m=n0, north_max_m=n1, east_min_m=e0, east_max_m=e1,
+                   polygon_ne=shape.exterior_ne, holes_ne=shape.holes_ne,
+                   geofence_margin_m=geofence_margin_m, boundary_path=boundary_path)
+
+    def contains(self, north: float, east: float, margin: float = 0.0) -> bool:
+        """Whether a point is in the area and at least ``margin`` metres from its edges."""
+        return self.shape.contains(north, east, margin)
+
+    def clamp(self, north: float, east: float) -> tuple[float, float]:
+        """The nearest point at least ``geofence_margin_m`` inside the area (the point itself
+        when it already is): inside the polygon, outside its holes, for any shape. A
+        non-finite coordinate is refused with a ConfigError, never replaced by a guess."""
+        return self.shape.clamp(north, east, self.geofence_margin_m)
+
+    @property
+    def width_m(self) -> float:
+        return self.east_max_m - self.east_min_m
+
+    @property
+    def height_m(self) -> float:
+        return self.north_max_m - self.north_min_m
+
+    @property
+    def area_m2(self) -> float:
+        """Surface of the area without its holes, square metres."""
+        return self.shape.area_m2
+
+
+def _home(r: _Reader, sec: dict[str, Any]) -> GeoPoint | None:
+    if "home" not in sec:
+        return None
+    v = sec["home"]
+    if (not isinstance(v, list) or len(v) != 3
+            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)):
+        raise r.fail("area.home", f"must be [lat_deg, lon_deg, alt_m], got {v!r}")
+    try:
+        return LocalFrame(GeoPoint(float(v[0]), float(v[1]), float(v[2]))).home
+    except ConfigError as exc:
+        raise r.fail("area.home", str(exc)) from exc
+
+
+def _latlon_polygon(r: _Reader, pts: object) -> list[tuple[float, float]]:
+    if not isinstance(pts, list) or len(pts) < 3:
+        raise r.fail("area.polygon", "must be a list of at least 3 [lat, lon] points")
+    out = []
+    for i, p in enumerate(pts):
+        if (not isinstance(p, list) or len(p) != 2
+                or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+                or not all(math.isfinite(float(c)) for c in p)
+                or not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180)):
+            raise r.fail(f"area.polygon[{i}]", f"must be [lat_deg, lon_deg], got {p!r}")
+        out.append((float(p[0]), float(p[1])))
+    return out
+
+
+def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
+    """The ``[area]`` section: a box, a lat/lon ``polygon`` or a ``boundary`` file."""
+    sec = r.section("area", required=True)
+    r.check_keys("area", sec, (*_BOX_KEYS, "polygon", "boundary", "home", "geofence_margin_m"))
+    margin = r.num("area", sec, "geofence_margin_m", 1.0, lo=0.0)
+    home = _home(r, sec)
+    given: list[str] = [k for k in ("polygon", "boundary") if k in sec]
+    if any(k in sec for k in _BOX_KEYS):
+        given.append("north/east box")
+    if len(given) > 1:
+        raise r.fail(f"area.{given[0]}", f"give one of a polygon, a boundary file or a "
+                     f"north/east box, not both {' and '.join(given)}")
+    where = "area"
+    try:
+        if "boundary" in sec:
+            where = "area.boundary"
+            bpath = r.str_("area", sec, "boundary", "")
+            p = Path(bpath)
+            if not p.is_absolute():
+                p = Path(r.path).parent / p
+            boundary = load_boundary(p)
+            if home is None:
+                home = boundary.home
+            if home is None:
+                raise ConfigError(
+                    f"{p}: a boundary needs a home: give [area] home = [lat, lon, alt] inside "
+                    f"the field, for example {boundary.suggest_home()}")
+            area = Area.from_shape(boundary.to_local(LocalFrame(home)),
+                                   geofence_margin_m=margin, boundary_path=str(p))
+        elif "polygon" in sec:
+            where = "area.polygon"
+            if home is None:
+                raise r.fail("area.home", "a lat/lon polygon needs home = [lat, lon, alt]")
+            frame = LocalFrame(home)
+            ring = [frame.to_ned(GeoPoint(lat, lon, home.alt_m))[:2]
+                    for lat, lon in _latlon_polygon(r, sec["polygon"])]
+            area = Area.from_shape(FieldShape.from_rings(ring), geofence_margin_m=margin)
+            if area.area_m2 < 1.0:
+                raise ConfigError("encloses less than 1 m²")
+        else:
+            vals = {k: r.num("area", sec, k, None) for k in _BOX_KEYS}
+            area = Area(north_min_m=vals["north_min_m"], north_max_m=vals["north_max_m"],
+                        east_min_m=vals["east_min_m"], east_max_m=vals["east_max_m"],
+                        geofence_margin_m=margin)
+    except ConfigError as exc:
+        if getattr(exc, "field", None):
+            raise
+        raise r.fail(where, str(exc)) from exc
+    if area.polygon_ne:
+        if not area.contains(0.0, 0.0):
+            raise r.fail(where if where != "area" else "area.home",
+                         "home must lie inside the field (not in a hole)")
+    else:
+        if not area.north_min_m < 0.0 < area.north_max_m:
+            raise r.fail("area.north_min_m", "the box must contain home: north_min_m < 0 < "
+                         f"north_max_m, got {area.north_min_m}, {area.north_max_m}")
+        if not area.east_min_m < 0.0 < area.east_max_m:
+            raise r.fail("area.east_min_m", "the box must contain home: east_min_m < 0 < "
+                         f"east_max_m, got {area.east_min_m}, {area.east_max_m}")
+    if 2 * margin >= min(area.width_m, area.height_m) or area.shape.inset(margin).is_empty:
+        raise r.fail("area.geofence_margin_m", f"margin {margin} m leaves no room in a "
+                     f"{area.width_m:.1f} × {area.height_m:.1f} m area")
+    return area, home
