@@ -14,12 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 from uav_soil.errors import ConfigError
 from uav_soil.field import FieldShape, RingNE, load_boundary
+from uav_soil.field.sampling import MAX_CELLS, SCHEMES, SamplingSpec
 from uav_soil.frames import GeoPoint, LocalFrame
 
 if TYPE_CHECKING:
     from uav_soil.agent._mission import _Reader
 
-__all__ = ["Area", "parse_area"]
+__all__ = ["Area", "parse_area", "parse_sampling"]
 
 _BOX_KEYS = ("north_min_m", "north_max_m", "east_min_m", "east_max_m")
 
@@ -187,3 +188,34 @@ def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
         raise r.fail("area.geofence_margin_m", f"margin {margin} m leaves no room in a "
                      f"{area.width_m:.1f} × {area.height_m:.1f} m area")
     return area, home
+
+
+def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:
+    """The ``[sampling]`` section (default: one search over the whole field)."""
+    sec = r.section("sampling")
+    r.check_keys("sampling", sec, ("scheme", "cell_m", "min_cell_fraction", "small_cells",
+                                   "count", "min_separation_m", "max_steps_per_sample",
+                                   "seed"))
+    scheme = r.str_("sampling", sec, "scheme", "single", SCHEMES)
+    for key, needs in (("cell_m", "grid"), ("min_cell_fraction", "grid"),
+                       ("small_cells", "grid"), ("count", "zones"),
+                       ("min_separation_m", "zones")):
+        if key in sec and scheme != needs:
+            raise r.fail(f"sampling.{key}", f"only applies to scheme = \"{needs}\"")
+    try:
+        return SamplingSpec(
+            scheme=scheme,  # type: ignore[arg-type]
+            cell_m=r.num("sampling", sec, "cell_m", 100.0, lo=1.0, hi=5000.0),
+            min_cell_fraction=r.num("sampling", sec, "min_cell_fraction", 0.25, lo=0.0,
+                                    hi=0.95),
+            small_cells=r.str_("sampling", sec, "small_cells", "merge",  # type: ignore[arg-type]
+                               ("merge", "skip")),
+            count=r.int_("sampling", sec, "count", 5, lo=1, hi=MAX_CELLS),
+            min_separation_m=r.num("sampling", sec, "min_separation_m", 0.0, lo=0.0),
+            max_steps_per_sample=r.int_("sampling", sec, "max_steps_per_sample", max_steps,
+                                        lo=1, hi=100_000),
+            seed=r.int_("sampling", sec, "seed", 0, lo=0))
+    except ConfigError as exc:
+        if getattr(exc, "field", None):
+            raise
+        raise r.fail("sampling", str(exc)) from exc

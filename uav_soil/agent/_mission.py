@@ -13,8 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from uav_soil.agent._area import Area, parse_area
+from uav_soil.agent._area import Area, parse_area, parse_sampling
 from uav_soil.errors import ConfigError, MissionError
+from uav_soil.field.sampling import SamplingSpec
+from uav_soil.field.world import world_size_px
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.search.policy import MethodSpec
 from uav_soil.world.camera import LEVELS, CameraModel
@@ -235,6 +237,8 @@ class Mission:
     """The world used by ``fly --sim``."""
     home: GeoPoint | None = None
     """Home given in the file (needed for a lat/lon polygon); None = the vehicle's."""
+    sampling: SamplingSpec = field(default_factory=SamplingSpec)
+    """The sampling protocol (``[sampling]``): one search (default), a grid or zones."""
 
     @property
     def res_m(self) -> float:
@@ -245,7 +249,7 @@ class Mission:
 # -- loading -------------------------------------------------------------------------------
 
 _SECTIONS = ("mission", "area", "altitude", "camera", "search", "found", "on_found", "speeds",
-             "vehicle", "safety", "sim")
+             "vehicle", "safety", "sim", "sampling")
 
 
 class _Reader:
@@ -449,10 +453,16 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
         image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
 
+    sampling = parse_sampling(r, search.max_steps)
+    if area.boundary_path:  # the simulated world is sized to the field (fly --sim)
+        try:
+            world_size_px(area.shape.bounds_ne, sim.resolution_m_px, at_least_px=sim.size_px)
+        except ConfigError as exc:
+            raise r.fail("sim.resolution_m_px", str(exc)) from exc
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,
                    on_found=on_found, speeds=speeds, vehicle=vehicle,  # type: ignore[arg-type]
-                   safety=safety, sim=sim, home=home)
+                   safety=safety, sim=sim, home=home, sampling=sampling)
 
 
 def load_mission(path: str | Path) -> Mission:

@@ -24,6 +24,7 @@ import numpy as np
 
 from uav_soil.agent._mission import Mission
 from uav_soil.errors import VehicleError
+from uav_soil.field.world import world_size_px
 from uav_soil.world import MapConfig, SoilMap, generate_map, load_map_png
 
 __all__ = ["SimProcess", "SimWorld"]
@@ -93,7 +94,7 @@ class SimProcess:
         args = [sys.executable, "-m", "sim_vehicle", "--bind", "127.0.0.1:0",
                 "--out", f"udp:127.0.0.1:{self.out_port}", "--seed", str(self.seed),
                 "--speedup", repr(self.speedup), "--resolution", repr(s.resolution_m_px),
-                "--map-size", str(s.size_px), "--visibility", repr(s.theta),
+                "--map-size", str(self.map_size_px()), "--visibility", repr(s.theta),
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
                 "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}",
                 # the simulated battery lasts the mission vehicle's endurance in hover
@@ -110,6 +111,14 @@ class SimProcess:
             args += ["--log", str(self.log_dir / "sim.tlog")]
         return args + list(self.extra_args)
 
+    def map_size_px(self) -> int:
+        """The simulated map's side: the mission's, grown to cover a boundary field."""
+        m = self.mission
+        if not m.area.boundary_path:
+            return m.sim.size_px
+        return world_size_px(m.area.shape.bounds_ne, m.sim.resolution_m_px,
+                             at_least_px=m.sim.size_px)
+
     @property
     def pid(self) -> int | None:
         return self.proc.pid if self.proc else None
@@ -118,7 +127,7 @@ class SimProcess:
         s = self.mission.sim
         if s.map_png:
             return SimWorld(load_map_png(s.map_png, s.resolution_m_px), s.resolution_m_px)
-        return SimWorld.generate(self.seed, s.size_px, s.resolution_m_px,
+        return SimWorld.generate(self.seed, self.map_size_px(), s.resolution_m_px,
                                  s.abundance if s.abundance > 0 else None)
 
     async def __aenter__(self) -> SimProcess:

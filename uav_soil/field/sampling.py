@@ -1,0 +1,355 @@
+"""The sampling protocol: where the samples of a field are taken, and in which order.
+
+* ``single``: one sample, searched from home over the whole field (the paper's mission);
+* ``grid``: square cells of ``cell_m`` aligned to the field's south-west corner, clipped to
+  the field (holes cut out, a cell cut in two by a hole or a bay is two pieces); a piece under
+  ``min_cell_fraction`` of a full cell is merged into the neighbour it shares the longest edge
+  with (``small_cells = "merge"``) or skipped (``"skip"``); one sample per cell;
+* ``zones``: ``count`` zones of about equal area (k-means over points drawn uniformly in the
+  field with the caller's Generator, zones = their Voronoi cells clipped to the field), one
+  sample per zone, samples at least ``min_separation_m`` apart.
+
+Each cell's sample point (where its search starts) lies ``margin`` inside the field and inside
+the cell; the cells are visited from home in a nearest-neighbour + 2-opt order over in-field
+path lengths, and :class:`SamplingPlan` holds the legs as polylines that stay inside.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import shapely
+from shapely import Point, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from uav_soil.errors import ConfigError
+from uav_soil.field.geometry import FieldShape, polygon_parts, trace_path
+from uav_soil.field.tour import nearest_neighbour_tour, two_opt
+
+__all__ = ["SCHEMES", "Cell", "SamplingPlan", "SamplingSpec", "Scheme", "SkippedCell",
+           "plan_sampling"]
+
+Scheme = Literal["single", "grid", "zones"]
+SCHEMES: tuple[Scheme, ...] = ("single", "grid", "zones")
+MAX_CELLS = 5000
+"""Most cells or zones a plan may have."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SamplingSpec:
+    """The ``[sampling]`` section of a mission."""
+
+    scheme: Scheme = "single"
+    """``single`` (one search over the whole field), ``grid`` or ``zones``."""
+    cell_m: float = 100.0
+    """Side of a grid cell, metres (100 m = 1 ha)."""
+    min_cell_fraction: float = 0.25
+    """A clipped grid piece smaller than this share of a full cell is merged or skipped."""
+    small_cells: Literal["merge", "skip"] = "merge"
+    """What becomes of a small piece: merged into its neighbour, or skipped (recorded)."""
+    count: int = 5
+    """Zones: how many samples."""
+    min_separation_m: float = 0.0
+    """Zones: the samples are at least this far apart, metres."""
+    max_steps_per_sample: int = 0
+    """Search steps per sample before the cell counts as not found; 0 = the mission's
+    ``search.max_steps``."""
+    seed: int = 0
+    """Seed of the Generator that draws the zones (grids are deterministic)."""
+
+    def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ConfigError(f"scheme must be one of {', '.join(SCHEMES)}, got {self.scheme!r}")
+        if not (math.isfinite(self.cell_m) and self.cell_m > 0):
+            raise ConfigError(f"cell_m must be a number > 0, got {self.cell_m}")
+        if not 0.0 <= self.min_cell_fraction < 1.0:
+            raise ConfigError(f"min_cell_fraction must be in [0, 1), got "
+                              f"{self.min_cell_fraction}")
+        if self.small_cells not in ("merge", "skip"):
+            raise ConfigError(f"small_cells must be merge or skip, got {self.small_cells!r}")
+        if not 1 <= self.count <= MAX_CELLS:
+            raise ConfigError(f"count must be in 1..{MAX_CELLS}, got {self.count}")
+        if not (math.isfinite(self.min_separation_m) and self.min_separation_m >= 0):
+            raise ConfigError(f"min_separation_m must be >= 0, got {self.min_separation_m}")
+        if self.max_steps_per_sample < 0:
+            raise ConfigError(f"max_steps_per_sample must be >= 0, got "
+                              f"{self.max_steps_per_sample}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Cell:
+    """One cell (or zone) to sample, in visiting order."""
+
+    id: int
+    """1-based position in the tour (sample 1 is taken first)."""
+    label: str
+    """A stable name for records and the lab: ``G003`` (grid), ``Z03`` (zones), ``S1``."""
+    north_m: float
+    """Sample point (where the search starts), metres north of home."""
+    east_m: float
+    """Sample point, metres east of home."""
+    polygon: BaseGeometry
+    """The cell as clipped to the field (x = east_m, y = north_m): a Polygon, or for a zone
+    that a hole splits, a MultiPolygon."""
+    fraction: float
+    """Its area over a full cell's (grid) or over the field's share per zone (zones)."""
+    merged: int = 0
+    """How many small pieces were merged into it."""
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.polygon.area)
+
+    @property
+    def bounds_ne(self) -> tuple[float, float, float, float]:
+        """(north_min_m, north_max_m, east_min_m, east_max_m)."""
+        x0, y0, x1, y1 = self.polygon.bounds
+        return float(y0), float(y1), float(x0), float(x1)
+
+    def bounds_px(self, res_m: float) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` in the agent's virtual pixels of ``res_m`` metres
+        with home at pixel (0, 0) (x east, y south), as the search patterns take them."""
+        n0, n1, e0, e1 = self.bounds_ne
+        return e0 / res_m, -n1 / res_m, e1 / res_m, -n0 / res_m
+
+    def center_px(self, res_m: float) -> tuple[float, float]:
+        """The sample point in virtual pixels (x east, y south)."""
+        return self.east_m / res_m, -self.north_m / res_m
+
+
+@dataclass(frozen=True, kw_only=True)
+class SkippedCell:
+    """A piece of the field that gets no sample, and why."""
+
+    label: str
+    """``X01``, ``X02``... in the order they were found."""
+    polygon: BaseGeometry
+    """The piece (x = east_m, y = north_m)."""
+    reason: str
+    """Why: too small (``small_cells = "skip"``), isolated, no room inside the margin."""
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SamplingPlan:
+    """Cells in visiting order with the in-field legs between them."""
+
+    spec: SamplingSpec
+    """The protocol."""
+    shape: FieldShape
+    """The field."""
+    margin_m: float
+    """Every sample point and leg is this far inside."""
+    start_ne: tuple[float, float]
+    """Where the tour starts and ends: home, clamped inside."""
+    cells: tuple[Cell, ...]
+    """The cells in visiting order (``cells[i].id == i + 1``)."""
+    skipped: tuple[SkippedCell, ...] = ()
+    """Pieces without a sample."""
+    legs: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """``len(cells) + 1`` polylines (north_m, east_m): start → cell 1, ..., cell N → start."""
+    full_cell_m2: float = 0.0
+    """Area of a full cell (grid) or the field's area per zone."""
+    home_dist_m: tuple[float, ...] = ()
+    """In-field distance from each cell (in tour order) back to the start, metres."""
+    _leg_lengths: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    def __post_init__(self) -> None:
+        lengths = np.asarray([sum(math.dist(p, q) for p, q in itertools.pairwise(leg))
+                              for leg in self.legs], dtype=np.float64)
+        object.__setattr__(self, "_leg_lengths", lengths)
+
+    @property
+    def leg_lengths_m(self) -> np.ndarray:
+        """Length of each leg, metres (start → cell 1 first, last cell → start last)."""
+        return self._leg_lengths
+
+    @property
+    def tour_length_m(self) -> float:
+        """The whole tour from the start back to it, metres."""
+        return float(self._leg_lengths.sum())
+
+    def leg(self, i: int) -> tuple[tuple[float, float], ...]:
+        """The polyline flown to cell ``i`` (1-based id); ``len(cells) + 1`` is the return."""
+        if not 1 <= i <= len(self.cells) + 1:
+            raise ConfigError(f"no leg {i}: the plan has {len(self.cells)} cells")
+        return self.legs[i - 1]
+
+
+# -- cells -------------------------------------------------------------------------------------
+
+def _sample_point(cell: BaseGeometry, region: BaseGeometry) -> tuple[float, float] | None:
+    """A point of cell ∩ region: the cell's centroid when it is there, else the nearest."""
+    c = cell.centroid
+    if region.covers(c) and cell.covers(c):
+        return float(c.y), float(c.x)
+    room = cell.intersection(region)
+    if room.is_empty or room.area <= 0:
+        return None
+    return FieldShape.nearest_in(room, float(c.y), float(c.x))
+
+
+def _grid_pieces(shape: FieldShape, cell_m: float) -> list[Polygon]:
+    n0, n1, e0, e1 = shape.bounds_ne
+    nx, ny = max(1, math.ceil((e1 - e0) / cell_m - 1e-9)), max(1, math.ceil((n1 - n0) / cell_m
+                                                                           - 1e-9))
+    if nx * ny > 20 * MAX_CELLS:
+        raise ConfigError(f"cell_m {cell_m} m makes {nx * ny} cells over the field's bounding "
+                          f"box; at most {MAX_CELLS} cells are planned")
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
+    x0 = e0 + ix.ravel() * cell_m
+    y0 = n0 + iy.ravel() * cell_m
+    boxes = shapely.box(x0, y0, x0 + cell_m, y0 + cell_m)
+    clipped = shapely.intersection(boxes, shape.polygon)
+    pieces: list[Polygon] = []
+    for g in clipped:
+        pieces.extend(p for p in polygon_parts(g) if p.area > 1e-6)
+    return pieces
+
+
+def _merge_small(pieces: list[Polygon], full_m2: float, spec: SamplingSpec
+                 ) -> tuple[list[tuple[BaseGeometry, int]], list[tuple[BaseGeometry, str]]]:
+    """(cells with their merge count, skipped pieces with reasons)."""
+    lim = spec.min_cell_fraction * full_m2
+    big: list[tuple[BaseGeometry, int]] = [(p, 0) for p in pieces if p.area >= lim]
+    small = sorted((p for p in pieces if p.area < lim), key=lambda p: -p.area)
+    skipped: list[tuple[BaseGeometry, str]] = []
+    pct = f"{100 * spec.min_cell_fraction:.0f} %"
+    if spec.small_cells == "skip":
+        return big, [(p, f"smaller than {pct} of a cell") for p in small]
+    for p in small:
+        best, best_len = -1, 1e-6
+        for k, (q, _) in enumerate(big):
+            if not p.intersects(q):
+                continue
+            shared = p.boundary.intersection(q.boundary).length
+            if shared > best_len:
+                best, best_len = k, shared
+        if best < 0:
+            skipped.append((p, f"smaller than {pct} of a cell with no neighbour to merge into"))
+            continue
+        q, n = big[best]
+        merged = shapely.union(q, p)
+        big[best] = (merged if len(polygon_parts(merged)) == 1 else q, n + 1)
+        if len(polygon_parts(merged)) != 1:
+            skipped.append((p, f"smaller than {pct} of a cell; touches its neighbour only at "
+                               "a corner"))
+    return big, skipped
+
+
+def _zones(shape: FieldShape, region: BaseGeometry, spec: SamplingSpec,
+           rng: np.random.Generator) -> list[BaseGeometry]:
+    """``count`` zones of about equal area: k-means over uniform points of ``region``."""
+    k = spec.count
+    n0, n1, e0, e1 = shape.bounds_ne
+    want = max(3000, 60 * k)
+    pts = np.zeros((0, 2))
+    for _ in range(50):
+        cand = rng.uniform((e0, n0), (e1, n1), size=(want, 2))
+        pts = np.vstack([pts, cand[shapely.contains_xy(region, cand[:, 0], cand[:, 1])]])
+        if len(pts) >= want:
+            break
+    if len(pts) < k:
+        raise ConfigError(f"the field has no room for {k} zones inside the margin")
+    pts = pts[:want]
+    # k-means++ seeding, then Lloyd iterations
+    cent = [pts[int(rng.integers(len(pts)))]]
+    d2 = np.sum((pts - cent[0]) ** 2, axis=1)
+    for _ in range(1, k):
+        total = d2.sum()
+        i = int(rng.choice(len(pts), p=d2 / total)) if total > 0 else int(rng.integers(len(pts)))
+        cent.append(pts[i])
+        d2 = np.minimum(d2, np.sum((pts - pts[i]) ** 2, axis=1))
+    c = np.asarray(cent)
+    for _ in range(30):
+        lab = np.argmin(((pts[:, None, :] - c[None, :, :]) ** 2).sum(-1), axis=1)
+        new = np.asarray([pts[lab == j].mean(0) if np.any(lab == j) else c[j]
+                          for j in range(k)])
+        if np.allclose(new, c, atol=1e-3):
+            c = new
+            break
+        c = new
+    if k == 1:
+        return [shape.polygon]
+    env = shapely.box(e0 - 1, n0 - 1, e1 + 1, n1 + 1)
+    vor = list(shapely.voronoi_polygons(shapely.multipoints(c), extend_to=env).geoms)
+    # the Voronoi output order is not the sites': match each site to the region holding it
+    out: list[BaseGeometry] = []
+    for x, y in c:
+        site = Point(x, y)
+        region_k = next(g for g in vor if g.covers(site))
+        out.append(region_k.intersection(shape.polygon))
+    return out
+
+
+# -- the plan ----------------------------------------------------------------------------------
+
+def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
+                  home_ne: tuple[float, float] = (0.0, 0.0),
+                  rng: np.random.Generator | None = None) -> SamplingPlan:
+    """Cells, sample points and the tour of a field. ``rng`` draws the zones (required for
+    ``zones``; the mission's ``sampling.seed`` makes one)."""
+    region = shape.inset(margin_m)
+    if region.is_empty:
+        raise ConfigError(f"a margin of {margin_m} m leaves no room in the field")
+    start = shape.clamp(*home_ne, margin_m)
+    label_fmt = {"single": "S{}", "grid": "G{:03d}", "zones": "Z{:02d}"}[spec.scheme]
+    polys: list[tuple[BaseGeometry, int, float]] = []  # polygon, merged count, fraction
+    skipped_raw: list[tuple[BaseGeometry, str]] = []
+    if spec.scheme == "single":
+        full = shape.area_m2
+        polys.append((shape.polygon, 0, 1.0))
+    elif spec.scheme == "grid":
+        full = spec.cell_m * spec.cell_m
+        cells, skipped_raw = _merge_small(_grid_pieces(shape, spec.cell_m), full, spec)
+        polys = [(p, n, p.area / full) for p, n in cells]
+    else:
+        if rng is None:
+            raise ConfigError("zones need a numpy Generator (sampling.seed)")
+        full = shape.area_m2 / spec.count
+        polys = [(p, 0, p.area / full) for p in _zones(shape, region, spec, rng)]
+    if len(polys) > MAX_CELLS:
+        raise ConfigError(f"{len(polys)} cells; at most {MAX_CELLS} are planned (raise cell_m)")
+    found: list[tuple[BaseGeometry, int, float, tuple[float, float]]] = []
+    for p, n, frac in polys:
+        pt = start if spec.scheme == "single" else _sample_point(p, region)
+        if pt is None:
+            skipped_raw.append((p, f"no point {margin_m} m inside the field"))
+        else:
+            found.append((p, n, frac, pt))
+    if not found:
+        raise ConfigError("no cell of the field has room for a sample inside the margin")
+    if spec.scheme == "zones" and spec.min_separation_m > 0 and len(found) > 1:
+        xy = np.asarray([pt for *_, pt in found])
+        dd = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(dd, np.inf)
+        if dd.min() < spec.min_separation_m:
+            raise ConfigError(f"{spec.count} zones in this field put two samples "
+                              f"{dd.min():.1f} m apart, under min_separation_m "
+                              f"{spec.min_separation_m} m: lower count or min_separation_m")
+    pts = [start] + [pt for *_, pt in found]
+    dist, nxt, nodes = shape.path_graph(pts, margin_m)
+    if spec.scheme == "single":
+        order = np.asarray([0, 1], dtype=np.intp)
+    else:
+        order = nearest_neighbour_tour(dist)
+        order = two_opt(dist, order)
+    cells_out = []
+    for rank, idx in enumerate(order[1:], start=1):
+        p, n, frac, (cn, ce) = found[int(idx) - 1]
+        cells_out.append(Cell(id=rank, label=label_fmt.format(rank), north_m=cn, east_m=ce,
+                              polygon=p, fraction=float(frac), merged=n))
+    seq = [int(i) for i in order] + [0]
+    legs = tuple(tuple(trace_path(nxt, nodes, a, b)) if a != b else (pts[a], pts[b])
+                 for a, b in itertools.pairwise(seq))
+    skipped = tuple(SkippedCell(label=f"X{i:02d}", polygon=p, reason=r)
+                    for i, (p, r) in enumerate(skipped_raw, start=1))
+    home_dist = tuple(float(dist[int(i), 0]) for i in order[1:])
+    return SamplingPlan(spec=spec, shape=shape, margin_m=margin_m, start_ne=start,
+                        cells=tuple(cells_out), skipped=skipped, legs=legs, full_cell_m2=full,
+                        home_dist_m=home_dist)
