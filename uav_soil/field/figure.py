@@ -1,0 +1,66 @@
+"""``plan.png``: the field, its holes, the cells, the skipped pieces, the sample points and
+the tour, east to the right and north up, in metres from home."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import PathPatch
+from matplotlib.path import Path as MplPath
+from shapely import Polygon
+from shapely.geometry.base import BaseGeometry
+
+from uav_soil.field.geometry import polygon_parts
+from uav_soil.field.sampling import SamplingPlan
+
+__all__ = ["plot_plan"]
+
+
+def _patch(poly: Polygon, **kw: object) -> PathPatch:
+    verts, codes = [], []
+    for ring in (poly.exterior, *poly.interiors):
+        xy = list(ring.coords)
+        verts += xy
+        codes += [MplPath.MOVETO] + [MplPath.LINETO] * (len(xy) - 2) + [MplPath.CLOSEPOLY]
+    return PathPatch(MplPath(verts, codes), **kw)
+
+
+def _add(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
+    for p in polygon_parts(geom):
+        ax.add_patch(_patch(p, **kw))
+
+
+def plot_plan(plan: SamplingPlan, path: str | Path, *, title: str = "") -> None:
+    """Draw the plan to a PNG."""
+    fig = Figure(figsize=(8, 8), dpi=110)
+    ax = fig.add_subplot()
+    _add(ax, plan.shape.polygon, fc="#d8f0d0", ec="#2a7a2a", lw=1.5, zorder=1)
+    for h in plan.shape.polygon.interiors:
+        ax.add_patch(_patch(Polygon(h), fc="#9cc7f0", ec="#1f5fa0", lw=1.0, zorder=2))
+    for c in plan.cells:
+        _add(ax, c.polygon, fc="none", ec="#b08a00", lw=0.8, zorder=3)
+        ax.annotate(c.label, (c.east_m, c.north_m), fontsize=6, ha="left", va="bottom",
+                    xytext=(2, 2), textcoords="offset points", zorder=6)
+    for s in plan.skipped:
+        _add(ax, s.polygon, fc="#bbbbbb", ec="#777777", lw=0.6, hatch="//", zorder=3)
+    pts = [plan.legs[0][0]] + [p for leg in plan.legs for p in leg[1:]]
+    ax.plot([e for _, e in pts], [n for n, _ in pts], "-", color="#c0392b", lw=1.0,
+            zorder=4, label=f"tour {plan.tour_length_m:.0f} m")
+    ax.plot([c.east_m for c in plan.cells], [c.north_m for c in plan.cells], "o",
+            color="#c0392b", ms=3.5, zorder=5, label=f"{len(plan.cells)} samples")
+    ax.plot([plan.start_ne[1]], [plan.start_ne[0]], "k^", ms=7, zorder=6, label="home")
+    n0, n1, e0, e1 = plan.shape.bounds_ne
+    pad = 0.04 * max(n1 - n0, e1 - e0)
+    ax.set_xlim(e0 - pad, e1 + pad)
+    ax.set_ylim(n0 - pad, n1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east of home (m)")
+    ax.set_ylabel("north of home (m)")
+    ax.set_title(title or f"{plan.spec.scheme}: {len(plan.cells)} cells, "
+                 f"{len(plan.skipped)} skipped, {plan.shape.area_m2 / 1e4:.2f} ha")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    fig.savefig(path)
