@@ -206,7 +206,7 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
                 collect(f, f"features[{i}]")
         elif t == "Feature":
             if obj.get("geometry") is not None:
-                collect(obj["geometry"], f"{where}.geometry")
+                collect(obj["geometry"], f"{where}.geometry" if where else "geometry")
         elif t == "GeometryCollection":
             for i, g in enumerate(obj.get("geometries") or []):
                 collect(g, f"{where}.geometries[{i}]")
