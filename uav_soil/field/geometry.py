@@ -227,16 +227,16 @@ class FieldShape:
         dist = np.full((k, k), np.inf)
         np.fill_diagonal(dist, 0.0)
         length = np.hypot(*(nodes[jj] - nodes[ii]).T)
+        ok |= length < 1e-9  # coincident points (home in the first cell's centre)
         dist[ii[ok], jj[ok]] = length[ok]
         dist[jj[ok], ii[ok]] = length[ok]
         nxt = np.where(np.isfinite(dist), np.arange(k)[None, :], -1)
-        if len(corners):
-            for m in range(k):
-                alt = dist[:, m:m + 1] + dist[m:m + 1, :]
-                better = alt < dist
-                if better.any():
-                    dist = np.where(better, alt, dist)
-                    nxt = np.where(better, nxt[:, m:m + 1], nxt)
+        # Floyd-Warshall through the corners only: a shortest path turns only there
+        for m in range(len(pts), k):
+            alt = dist[:, m:m + 1] + dist[m:m + 1, :]
+            better = alt < dist
+            np.copyto(dist, alt, where=better)
+            np.copyto(nxt, np.broadcast_to(nxt[:, m:m + 1], nxt.shape), where=better)
         n = len(pts)
         return dist[:n, :n], nxt, nodes
 

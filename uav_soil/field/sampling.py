@@ -334,11 +334,17 @@ def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
                               f"{spec.min_separation_m} m: lower count or min_separation_m")
     pts = [start] + [pt for *_, pt in found]
     dist, nxt, nodes = shape.path_graph(pts, margin_m)
+    reach = np.flatnonzero(np.isfinite(dist[0]))  # nodes the tour can fly to
+    for i in np.flatnonzero(~np.isfinite(dist[0])):  # the margin closes a narrow passage
+        skipped_raw.append((found[int(i) - 1][0], f"not reachable from home {margin_m} m "
+                            "inside the field (a passage narrower than twice the margin)"))
+    if len(reach) < 2:
+        raise ConfigError("no cell can be reached from home inside the margin")
+    dist_r = dist[np.ix_(reach, reach)]
     if spec.scheme == "single":
         order = np.asarray([0, 1], dtype=np.intp)
     else:
-        order = nearest_neighbour_tour(dist)
-        order = two_opt(dist, order)
+        order = reach[two_opt(dist_r, nearest_neighbour_tour(dist_r))]
     cells_out = []
     for rank, idx in enumerate(order[1:], start=1):
         p, n, frac, (cn, ce) = found[int(idx) - 1]

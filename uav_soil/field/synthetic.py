@@ -21,9 +21,9 @@ __all__ = ["make_field"]
 
 def make_field(rng: np.random.Generator, *, area_m2: float, vertices: int = 200,
                holes: int = 2, hole_fraction: float = 0.02, bay: bool = True) -> FieldShape:
-    """A concave field of ``area_m2`` (holes excluded only approximately: each hole has
-    ``hole_fraction`` of the outline's area) with ``vertices`` outer vertices, centred on
-    home (0, 0), home outside the holes."""
+    """A concave field of about ``area_m2`` without its holes (each hole has about
+    ``hole_fraction`` of the outline's area) with ``vertices`` outer vertices, around home
+    (0, 0), home outside the holes."""
     if not (math.isfinite(area_m2) and area_m2 > 0):
         raise ConfigError(f"area_m2 must be > 0, got {area_m2}")
     if vertices < 8:
@@ -39,7 +39,7 @@ def make_field(rng: np.random.Generator, *, area_m2: float, vertices: int = 200,
         r -= 0.55 * np.exp(-(d / 0.18) ** 2)
     r = np.clip(r, 0.3, None)
     outline = Polygon(np.c_[r * np.cos(t), r * np.sin(t)])
-    scale = math.sqrt(area_m2 / outline.area)
+    scale = math.sqrt(area_m2 / (1.0 - holes * hole_fraction) / outline.area)
     outline = shapely.affinity.scale(outline, scale, scale, origin=(0, 0))
     hole_polys: list[Polygon] = []
     hole_r = math.sqrt(hole_fraction * outline.area / math.pi)
