@@ -100,6 +100,11 @@ def register(sub: Any) -> None:
     p.add_argument("--plain", action="store_true",
                    help="run every episode through run_episode instead of the compiled loop "
                    "(identical results, about 3x slower)")
+    p.add_argument("--scheme", choices=("single", "grid"), default="single",
+                   help="single: one search per map (the paper); grid: the sampling protocol, "
+                   "one search per --cell-px cell of a concave field (docs/sampling.md)")
+    p.add_argument("--cell-px", type=_positive_int("--cell-px"), default=200, metavar="N",
+                   help="grid cell side in map pixels with --scheme grid (default 200)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -156,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
             "%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
+    if args.scheme == "grid":
+        from uav_soil.campaign.sampling import run_sampling_cli
+
+        return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet)
     n_trials = len(cfg.trial_indices)
     bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
