@@ -159,3 +159,18 @@ def test_endurance_refuses_and_says_how_many_cells_fit() -> None:
 def test_spec_rejects_bad_values(kw: dict[str, object], msg: str) -> None:
     with pytest.raises(ConfigError, match=msg):
         SamplingSpec(**kw)  # type: ignore[arg-type]
+
+
+def test_a_cell_behind_a_passage_the_margin_closes_is_skipped_with_its_reason() -> None:
+    # two 40 m squares joined by a 4 m wide corridor: a 3 m margin closes it
+    dumbbell = FieldShape.from_rings([(0.0, 0.0), (40.0, 0.0), (40.0, 40.0), (22.0, 40.0),
+                                      (22.0, 60.0), (40.0, 60.0), (40.0, 100.0), (0.0, 100.0),
+                                      (0.0, 60.0), (18.0, 60.0), (18.0, 40.0), (0.0, 40.0)])
+    plan = plan_sampling(dumbbell, SamplingSpec(scheme="grid", cell_m=50.0,
+                                                min_cell_fraction=0.1),
+                         margin_m=3.0, home_ne=(20.0, 20.0))
+    assert len(plan.cells) == 1 and plan.cells[0].east_m < 50
+    assert [s.reason for s in plan.skipped] == [
+        "not reachable from home 3.0 m inside the field (a passage narrower than twice the "
+        "margin)"]
+    _check_plan(plan)
