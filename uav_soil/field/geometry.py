@@ -28,7 +28,7 @@ from shapely.ops import nearest_points
 
 from uav_soil.errors import ConfigError
 
-__all__ = ["QUAD_SEGS", "FieldShape", "RingNE", "polygon_parts", "trace_path"]
+__all__ = ["QUAD_SEGS", "FieldShape", "RingNE", "bounds_ne", "polygon_parts", "trace_path"]
 
 RingNE = tuple[tuple[float, float], ...]
 """A ring as (north_m, east_m) vertices, not repeated at the end."""
@@ -51,6 +51,12 @@ def polygon_parts(geom: BaseGeometry) -> list[Polygon]:
     for g in getattr(geom, "geoms", ()):
         parts.extend(polygon_parts(g))
     return parts
+
+
+def bounds_ne(geom: BaseGeometry) -> tuple[float, float, float, float]:
+    """(north_min_m, north_max_m, east_min_m, east_max_m) of a local geometry's bounding box."""
+    x0, y0, x1, y1 = geom.bounds
+    return float(y0), float(y1), float(x0), float(x1)
 
 
 def _ring_xy(ring_ne: Sequence[Sequence[float]]) -> list[tuple[float, float]]:
@@ -132,8 +138,7 @@ class FieldShape:
     @property
     def bounds_ne(self) -> tuple[float, float, float, float]:
         """(north_min_m, north_max_m, east_min_m, east_max_m) of the bounding box."""
-        x0, y0, x1, y1 = self.polygon.bounds
-        return float(y0), float(y1), float(x0), float(x1)
+        return bounds_ne(self.polygon)
 
     @property
     def vertex_count(self) -> int:

@@ -27,7 +27,7 @@ from shapely import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from uav_soil.errors import ConfigError
-from uav_soil.field.geometry import FieldShape, polygon_parts, trace_path
+from uav_soil.field.geometry import FieldShape, bounds_ne, polygon_parts, trace_path
 from uav_soil.field.tour import nearest_neighbour_tour, two_opt
 
 __all__ = ["SCHEMES", "Cell", "SamplingPlan", "SamplingSpec", "Scheme", "SkippedCell",
@@ -104,13 +104,13 @@ class Cell:
 
     @property
     def area_m2(self) -> float:
+        """The cell's area, square metres."""
         return float(self.polygon.area)
 
     @property
     def bounds_ne(self) -> tuple[float, float, float, float]:
         """(north_min_m, north_max_m, east_min_m, east_max_m)."""
-        x0, y0, x1, y1 = self.polygon.bounds
-        return float(y0), float(y1), float(x0), float(x1)
+        return bounds_ne(self.polygon)
 
     def bounds_px(self, res_m: float) -> tuple[float, float, float, float]:
         """``(x_min, y_min, x_max, y_max)`` in the agent's virtual pixels of ``res_m`` metres
