@@ -27,12 +27,19 @@ __all__ = ["register", "run", "sampling_budget", "sampling_plan", "worst_step_s"
 
 
 def sampling_plan(mission: Mission) -> SamplingPlan:
-    """The cells, sample points and tour of a mission's ``[sampling]`` over its area."""
+    """The cells, sample points and tour of a mission's ``[sampling]`` over its area; a
+    protocol the field cannot hold is a MissionError naming the file and ``sampling``."""
+    from uav_soil.errors import MissionError
     from uav_soil.field.sampling import plan_sampling
 
     s = mission.sampling
-    return plan_sampling(mission.area.shape, s, margin_m=mission.area.geofence_margin_m,
-                         rng=np.random.default_rng(s.seed))
+    try:
+        return plan_sampling(mission.area.shape, s, margin_m=mission.area.geofence_margin_m,
+                             rng=np.random.default_rng(s.seed))
+    except MissionError:
+        raise
+    except ConfigError as exc:
+        raise MissionError(mission.path, "sampling", str(exc)) from exc
 
 
 def worst_step_s(mission: Mission) -> float:

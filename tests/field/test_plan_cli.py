@@ -107,3 +107,15 @@ def test_plan_says_how_many_cells_fit(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert "DOES NOT FIT" in out and "cells fit" in out
+
+
+def test_a_protocol_the_field_cannot_hold_is_exit_2_naming_the_mission(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = (MISSIONS / "zone-sampling.toml").read_text().replace(
+        "min_separation_m = 80.0", "min_separation_m = 300.0").replace(
+        'boundary = "fields/demo-farm.kml"', f'boundary = "{FIELDS / "demo-farm.kml"}"')
+    m = tmp_path / "crowded.toml"
+    m.write_text(text)
+    assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{m}: sampling:" in err[0] and "min_separation_m" in err[0]
