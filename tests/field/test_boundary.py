@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.field.conftest import FIELDS, HOME, POND, U, lonlat_ring, polygon_doc
@@ -170,3 +171,49 @@ def test_mission_with_a_boundary_keeps_the_clamp_inside(tmp_path: Path, write_ge
     for n, e in [(0.0, 40.0), (-100.0, 0.0), (5.0, 40.0), (-40.0, 40.0)]:  # gap, south, pond
         cn, ce = a.clamp(n, e)
         assert a.contains(cn, ce, 2.0)
+
+
+def _mutations(doc: object, rng: np.random.Generator) -> object:
+    """A copy of a JSON document with one random node replaced, dropped or emptied."""
+    doc = json.loads(json.dumps(doc))
+    nodes: list[tuple[object, object]] = []
+
+    def walk(x: object) -> None:
+        if isinstance(x, dict):
+            for k, v in x.items():
+                nodes.append((x, k))
+                walk(v)
+        elif isinstance(x, list):
+            for i, v in enumerate(x):
+                nodes.append((x, i))
+                walk(v)
+    walk(doc)
+    parent, key = nodes[int(rng.integers(len(nodes)))]
+    choice = int(rng.integers(6))
+    junk: list[object] = [None, "x", 1e308, -1, [], {}, True]
+    if choice == 0 and isinstance(parent, dict):
+        del parent[key]  # type: ignore[arg-type]
+    elif choice == 1 and isinstance(parent, list):
+        del parent[key]  # type: ignore[call-overload]
+    else:
+        parent[key] = junk[int(rng.integers(len(junk)))]  # type: ignore[index]
+    return doc
+
+
+@pytest.mark.parametrize("suffix", [".geojson", ".plan"])
+def test_mangled_files_give_a_boundary_or_one_config_error(tmp_path: Path, suffix: str) -> None:
+    def latlon(r: list[tuple[float, float]]) -> list[list[float]]:
+        return [[lat, lon] for lon, lat in lonlat_ring(r, close=False)]
+    base: object = polygon_doc(U, POND) if suffix == ".geojson" else {
+        "fileType": "Plan", "version": 1, "mission": {"plannedHomePosition": [47.4, 8.5, 400]},
+        "geoFence": {"version": 2, "circles": [], "polygons": [
+            {"inclusion": True, "polygon": latlon(U), "version": 1},
+            {"inclusion": False, "polygon": latlon(POND), "version": 1}]}}
+    rng = np.random.default_rng(17)
+    p = tmp_path / f"f{suffix}"
+    for _ in range(300):
+        p.write_text(json.dumps(_mutations(base, rng)))
+        try:
+            load_boundary(p).to_local(LocalFrame(HOME))
+        except ConfigError as exc:
+            assert str(p) in str(exc)

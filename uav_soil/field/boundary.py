@@ -208,7 +208,10 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
             if obj.get("geometry") is not None:
                 collect(obj["geometry"], f"{where}.geometry" if where else "geometry")
         elif t == "GeometryCollection":
-            for i, g in enumerate(obj.get("geometries") or []):
+            gs = obj.get("geometries")
+            if not isinstance(gs, list):
+                raise ConfigError(f"{path}: {where}: \"geometries\" must be a list")
+            for i, g in enumerate(gs):
                 collect(g, f"{where}.geometries[{i}]")
         elif t in ("Polygon", "MultiPolygon"):
             geoms.append((where, obj))
@@ -290,7 +293,10 @@ def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint |
     fence = doc.get("geoFence")
     if not isinstance(fence, dict) or not isinstance(fence.get("polygons", []), list):
         raise ConfigError(f"{path}: geoFence.polygons must be a list")
-    if any(isinstance(c, dict) and c.get("inclusion", True) for c in fence.get("circles", [])):
+    circles = fence.get("circles", [])
+    if not isinstance(circles, list):
+        raise ConfigError(f"{path}: geoFence.circles must be a list")
+    if any(isinstance(c, dict) and c.get("inclusion", True) for c in circles):
         raise ConfigError(f"{path}: geoFence: an inclusion circle cannot be a field; draw "
                           "the field as a polygon")
     inc: list[Polygon] = []
@@ -305,7 +311,8 @@ def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint |
     if not inc:
         raise ConfigError(f"{path}: the plan has no inclusion geoFence polygon (the field)")
     home = None
-    hp = (doc.get("mission") or {}).get("plannedHomePosition")
+    mission = doc.get("mission")
+    hp = mission.get("plannedHomePosition") if isinstance(mission, dict) else None
     if isinstance(hp, list) and len(hp) == 3 and all(
             isinstance(c, int | float) and not isinstance(c, bool) for c in hp):
         try:
