@@ -217,3 +217,10 @@ def test_mangled_files_give_a_boundary_or_one_config_error(tmp_path: Path, suffi
             load_boundary(p).to_local(LocalFrame(HOME))
         except ConfigError as exc:
             assert str(p) in str(exc)
+
+
+def test_deeply_nested_json_is_refused_not_a_crash(tmp_path: Path) -> None:
+    p = tmp_path / "deep.geojson"
+    p.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        load_boundary(p)

@@ -135,6 +135,8 @@ def _json(text: str, path: str) -> Any:
         return json.loads(text)
     except ValueError as exc:
         raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+    except RecursionError:
+        raise ConfigError(f"{path}: JSON nested too deeply") from None
 
 
 def _position(p: Any, where: str, path: str, *, lat_first: bool) -> LonLat:
@@ -218,7 +220,10 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
         elif t not in ("Point", "MultiPoint", "LineString", "MultiLineString"):
             raise ConfigError(f"{path}: {where}: unknown GeoJSON type {t!r}")
 
-    collect(doc, "")
+    try:
+        collect(doc, "")
+    except RecursionError:
+        raise ConfigError(f"{path}: GeoJSON nested too deeply") from None
     polys: list[Polygon] = []
     for where, g in geoms:
         coords = g.get("coordinates")
