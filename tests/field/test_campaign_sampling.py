@@ -38,7 +38,7 @@ def test_field_cells_cover_a_concave_field_on_the_map() -> None:
 
 def test_sampling_rows_are_reproducible_and_summarised() -> None:
     a = run_sampling(CFG, 250)
-    b = run_sampling(CFG, 250)
+    b = run_sampling(CFG, 250, workers=2)  # the same rows in processes
     assert a == b
     methods = {r["method"] for r in a}
     assert methods == {"heuristic+lissajous", "ours+lissajous"}

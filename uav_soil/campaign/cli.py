@@ -164,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheme == "grid":
         from uav_soil.campaign.sampling import run_sampling_cli
 
-        return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet)
+        return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet, workers=workers)
     n_trials = len(cfg.trial_indices)
     bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                disable=args.quiet or not sys.stderr.isatty(), desc="experiment")

@@ -129,17 +129,35 @@ def run_field(cfg: CampaignConfig, trial: int, cell_px: int) -> list[Row]:
     return rows
 
 
-def run_sampling(cfg: CampaignConfig, cell_px: int,
+def _run_field_json(cfg_json: dict[str, Any], trial: int, cell_px: int) -> list[Row]:
+    return run_field(CampaignConfig.from_json(cfg_json), trial, cell_px)
+
+
+def run_sampling(cfg: CampaignConfig, cell_px: int, *, workers: int = 1,
                  progress: Callable[[int], object] | None = None) -> list[Row]:
-    """All trials' fields, in trial order (one process: a field is the unit of work)."""
+    """All trials' fields, in trial order whatever the worker count (a field is the unit
+    of work; ``workers`` > 1 runs them in forkserver processes)."""
     if cell_px < 25:
         raise ConfigError(f"--cell-px must be >= 25 (one image footprint), got {cell_px}")
-    rows: list[Row] = []
-    for t in cfg.trial_indices:
-        rows.extend(run_field(cfg, t, cell_px))
-        if progress is not None:
-            progress(1)
-    return rows
+    trials = cfg.trial_indices
+    results: list[list[Row]] = []
+    if workers <= 1 or len(trials) <= 1:
+        for t in trials:
+            results.append(run_field(cfg, t, cell_px))
+            if progress is not None:
+                progress(1)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = multiprocessing.get_context("forkserver")  # see runner: no fork after OpenCV
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futs = [pool.submit(_run_field_json, cfg.to_json(), t, cell_px) for t in trials]
+            for f in futs:
+                results.append(f.result())
+                if progress is not None:
+                    progress(1)
+    return [r for rs in results for r in rs]
 
 
 def summarize_sampling(rows: list[Row]) -> dict[str, Any]:
@@ -190,18 +208,19 @@ def write_sampling(out: Path, rows: list[Row], summary: dict[str, Any], cell_px:
     (out / "sampling.md").write_text("\n".join(lines) + "\n")
 
 
-def run_sampling_cli(cfg: CampaignConfig, cell_px: int, out: Path, *, quiet: bool) -> int:
+def run_sampling_cli(cfg: CampaignConfig, cell_px: int, out: Path, *, quiet: bool,
+                     workers: int = 1) -> int:
     """``experiment --scheme grid``: run, write the files, print the table."""
     import sys
     import time
 
     t0 = time.perf_counter()
-    rows = run_sampling(cfg, cell_px)
+    rows = run_sampling(cfg, cell_px, workers=workers)
     summary = summarize_sampling(rows)
     summary["wall_s"] = time.perf_counter() - t0
     write_sampling(out, rows, summary, cell_px)
     if not quiet:
         print((out / "sampling.md").read_text(), end="")
         print(f"{len(rows)} cell searches over {len(cfg.trial_indices)} fields in "
-              f"{summary['wall_s']:.1f} s -> {out}", file=sys.stderr)
+              f"{summary['wall_s']:.1f} s ({workers} workers) -> {out}", file=sys.stderr)
     return 0
