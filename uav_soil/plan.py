@@ -163,6 +163,10 @@ def _print(doc: dict[str, Any], out: Path) -> None:
         f"mission      {doc['mission']}  ({doc['file']})",
         f"field        {f['area_ha']:.2f} ha, {f['vertices']} vertices, {f['holes']} holes, "
         f"margin {f['margin_m']:g} m" + (f"  ({doc['boundary']})" if doc["boundary"] else ""),
+        f"home         {doc['home']['lat_deg']:.7f}, {doc['home']['lon_deg']:.7f}, "
+        f"{doc['home']['alt_m']:.1f} m"
+        + ("" if doc["home"]["from"] == "mission" else
+           "  (the mission gives none: the [sim] home places the files)"),
         f"sampling     {what}: {e['cells']} samples, {e['skipped']} skipped; at most "
         f"{s['max_steps_per_sample']} steps per sample",
         f"tour         {e['tour_length_m']:.0f} m inside the field ({e['transit_s']:.0f} s)",
