@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -146,10 +148,14 @@ def run(args: argparse.Namespace) -> int:
     doc["home"] = {"lat_deg": frame.home.lat_deg, "lon_deg": frame.home.lon_deg,
                    "alt_m": frame.home.alt_m, "from": home_from}
     write_json(out / "plan.json", doc)
-    if args.json:
-        print(json.dumps(doc, indent=1))
-    else:
-        _print(doc, out)
+    try:
+        if args.json:
+            print(json.dumps(doc, indent=1))
+        else:
+            _print(doc, out)
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader went away (| head); the files are written
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
