@@ -147,6 +147,15 @@ class FieldShape:
 
     # -- insets, containment, clamping -----------------------------------------------------
 
+    @property
+    def edges(self) -> BaseGeometry:
+        """The exterior and hole rings as one (Multi)LineString, built once."""
+        g = self._cache.get("edges")
+        if not isinstance(g, BaseGeometry):
+            g = self.polygon.boundary
+            self._cache["edges"] = g
+        return g
+
     def inset(self, margin_m: float, *, exact: bool = False) -> BaseGeometry:
         """The points at least ``margin_m`` inside (a Polygon, a MultiPolygon when a narrow
         neck splits the field, or empty). Its arcs around reflex corners are chords; by
@@ -171,11 +180,11 @@ class FieldShape:
         pt = Point(east_m, north_m)
         if margin_m <= 0:
             return bool(self.polygon.covers(pt))
-        return bool(self.polygon.contains(pt)) and self.polygon.boundary.distance(pt) >= margin_m
+        return bool(self.polygon.contains(pt)) and self.edges.distance(pt) >= margin_m
 
     def distance_to_edge_m(self, north_m: float, east_m: float) -> float:
         """Distance to the nearest edge (exterior or hole), metres, inside or outside."""
-        return float(self.polygon.boundary.distance(Point(east_m, north_m)))
+        return float(self.edges.distance(Point(east_m, north_m)))
 
     def clamp(self, north_m: float, east_m: float, margin_m: float) -> tuple[float, float]:
         """The nearest point at least ``margin_m`` inside the field: the point itself when it
