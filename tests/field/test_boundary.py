@@ -224,3 +224,25 @@ def test_deeply_nested_json_is_refused_not_a_crash(tmp_path: Path) -> None:
     p.write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(ConfigError, match="nested too deeply"):
         load_boundary(p)
+
+
+def test_mangled_kml_gives_a_boundary_or_one_config_error(tmp_path: Path) -> None:
+    text = (FIELDS / "demo-farm.kml").read_text()
+    rng = np.random.default_rng(23)
+    p = tmp_path / "f.kml"
+    for _ in range(300):
+        chars = list(text)
+        for _ in range(int(rng.integers(1, 4))):
+            i = int(rng.integers(len(chars)))
+            op = int(rng.integers(3))
+            if op == 0:
+                del chars[i]
+            elif op == 1:
+                chars[i] = str(rng.choice(list("<>/,. -0123456789x&")))
+            else:
+                chars.insert(i, str(rng.choice(list("<>,. -9e"))))
+        p.write_text("".join(chars))
+        try:
+            load_boundary(p).to_local(LocalFrame(HOME))
+        except ConfigError as exc:
+            assert str(p) in str(exc)
