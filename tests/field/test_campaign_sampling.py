@@ -49,6 +49,15 @@ def test_sampling_rows_are_reproducible_and_summarised() -> None:
         assert g["fields"] == 2 and 0.0 <= g["share_sampled"] <= 1.0
         lo, hi = g["share_sampled_ci95"]
         assert lo <= g["share_sampled"] <= hi
+    (pr,) = s["paired"]
+    assert pr["other"] == "heuristic+lissajous" and pr["fields"] == 2
+    found = {(r["method"], r["trial"], r["cell"]): r["status"] == "found" for r in a}
+    per_field = [np.mean([found[("ours+lissajous", t, c)] - found[("heuristic+lissajous", t, c)]
+                          for (m, tt, c) in found if m == "ours+lissajous" and tt == t])
+                 for t in (0, 1)]
+    assert pr["diff_share_sampled"] == pytest.approx(np.mean(per_field))
+    lo, hi = pr["diff_ci95"]
+    assert lo <= pr["diff_share_sampled"] <= hi
     with pytest.raises(Exception, match="cell-px"):
         run_sampling(CFG, 10)
 

@@ -30,7 +30,7 @@ import shapely
 
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import trial_streams
-from uav_soil.campaign.summary import wilson
+from uav_soil.campaign.summary import Z95, wilson
 from uav_soil.errors import ConfigError
 from uav_soil.field import FieldShape, polygon_parts
 from uav_soil.field.cellsearch import cell_waypoints, fitted_patterns
@@ -184,7 +184,36 @@ def summarize_sampling(rows: list[Row]) -> dict[str, Any]:
             "steps_per_cell": float(np.mean([r["steps"] for r in rs])),
             "transit_per_cell_px": float(np.mean([r["transit"] for r in rs])),
         })
-    return {"groups": out}
+    return {"groups": out, "paired": _paired(rows)}
+
+
+def _paired(rows: list[Row], ours: str = "ours+lissajous") -> list[dict[str, Any]]:
+    """Ours against every other method on the same cells: the difference in the share of
+    cells sampled, with a 95 % interval over fields (each field's difference is one value,
+    so cells of a field are not taken as independent)."""
+    by: dict[tuple[str, float, int, str], bool] = {
+        (r["method"], r["theta"], r["trial"], r["cell"]): r["status"] == "found" for r in rows}
+    methods = sorted({r["method"] for r in rows})
+    thetas = sorted({r["theta"] for r in rows}, reverse=True)
+    out: list[dict[str, Any]] = []
+    if ours not in methods:
+        return out
+    for theta in thetas:
+        for other in (m for m in methods if m != ours):
+            per_field: dict[int, list[float]] = {}
+            for (m, t, trial, cell), found in by.items():
+                if m == ours and t == theta and (other, t, trial, cell) in by:
+                    per_field.setdefault(trial, []).append(
+                        float(found) - float(by[(other, t, trial, cell)]))
+            diffs = np.asarray([np.mean(v) for v in per_field.values()])
+            if len(diffs) == 0:
+                continue
+            d = float(diffs.mean())
+            half = (Z95 * float(diffs.std(ddof=1)) / math.sqrt(len(diffs))
+                    if len(diffs) > 1 else math.nan)
+            out.append({"theta": theta, "ours": ours, "other": other, "fields": len(diffs),
+                        "diff_share_sampled": d, "diff_ci95": [d - half, d + half]})
+    return out
 
 
 def write_sampling(out: Path, rows: list[Row], summary: dict[str, Any], cell_px: int) -> None:
@@ -205,6 +234,15 @@ def write_sampling(out: Path, rows: list[Row], summary: dict[str, Any], cell_px:
                      f"{100 * g['share_sampled']:.1f} % | {100 * lo:.1f}–{100 * hi:.1f} % | "
                      f"{fmt(g['steps_per_sample'])} | {fmt(g['distance_per_sample_px'])} | "
                      f"{g['transit_per_cell_px']:.0f} |")
+    if summary.get("paired"):
+        lines += ["", "Ours against each method on the same cells (difference in cells sampled, "
+                  "95 % interval over fields):", "", "| θ | against | fields | difference | "
+                  "95 % CI |", "|---|---|---|---|---|"]
+        for pr in summary["paired"]:
+            lo, hi = pr["diff_ci95"]
+            lines.append(f"| {pr['theta']} | {pr['other']} | {pr['fields']} | "
+                         f"{100 * pr['diff_share_sampled']:+.1f} pp | "
+                         f"{100 * lo:+.1f} to {100 * hi:+.1f} pp |")
     (out / "sampling.md").write_text("\n".join(lines) + "\n")
 
 
