@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from shapely import MultiPolygon, Point, Polygon
+from shapely import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
 
@@ -294,13 +294,6 @@ class FieldShape:
             raise ConfigError(f"no path inside the field from (N {a_ne[0]:.1f}, E "
                               f"{a_ne[1]:.1f}) to (N {b_ne[0]:.1f}, E {b_ne[1]:.1f})")
         return trace_path(nxt, nodes, 0, 1)
-
-    def split_parts(self, margin_m: float) -> list[Polygon]:
-        """The connected parts of the ``margin_m`` inset."""
-        return polygon_parts(self.inset(margin_m))
-
-    def as_multipolygon(self) -> MultiPolygon:
-        return MultiPolygon([self.polygon])
 
 
 def trace_path(nxt: np.ndarray, nodes_xy: np.ndarray, i: int, j: int

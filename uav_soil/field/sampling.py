@@ -157,7 +157,7 @@ class SamplingPlan:
     """Area of a full cell (grid) or the field's area per zone."""
     home_dist_m: tuple[float, ...] = ()
     """In-field distance from each cell (in tour order) back to the start, metres."""
-    _leg_lengths: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    _leg_lengths: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         lengths = np.asarray([sum(math.dist(p, q) for p, q in itertools.pairwise(leg))
