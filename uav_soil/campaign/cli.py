@@ -83,7 +83,7 @@ def register(sub: Any) -> None:
     p.add_argument("--scheme", choices=("single", "grid"), default="single",
                    help="single: one search per map (the paper); grid: the sampling protocol, "
                    "one search per --cell-px cell of a concave field (docs/sampling.md)")
-    p.add_argument("--cell-px", type=_positive_int("--cell-px"), default=200, metavar="N",
+    p.add_argument("--cell-px", type=int_in(1), default=200, metavar="N",
                    help="grid cell side in map pixels with --scheme grid (default 200)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
