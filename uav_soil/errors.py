@@ -10,7 +10,10 @@ Every error this package raises on purpose is a :class:`UavSoilError`; third-par
     ├── MapError             a soil map that cannot be read or is not a usable mask
     ├── VehicleError         the vehicle or its link failed (exit code 3)
     │   ├── LinkLostError    no heartbeat within the configured time
-    │   └── CommandError     a command was refused or not acknowledged in time
+    │   ├── CommandError     a command was refused or not acknowledged in time
+    │   ├── VehicleFailsafeError  the autopilot's own failsafe took over
+    │   ├── StallError       the agent's decision loop stalled; its stream stopped
+    │   └── UnknownStateError  a position or height needed for a move is not known
     ├── PilotOverrideError   someone else took control of the vehicle (exit code 4)
     └── TelemetryError       the MQTT side failed (never fatal to a flight)
 """
@@ -24,9 +27,12 @@ __all__ = [
     "MapError",
     "MissionError",
     "PilotOverrideError",
+    "StallError",
     "TelemetryError",
     "UavSoilError",
+    "UnknownStateError",
     "VehicleError",
+    "VehicleFailsafeError",
 ]
 
 
@@ -69,3 +75,15 @@ class PilotOverrideError(UavSoilError):
 
 class TelemetryError(UavSoilError):
     """The MQTT telemetry side failed."""
+
+
+class VehicleFailsafeError(VehicleError):
+    """The autopilot's own failsafe took over the vehicle (exit code 3, not a pilot)."""
+
+
+class StallError(VehicleError):
+    """The agent's decision loop fell silent; its setpoint stream stopped."""
+
+
+class UnknownStateError(VehicleError):
+    """A state the next move depends on (position, height) is not known: nothing moves."""

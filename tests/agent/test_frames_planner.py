@@ -12,6 +12,7 @@ import pytest
 
 from tests.agent.conftest import MISSIONS
 from uav_soil.agent import Capture, FlightPlanner, Setpoint, load_mission
+from uav_soil.errors import UnknownStateError
 from uav_soil.frames import (
     GeoPoint,
     LocalFrame,
@@ -104,8 +105,7 @@ def test_setpoints_are_clamped_and_never_nan() -> None:
     m = load_mission(PAPER)
     pl = FlightPlanner(m)
     lim = 50.0 - m.area.geofence_margin_m
-    for sp in (Setpoint(80.0, -90.0, -30.0, 0.0), Setpoint(math.nan, math.inf, math.nan, 0.0),
-               Setpoint(0.0, 0.0, 0.0, math.nan)):
+    for sp in (Setpoint(80.0, -90.0, -30.0, 0.0), Setpoint(0.0, 0.0, 0.0, math.nan)):
         out, changed = pl.clamp(sp)
         assert changed and out.is_finite()
         assert -lim <= out.north_m <= lim and -lim <= out.east_m <= lim
@@ -146,3 +146,43 @@ def test_images_of_other_sizes_are_resized_like_the_paper() -> None:
     assert b.shape == (25, 25) and b[:, 13:].all() and not b[:, :12].any()
     rgb = np.dstack([big, big, big])
     assert pl.binary(rgb).shape == (25, 25)
+
+
+@pytest.mark.parametrize("bad", [Setpoint(math.nan, 0.0, -3.0, 0.0),
+                                 Setpoint(0.0, math.inf, -3.0, 0.0),
+                                 Setpoint(0.0, 0.0, math.nan, 0.0),
+                                 Setpoint(math.nan, math.inf, math.nan, 0.0)])
+def test_an_unknown_position_never_becomes_a_target(bad: Setpoint) -> None:
+    """Issue 7.5: NaN north/east/height used to become home and the lowest level."""
+    pl = FlightPlanner(load_mission(PAPER))
+    with pytest.raises(UnknownStateError):
+        pl.clamp(bad)
+
+
+def test_an_unknown_height_has_no_level_and_is_never_found() -> None:
+    """Issue 7.5: level(NaN) was the lowest level, so a full-soil image at an unknown height
+    passed the found test."""
+    m = load_mission(PAPER)
+    with pytest.raises(UnknownStateError):
+        m.altitude.level(math.nan)
+    pl = FlightPlanner(m)
+    full = np.full((25, 25), 255, np.uint8)
+    for pose in ((math.nan, 0.0, m.altitude.h_min_m), (0.0, 0.0, math.nan),
+                 (0.0, math.inf, m.altitude.h_min_m)):
+        with pytest.raises(UnknownStateError):
+            pl.decide(Capture(image=full, north_m=pose[0], east_m=pose[1], height_m=pose[2],
+                              yaw_deg=0.0))
+
+
+def test_found_needs_a_height_inside_the_band() -> None:
+    """A full-soil image far below the band's floor (issue 12: 1.14 m under a 2.17 m floor)
+    is not a level-0 image; at the floor it is."""
+    m = load_mission(PAPER)
+    pl = FlightPlanner(m)
+    full = np.full((25, 25), 255, np.uint8)
+    low = m.altitude.h_min_m - 2 * m.altitude.level_spacing_m - m.speeds.arrive_tolerance_m
+    d = pl.decide(Capture(image=full, north_m=0.0, east_m=0.0, height_m=low, yaw_deg=0.0))
+    assert not d.found and d.level == 0
+    d = pl.decide(Capture(image=full, north_m=0.0, east_m=0.0,
+                          height_m=m.altitude.h_min_m - 0.2, yaw_deg=0.0))
+    assert d.found

@@ -89,3 +89,37 @@ def test_a_blocked_event_loop_stops_the_stream() -> None:
         assert len(sent) <= n_alive + 1  # nothing streamed after the stall was noticed
 
     asyncio.run(main())
+
+
+@pytest.mark.parametrize("kick_first", [True, False])
+def test_a_freeze_is_a_stall_whoever_runs_first(kick_first: bool) -> None:
+    """Issue 7.3: after a 2.5 s freeze of the decision loop, its kick used to run before the
+    streamer's check and hide the stall. Now both orders stop the stream, and nothing is
+    sent after the freeze."""
+    clock, sent, stops = FakeClock(), [], []
+    s = _streamer(clock, sent, stops)
+    s.start(Setpoint(1.0, 2.0, -3.0, 0.0))
+    for _ in range(10):
+        clock.t += 0.05
+        s.kick()
+        assert s.tick()
+    clock.t += 2.5  # the freeze: neither task ran
+    if kick_first:
+        s.kick()
+        assert not s.tick()
+    else:
+        assert not s.tick()
+        s.kick()
+    assert s.stalled and len(stops) == 1 and "2.5 s" in stops[0]
+    assert len(sent) == 10
+
+
+def test_kicks_while_not_streaming_are_never_a_stall() -> None:
+    clock, sent, stops = FakeClock(), [], []
+    s = _streamer(clock, sent, stops)
+    clock.t += 30.0  # a long take-off before the stream starts
+    s.kick()
+    s.start(Setpoint(0.0, 0.0, -3.0, 0.0))
+    clock.t += 0.5
+    s.kick()
+    assert s.tick() and not stops

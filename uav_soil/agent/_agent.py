@@ -26,7 +26,12 @@ from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
-from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
+from uav_soil.errors import (
+    LinkLostError,
+    PilotOverrideError,
+    VehicleError,
+    VehicleFailsafeError,
+)
 
 __all__ = ["Control", "FlightResult", "fly_mission"]
 
@@ -158,8 +163,11 @@ class _Flight:
         self.events.emit("paused", step=self.stats.steps)
         self.phase = "paused"
         tel = self.v.tel
-        self.v.set_target(self.pl.clamp(Setpoint(tel.north_m, tel.east_m, tel.down_m,
-                                                 self.m.search.yaw_deg))[0])
+        if tel.position_known:  # hold here; an unknown position keeps the current target
+            self.v.set_target(self.pl.clamp(Setpoint(tel.north_m, tel.east_m, tel.down_m,
+                                                     self.m.search.yaw_deg))[0])
+        else:
+            self.events.emit("pause_position_unknown", step=self.stats.steps)
         while self.control.paused:
             self._check_control()
             await self.v.sleep(0.05)
@@ -298,9 +306,9 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                         side.append(tg.create_task(bridge.telemetry_loop(), name="mqtt-telemetry"))
                     try:
                         status = await flight.run()
+                        flight.phase = "ending"
                         if status == "found":
                             code = EXIT_FOUND
-                            flight.phase = "ending"
                             await vehicle.end(mission.on_found)
                             if mission.on_found == "land":
                                 flight.phase = "landing"
@@ -308,29 +316,41 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                                     mission.vehicle.takeoff_timeout_s)
                         else:
                             code = EXIT_NOT_FOUND
-                            flight.phase = "ending"
                             await vehicle.end("rtl")
+                        vehicle.finished()
                     except _Aborted:
                         status, code = "aborted", EXIT_NOT_FOUND
+                        flight.phase = "ending"
                         events.emit("abort_requested")
                         if vehicle.tel.armed:
                             await vehicle.end("rtl")
                         else:
                             vehicle.streamer.stop("aborted before takeoff")
+                        vehicle.finished()
                     except _Interrupted:
                         status, code = "interrupted", EXIT_INTERRUPTED
+                        flight.phase = "ending"
                         events.emit("interrupted")
                         await vehicle.hold_then_rtl()
-                    except (LinkLostError, PilotOverrideError):
+                        vehicle.finished()
+                    except (LinkLostError, PilotOverrideError, VehicleFailsafeError):
                         raise  # nobody to command / not ours to command
                     except VehicleError as exc:
                         # The link still answers: return home rather than leave it to the
-                        # offboard-loss failsafe (bounded; errors here are only logged).
+                        # offboard-loss failsafe (bounded). Nothing is sent once the vehicle
+                        # reported a mode the agent did not ask for.
                         events.emit("vehicle_error", error=str(exc))
-                        if vehicle.tel.armed:
-                            with contextlib.suppress(Exception):
+                        if flight.phase in ("ending", "landing"):
+                            vehicle.fail_end(flight.phase, exc)
+                        flight.phase = "ending"
+                        if vehicle.tel.armed and vehicle.authority.may_command:
+                            try:
                                 async with asyncio.timeout(8.0):
                                     await vehicle.end("rtl")
+                                vehicle.finished()
+                            except Exception as end_exc:
+                                if vehicle.authority.may_command:
+                                    vehicle.fail_end("rtl", end_exc)
                         raise
                     finally:
                         for t in side:
@@ -348,6 +368,9 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 _finish(run_dir, mission, status, 2, error, flight, vehicle, url, sim_context,
                         events, track, live)
                 raise leaf from None
+        y = vehicle.authority.yielded if vehicle is not None else None
+        if y is not None:  # a foreign mode decides, whatever the agent was doing
+            status, code, error = y.status, y.exit_code, y.message()
         result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
                          events, track, live)
     return result
@@ -365,6 +388,10 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
             live: bool) -> FlightResult:
     track.close()
     summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
+    if live:
+        sys.stderr.write("\n")
+    for failed in summary.get("end_action_failed") or ():
+        sys.stderr.write(f"uav-soil fly: end action failed: {failed}\n")
     events.emit("end", status=status, exit_code=code, error=error)
     events.close()
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default)
@@ -375,8 +402,6 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
                         if flight else [], summary, sim_context)
     except Exception as exc:  # a plot must never turn a flight result into a crash
         summary["plot_error"] = str(exc)
-    if live:
-        sys.stderr.write("\n")
     return FlightResult(status, code, summary, run_dir)
 
 
@@ -395,6 +420,7 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         "mission": mission.name, "mission_file": mission.path, "method":
             mission.search.spec.name, "url": url,
         "autopilot": vehicle.autopilot if vehicle else None,
+        "sysid": vehicle.sysid or None if vehicle else None,
         "steps": st.steps, "clamped_setpoints": st.clamped,
         "distance_m": st.distance_m,
         "duration_wall_s": time.monotonic() - st.t0_wall,
@@ -413,6 +439,11 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             pos.update(lat_deg=g.lat_deg, lon_deg=g.lon_deg)
         out["found" if status == "found" else "last_capture"] = pos
     if vehicle is not None:
+        y = vehicle.authority.yielded
+        if y is not None:
+            out["yielded"] = {"to": y.by, "reason": y.reason, "pending": y.pending,
+                              "autopilot_said": list(y.autopilot_said)}
+        out["end_action_failed"] = list(vehicle.end_failures) or None
         out["link"] = {"received": vehicle.link.received, "sent": vehicle.link.sent,
                        "bad": vehicle.link.bad, "commands": vehicle.commands_sent,
                        "command_retries": vehicle.command_retries_used,

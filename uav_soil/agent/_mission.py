@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from uav_soil.errors import ConfigError, MissionError
+from uav_soil.errors import ConfigError, MissionError, UnknownStateError
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.search.policy import MethodSpec
 from uav_soil.world.camera import LEVELS, CameraModel
@@ -142,11 +142,22 @@ class AltitudeBand:
         return self.h_min_m + (self.h_max_m - self.h_min_m) * level / LEVELS
 
     def level(self, altitude_m: float) -> int:
-        """The nearest level of a height (clamped to 0..10)."""
+        """The nearest level of a height (clamped to 0..10). An unknown (non-finite) height
+        has no level: UnknownStateError, never the lowest level."""
         if not math.isfinite(altitude_m):
-            return 0
+            raise UnknownStateError(f"no level for an unknown height ({altitude_m})")
         z = (altitude_m - self.h_min_m) / (self.h_max_m - self.h_min_m)
         return min(LEVELS, max(0, int(round(z * LEVELS))))
+
+    @property
+    def level_spacing_m(self) -> float:
+        """Height between two neighbouring levels, metres."""
+        return (self.h_max_m - self.h_min_m) / LEVELS
+
+    def contains(self, altitude_m: float, slack_m: float = 0.0) -> bool:
+        """Whether a known height lies in [h_min - slack, h_max + slack] (NaN: False)."""
+        return (math.isfinite(altitude_m)
+                and self.h_min_m - slack_m <= altitude_m <= self.h_max_m + slack_m)
 
     def clamp(self, altitude_m: float) -> float:
         return min(self.h_max_m, max(self.h_min_m, altitude_m))

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from uav_soil.agent._mission import Mission
+from uav_soil.errors import UnknownStateError
 from uav_soil.frames import PixelGrid
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import Action, HeuristicConfig, Observation, SearchPolicy
@@ -129,13 +130,14 @@ class FlightPlanner:
         return Setpoint(0.0, 0.0, -band.altitude(band.start_level), self.mission.search.yaw_deg)
 
     def clamp(self, sp: Setpoint) -> tuple[Setpoint, bool]:
-        """Keep a setpoint inside the area (with its margin) and the band. Capture poses are
-        validated before they get here; a non-finite coordinate that still arrives is replaced
-        (home north/east, h_min height, the mission's yaw) so the stream never carries NaN."""
+        """Keep a setpoint inside the area (with its margin) and the band. An unknown (non-
+        finite) north, east or height never becomes a target (home, the lowest level): it
+        raises UnknownStateError and the caller holds or ends. An unknown yaw is the
+        mission's heading."""
         m = self.mission
-        n = sp.north_m if math.isfinite(sp.north_m) else 0.0
-        e = sp.east_m if math.isfinite(sp.east_m) else 0.0
-        h = -sp.down_m if math.isfinite(sp.down_m) else m.altitude.h_min_m
+        if not all(math.isfinite(v) for v in (sp.north_m, sp.east_m, sp.down_m)):
+            raise UnknownStateError(f"refusing a setpoint with an unknown position {sp}")
+        n, e, h = sp.north_m, sp.east_m, -sp.down_m
         yaw = sp.yaw_deg if math.isfinite(sp.yaw_deg) else m.search.yaw_deg
         cn, ce = m.area.clamp(n, e)
         ch = m.altitude.clamp(h)
@@ -147,12 +149,20 @@ class FlightPlanner:
     def decide(self, cap: Capture) -> Decision:
         """One search step: the found check, else the policy's action as a setpoint."""
         m = self.mission
+        if not all(math.isfinite(v) for v in (cap.north_m, cap.east_m, cap.height_m)):
+            raise UnknownStateError(
+                f"capture {cap.index} has an unknown pose (N {cap.north_m}, E {cap.east_m}, "
+                f"h {cap.height_m}): no decision is made from it")
         binary = self.binary(cap.image)
         frac = float(binary.mean())
         level = m.altitude.level(cap.height_m)
+        # Found needs a height in the band (half a level of slack): one taken far below the
+        # band's floor or above its top is not a level-k image.
+        slack = max(m.altitude.level_spacing_m / 2.0, m.speeds.arrive_tolerance_m)
+        height_valid = m.altitude.contains(cap.height_m, slack)
         yaw = cap.yaw_deg if math.isfinite(cap.yaw_deg) else m.search.yaw_deg
         x, y = self.grid.to_px(cap.north_m, cap.east_m)
-        if level <= m.found.max_level and frac > m.found.soil_fraction:
+        if height_valid and level <= m.found.max_level and frac > m.found.soil_fraction:
             sp, clamped = self.clamp(Setpoint(cap.north_m, cap.east_m, -cap.height_m, yaw))
             return Decision(True, frac, level, None, sp, clamped)
         action = self.policy.act(Observation(x, y, level, binary, yaw), self.rng)

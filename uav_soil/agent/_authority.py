@@ -1,0 +1,239 @@
+"""Who commands the vehicle: the agent's authority as a sans-IO state machine.
+
+Events in (a heartbeat's mode and arming, an autopilot text, the setpoint stream stopping, each
+with a time) and requests from the decision loop (a mode to command, the step being done) →
+decisions out (:attr:`Authority.may_command`, :attr:`Authority.may_stream`, and a
+:class:`Yield` saying why authority ended). The asyncio shell (:mod:`._vehicle`) asks before
+every send and moves bytes and time; the rules live here, in one place:
+
+1. From the moment the vehicle reports a mode the agent did not ask for (or disarms while the
+   agent expects it armed), the agent sends no setpoint and no mode or navigation command again,
+   whatever it is doing: searching, ending, holding after Ctrl-C, returning after an error or
+   waiting for a landing. The :class:`Yield` says what was pending.
+2. An autopilot failsafe is not a pilot. The change is the autopilot's own when the heartbeat
+   carrying it reports MAV_STATE_CRITICAL or EMERGENCY (ArduCopter and PX4 do while a failsafe
+   is active), when the autopilot said so in a STATUSTEXT shortly before or after (the
+   simulator's "Failsafe: offboard_loss, hold", PX4's "Failsafe activated…", ArduCopter's
+   "GCS Failsafe", a fence breach), or when it follows the agent's own stream stopping.
+   Exit 3 with the autopilot's words; exit 4 stays for a person.
+
+A vehicle's authority is one object: several vehicles in one process each have their own.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from uav_soil.agent._modes import FlightMode, StatusText
+
+__all__ = ["Authority", "Yield"]
+
+_FAILSAFE_WORDS = re.compile(
+    r"fail-?safe|geo-?fence|fence breach|breach|offboard\w* (?:signal )?(?:lost|loss)"
+    r"|no offboard|connection to (?:mission computer|gcs|ground station) lost"
+    r"|data ?link lost|rc (?:signal )?lost|battery (?:low|critical|failsafe)|crash",
+    re.IGNORECASE)
+
+MAV_STATE_CRITICAL = 5
+MAV_STATE_EMERGENCY = 6
+
+_SUCCESSORS = {FlightMode.TAKEOFF: frozenset({FlightMode.HOLD}),
+               FlightMode.RTL: frozenset({FlightMode.LAND})}
+"""Where a mode goes by itself: PX4's take-off ends in Hold, a return ends in a landing."""
+
+
+def is_failsafe_text(text: str) -> bool:
+    """Whether an autopilot text reports a failsafe (or a fence breach)."""
+    return bool(_FAILSAFE_WORDS.search(text))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Yield:
+    """Authority ended: the vehicle did what the agent had not asked for."""
+
+    by: Literal["pilot", "failsafe"]
+    """Who took over: a person (or ground station), or the autopilot's own failsafe."""
+    reason: str
+    """What the vehicle reported, with the autopilot's own words when it gave any."""
+    pending: str
+    """What the agent was doing and what it had not yet done (never sent)."""
+    autopilot_said: tuple[str, ...]
+    """The autopilot's failsafe texts around the change, oldest first."""
+    at_s: float
+    """Time of the heartbeat that ended authority (the shell's clock)."""
+
+    def __post_init__(self) -> None:
+        if self.by not in ("pilot", "failsafe"):
+            raise ValueError(f"a yield is to a pilot or a failsafe, not {self.by!r}")
+
+    @property
+    def status(self) -> str:
+        """The flight's status: ``pilot_override`` or ``vehicle_failsafe``."""
+        return "pilot_override" if self.by == "pilot" else "vehicle_failsafe"
+
+    @property
+    def exit_code(self) -> int:
+        """4 for a person, 3 for the autopilot's failsafe."""
+        return 4 if self.by == "pilot" else 3
+
+    def message(self) -> str:
+        said = f"; autopilot said: {'; '.join(self.autopilot_said)}" if self.autopilot_said \
+            else ""
+        return f"{self.reason}{said} (pending: {self.pending})"
+
+
+class Authority:
+    """The rules of who commands one vehicle; times are the caller's monotonic seconds."""
+
+    def __init__(self, *, failsafe_window_s: float = 3.0) -> None:
+        if not failsafe_window_s > 0:
+            raise ValueError(f"failsafe_window_s must be > 0, got {failsafe_window_s}")
+        self.failsafe_window_s = failsafe_window_s
+        self.yielded: Yield | None = None
+        """Why authority ended; None while the agent may command."""
+        self.expected: frozenset[FlightMode] | None = None
+        """Modes the agent asked for (None: not watching yet, before its first command)."""
+        self.expect_armed = False
+        """A disarm is someone else's (False before arming and once landing is the plan)."""
+        self.requested: FlightMode | None = None
+        """A mode commanded and not yet reported by the vehicle."""
+        self.step = "connecting"
+        """What the agent is doing, for the record."""
+        self.plan: list[FlightMode] = []
+        """Modes still to command in the current step (the end actions), in order."""
+        self.mode: FlightMode | None = None
+        """The mode of the last heartbeat."""
+        self.armed = False
+        """Arming of the last heartbeat."""
+        self.stream_stop: str | None = None
+        """Why the agent's own setpoint stream stopped on a fault (a stall), if it did."""
+        self._texts: deque[tuple[float, str]] = deque(maxlen=8)
+
+    # -- decisions out -------------------------------------------------------------------
+
+    @property
+    def may_command(self) -> bool:
+        """Whether any mode or navigation command may be sent."""
+        return self.yielded is None
+
+    @property
+    def may_stream(self) -> bool:
+        """Whether a setpoint may be sent."""
+        return self.yielded is None
+
+    @property
+    def pending(self) -> str:
+        """What the agent was doing and had not done yet."""
+        parts = [self.step]
+        if self.requested is not None:
+            parts.append(f"{self.requested.value} commanded, not yet reported")
+        later = [m.value for m in self.plan if m is not self.requested]
+        if later:
+            parts.append(f"never sent: {', '.join(later)}")
+        return "; ".join(parts)
+
+    # -- requests from the decision loop -------------------------------------------------
+
+    def doing(self, step: str, plan: tuple[FlightMode, ...] = ()) -> None:
+        """The agent starts a step (``plan``: the modes it will command in it, in order)."""
+        self.step = step
+        self.plan = list(plan)
+
+    def request_mode(self, mode: FlightMode) -> bool:
+        """The agent wants to command ``mode``: True if it may (the mode becomes expected,
+        beside the one the vehicle still reports until it switches), False once yielded."""
+        if self.yielded is not None:
+            return False
+        now = {self.mode} if self.mode is not None else set()
+        self.expected = frozenset((self.expected or frozenset()) | now | {mode})
+        self.requested = mode
+        return True
+
+    def mode_confirmed(self, mode: FlightMode) -> None:
+        """The vehicle reports the commanded mode: only it (and where it goes by itself) is
+        expected from now on."""
+        if self.yielded is not None:
+            return
+        self.expected = frozenset({mode}) | _SUCCESSORS.get(mode, frozenset())
+        if self.requested is mode:
+            self.requested = None
+        if self.plan and self.plan[0] is mode:
+            self.plan.pop(0)
+
+    def expect(self, modes: frozenset[FlightMode]) -> None:
+        """The agent started something the vehicle does in these modes (PX4's take-off goes
+        through TAKEOFF to HOLD)."""
+        if self.yielded is None:
+            self.expected = modes
+
+    def armed_by_agent(self) -> None:
+        """The agent armed (or took over an armed vehicle): a disarm is someone else's."""
+        self.expect_armed = True
+
+    def finish(self) -> None:
+        """The agent completed its last command: what the vehicle does next is not a yield."""
+        if self.yielded is None:
+            self.expected = None
+            self.expect_armed = False
+            self.requested = None
+            self.plan = []
+            self.step = "finished"
+
+    def landing_planned(self) -> None:
+        """The agent's end action lands: the autopilot's disarm on the ground is expected."""
+        self.expect_armed = False
+
+    # -- events in -----------------------------------------------------------------------
+
+    def statustext(self, st: StatusText, *, now_s: float) -> None:
+        """A text from the autopilot; a failsafe text shortly after a pilot yield means the
+        autopilot, not a person, made the change."""
+        if not is_failsafe_text(st.text):
+            return
+        self._texts.append((now_s, st.text))
+        y = self.yielded
+        if y is not None and now_s - y.at_s <= self.failsafe_window_s:
+            said = (*y.autopilot_said, st.text)
+            if y.by == "pilot":
+                self.yielded = replace(y, by="failsafe", autopilot_said=said, reason=y.reason
+                                       .replace("by someone else", "by the autopilot"))
+            else:
+                self.yielded = replace(y, autopilot_said=said)
+
+    def stream_stopped(self, reason: str) -> None:
+        """The agent's own stream stopped on a fault (a stall of the decision loop): a mode
+        change after it is the autopilot's offboard-loss failsafe."""
+        if self.stream_stop is None:
+            self.stream_stop = reason
+
+    def heartbeat(self, *, mode: FlightMode, armed: bool, now_s: float,
+                  system_status: int = 4, custom_mode: int = -1) -> Yield | None:
+        """A heartbeat from the autopilot; returns the Yield it causes (only once)."""
+        self.mode, self.armed = mode, armed
+        if self.yielded is not None or self.expected is None:
+            return None
+        if mode not in self.expected:
+            what = f"flight mode changed to {mode.value} (custom_mode {custom_mode})"
+        elif self.expect_armed and not armed:
+            what = "vehicle disarmed"
+        else:
+            return None
+        said = tuple(t for t0, t in self._texts if now_s - t0 <= self.failsafe_window_s)
+        critical = system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY)
+        if said or critical or self.stream_stop is not None:
+            why = [what, "by the autopilot"]
+            if self.stream_stop is not None:
+                why.append(f"after the agent's setpoint stream stopped ({self.stream_stop})")
+            if critical:
+                why.append("reporting MAV_STATE_"
+                           + ("CRITICAL" if system_status == MAV_STATE_CRITICAL
+                              else "EMERGENCY"))
+            self.yielded = Yield(by="failsafe", reason=" ".join(why), pending=self.pending,
+                                 autopilot_said=said, at_s=now_s)
+        else:
+            self.yielded = Yield(by="pilot", reason=f"{what} by someone else",
+                                 pending=self.pending, autopilot_said=(), at_s=now_s)
+        return self.yielded
