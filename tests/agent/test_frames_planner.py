@@ -180,7 +180,8 @@ def test_found_needs_a_height_inside_the_band() -> None:
     m = load_mission(PAPER)
     pl = FlightPlanner(m)
     full = np.full((25, 25), 255, np.uint8)
-    low = m.altitude.h_min_m - 2 * m.altitude.level_spacing_m - m.speeds.arrive_tolerance_m
+    spacing = (m.altitude.h_max_m - m.altitude.h_min_m) / 10
+    low = m.altitude.h_min_m - 2 * spacing - m.speeds.arrive_tolerance_m
     d = pl.decide(Capture(image=full, north_m=0.0, east_m=0.0, height_m=low, yaw_deg=0.0))
     assert not d.found and d.level == 0
     d = pl.decide(Capture(image=full, north_m=0.0, east_m=0.0,

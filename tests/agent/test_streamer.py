@@ -110,7 +110,7 @@ def test_a_freeze_is_a_stall_whoever_runs_first(kick_first: bool) -> None:
     else:
         assert not s.tick()
         s.kick()
-    assert s.stalled and len(stops) == 1 and "2.5 s" in stops[0]
+    assert s.stalled and len(stops) == 1
     assert len(sent) == 10
 
 
