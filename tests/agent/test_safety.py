@@ -28,14 +28,15 @@ PX4_HOLD = (4 << 16) | (3 << 24)
 class Sim:
     """sim-vehicle sending to the agent's port and to a ground-station port."""
 
-    def __init__(self, seed: int, speedup: float, autopilot: str = "px4") -> None:
+    def __init__(self, seed: int, speedup: float, autopilot: str = "px4",
+                 extra: tuple[str, ...] = ()) -> None:
         self.agent_port = free_udp_port()
         self.gcs_port = free_udp_port()
         self.proc = subprocess.Popen(
             [PY, "-m", "sim_vehicle", "--bind", "127.0.0.1:0", "--seed", str(seed),
              "--autopilot", autopilot,
              "--speedup", str(speedup), "--out", f"udp:127.0.0.1:{self.agent_port}",
-             "--out", f"udp:127.0.0.1:{self.gcs_port}"],
+             "--out", f"udp:127.0.0.1:{self.gcs_port}", *extra],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
             text=True)
         assert self.proc.stdout is not None
@@ -95,8 +96,9 @@ class Sim:
 
 
 @contextlib.contextmanager
-def sim(seed: int = 3, speedup: float = 10.0, autopilot: str = "px4") -> Iterator[Sim]:
-    s = Sim(seed, speedup, autopilot)
+def sim(seed: int = 3, speedup: float = 10.0, autopilot: str = "px4",
+        extra: tuple[str, ...] = ()) -> Iterator[Sim]:
+    s = Sim(seed, speedup, autopilot, extra)
     try:
         yield s
     finally:
@@ -388,3 +390,169 @@ def test_taking_over_an_airborne_vehicle_needs_allow_arm(tmp_path: Path) -> None
     assert code == 0
     kinds = [e["event"] for e in _events(tmp_path / "second")]
     assert "already_airborne" in kinds and "armed" not in kinds
+
+
+def _wait_steps(out: Path, n: int = 1, timeout_s: float = 60.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        ev = out / "events.jsonl"
+        if ev.exists() and ev.read_text().count('"event": "step"') >= n:
+            return
+        time.sleep(0.1)
+    pytest.fail(f"no {n} search steps within {timeout_s:.0f} s")
+
+
+def _setpoints_after(tlog: Path, custom_mode: int) -> int:
+    """Setpoints and commands the agent logged after the first autopilot heartbeat reporting
+    ``custom_mode`` (after OFFBOARD was seen)."""
+    log = mavutil.mavlink_connection(str(tlog))
+    seen_offboard = seen = False
+    after = 0
+    for _ in range(500_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+            seen_offboard = seen_offboard or (m.custom_mode & 0xFF0000) == PX4_OFFBOARD
+            seen = seen or (seen_offboard and m.custom_mode == custom_mode)
+        elif seen and m.get_srcSystem() == 255 and m.get_type() in (
+                "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"):
+            if m.get_type() == "COMMAND_LONG" and m.command not in (
+                    mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF,
+                    mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM):
+                continue
+            after += 1
+    assert seen, "the heartbeat is not in the tlog"
+    return after
+
+
+def test_an_autopilot_failsafe_is_not_a_pilot(tmp_path: Path) -> None:
+    """Issue 7.2: the simulator's battery failsafe ("Failsafe: battery_low, rtl", then RTL)
+    was reported as pilot_override by someone else, exit 4."""
+    out = tmp_path / "run"
+    px4_rtl = (4 << 16) | (5 << 24)
+    with sim(seed=3, extra=("--param", "SIM_BAT_DRAIN=0.03")) as s:
+        agent = _agent(s, out)
+        try:
+            code = _wait_exit(agent, 90)
+        finally:
+            if agent.poll() is None:
+                agent.kill()
+                agent.communicate(timeout=5)
+        final = s.stop()
+    summary = json.loads((out / "summary.json").read_text())
+    assert "battery_low" in final["vehicles"][0]["counters"]["failsafes"]
+    assert code == 3, summary
+    assert summary["status"] == "vehicle_failsafe"
+    assert "battery_low" in summary["error"] and "by the autopilot" in summary["error"]
+    assert summary["yielded"]["to"] == "failsafe"
+    assert _setpoints_after(out / "flight.tlog", px4_rtl) == 0
+
+
+def _fly_sim_in_a_terminal(out: Path, *extra: str) -> subprocess.Popen[str]:
+    """The agent as a shell starts a job: leader of its own process group, so a terminal's
+    Ctrl-C (SIGINT to the foreground group) can be imitated with killpg."""
+    return subprocess.Popen(fly_cmd("--sim", "--seed", "3", "--speedup", "10", "--out",
+                                    str(out), *extra),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+
+
+def _sim_pid(out: Path) -> int:
+    for e in _events(out):
+        if e["event"] == "sim_started":
+            return int(e["pid"])
+    pytest.fail("no sim_started event")
+
+
+def test_a_terminal_ctrl_c_reaches_only_the_agent(tmp_path: Path) -> None:
+    """Issue 7.9: a real Ctrl-C also reached the simulator child, which stopped first; HOLD
+    and RTL then failed and the simulator stayed armed in OFFBOARD."""
+    out = tmp_path / "run"
+    agent = _fly_sim_in_a_terminal(out)
+    try:
+        _wait_steps(out)
+        os.killpg(agent.pid, signal.SIGINT)  # what the terminal does
+        try:
+            _, err = agent.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(agent.pid, signal.SIGKILL)
+            agent.communicate(timeout=5)
+            pytest.fail("the agent did not exit in time")
+    finally:
+        if agent.poll() is None:
+            os.killpg(agent.pid, signal.SIGKILL)
+            agent.communicate(timeout=5)
+    assert agent.returncode == 130, err
+    ev = _events(out)
+    assert [e["mode"] for e in ev if e["event"] == "mode_set"][-2:] == ["hold", "rtl"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["end_action_failed"] is None
+    assert summary["sim"]["final"]["mode"] == "RTL"  # stopped after the end actions
+
+
+def test_a_failed_end_action_is_reported_on_screen_and_in_the_summary(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    agent = _fly_sim_in_a_terminal(out)
+    sim_pid = None
+    try:
+        _wait_steps(out)
+        sim_pid = _sim_pid(out)
+        os.kill(sim_pid, signal.SIGSTOP)  # the vehicle stops answering
+        os.killpg(agent.pid, signal.SIGINT)
+        try:
+            stdout, err = agent.communicate(timeout=90)
+        except subprocess.TimeoutExpired:
+            os.killpg(agent.pid, signal.SIGKILL)
+            agent.communicate(timeout=5)
+            pytest.fail("the agent did not exit in time")
+    finally:
+        if sim_pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(sim_pid, signal.SIGCONT)
+        if agent.poll() is None:
+            os.killpg(agent.pid, signal.SIGKILL)
+            agent.communicate(timeout=5)
+    assert agent.returncode == 130
+    summary = json.loads((out / "summary.json").read_text())
+    failed = summary["end_action_failed"]
+    assert failed and failed[0].startswith("hold:") and any(f.startswith("rtl:") for f in failed)
+    assert "end action failed: hold:" in err
+    assert "END ACTION   FAILED: hold:" in stdout
+
+
+def test_a_mission_area_larger_than_the_simulated_world_is_refused(tmp_path: Path) -> None:
+    """Issue 7.2: a soil map smaller than the mission area made the simulator refuse the
+    out-of-fence setpoints until its failsafe took over; now it is bad input before take-off."""
+    mission = tmp_path / "m.toml"
+    text = PAPER.read_text()
+    assert "size_px = 1000" in text
+    mission.write_text(text.replace("size_px = 1000", "size_px = 600"))
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--seed", "3", "--mission", str(mission), "--out", str(out),
+                timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "does not fit the simulated world" in r.stderr
+    assert not (out / "flight.tlog").exists() or all(
+        e["event"] != "armed" for e in _events(out))
+
+
+def test_sysid_selects_the_autopilot(tmp_path: Path) -> None:
+    """Issue 7.11: only the vehicle you mean; the default (first heard) is logged and shown."""
+    mission = tmp_path / "m.toml"
+    mission.write_text(PAPER.read_text().replace("link_loss_wait_s = 10.0",
+                                                 "link_loss_wait_s = 10.0\n"
+                                                 "connect_timeout_s = 3.0"))
+    with sim(seed=3) as s:
+        r = run_fly("--connect", f"udpin://127.0.0.1:{s.agent_port}", "--sysid", "7",
+                    "--mission", str(mission), "--out", str(tmp_path / "other"), timeout=60)
+        assert r.returncode == 3
+        assert "no sysid 7 heartbeat" in r.stdout and "heard sysid 1" in r.stdout
+        r = run_fly("--connect", f"udpin://127.0.0.1:{s.agent_port}", "--mission",
+                    str(mission), "--out", str(tmp_path / "first"), timeout=60)
+    assert r.returncode == 2 and "--allow-arm" in r.stderr  # connected, then refused to arm
+    ev = _events(tmp_path / "first")
+    assert any(e["event"] == "connected" and e["sysid"] == 1 and e["selected"] == "first heard"
+               for e in ev)
+    r = run_fly("--dry-run", "--sysid", "300", timeout=60)
+    assert r.returncode == 2 and "--sysid" in r.stderr

@@ -245,11 +245,11 @@ async def _signals(control: Control) -> AsyncIterator[None]:
 async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_us: bool,
                       allow_arm: bool = False, camera_source: str | None = None,
                       mqtt_url: str | None = None, live: bool = False,
-                      control: Control | None = None,
+                      control: Control | None = None, sysid: int = 0,
                       sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
-    port."""
+    port. ``sysid`` selects the autopilot (0: the first heard)."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -286,7 +286,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     events.emit("sim_started", pid=sim.pid, ready=sim.ready)
                 vehicle = await stack.enter_async_context(
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
-                            allow_arm=allow_arm))
+                            allow_arm=allow_arm, sysid=sysid))
                 vehicle.interrupt = control.interrupt
                 vehicle.abort = control.abort
                 camera: MavlinkCamera | OpenCvCamera

@@ -2,8 +2,12 @@
 
 The agent opens its own UDP socket first (port 0 → a free port) and starts the simulator with
 ``--out udp:127.0.0.1:<that port> --bind 127.0.0.1:0``, so no port is guessed. The child gets
-``PR_SET_PDEATHSIG`` (Linux) so it dies with the agent even on SIGKILL; on a normal exit it is
-stopped with SIGINT (it prints its final status), then SIGTERM, then SIGKILL — only that PID.
+``PR_SET_PDEATHSIG`` (Linux) so it dies with the agent even on SIGKILL, and its own session, so
+a Ctrl-C in the terminal (SIGINT to the whole foreground process group) reaches only the agent:
+the simulator keeps flying while the agent holds and returns, and is stopped only after the end
+actions, with SIGINT (it prints its final status), then SIGTERM, then SIGKILL — only that PID.
+Before it starts, the mission area must lie inside the simulated world (a ConfigError, exit 2,
+otherwise): outside it the simulator's fence refuses the setpoints and its failsafe takes over.
 The world is recomputed here from the same seed and flags with :mod:`uav_soil.world`, to judge
 whether the found point lies in soil.
 """
@@ -22,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from uav_soil.agent._mission import Mission
-from uav_soil.errors import VehicleError
+from uav_soil.agent._mission import Area, Mission
+from uav_soil.errors import ConfigError, VehicleError
 from uav_soil.world import MapConfig, SoilMap, generate_map, load_map_png
 
 __all__ = ["SimProcess", "SimWorld"]
@@ -42,6 +46,28 @@ class SimWorld:
         rng = np.random.default_rng(seed)  # the simulator's recipe (sim_vehicle.world.World)
         soil = generate_map(rng, config=MapConfig(size_px=size_px), abundance=abundance)
         return cls(soil, res_m)
+
+    def extent_ne_m(self) -> tuple[float, float, float, float]:
+        """The map's ground extent (north_min, north_max, east_min, east_max), metres from
+        home; the simulator's fence box is this plus its margin."""
+        cx, cy = self.soil.center_px
+        return (-(self.soil.height_px - 1 - cy) * self.res_m, cy * self.res_m,
+                -cx * self.res_m, (self.soil.width_px - 1 - cx) * self.res_m)
+
+    def check_area(self, area: Area) -> None:
+        """ConfigError unless every target the agent can command (the area inset by its
+        geofence margin) lies on the simulated map."""
+        n0, n1, e0, e1 = self.extent_ne_m()
+        k = area.geofence_margin_m
+        need = (area.north_min_m + k, area.north_max_m - k, area.east_min_m + k,
+                area.east_max_m - k)
+        if need[0] < n0 - 1e-9 or need[1] > n1 + 1e-9 or need[2] < e0 - 1e-9 \
+                or need[3] > e1 + 1e-9:
+            raise ConfigError(
+                f"mission area (inset by its {k:g} m geofence margin: N {need[0]:+.1f} … "
+                f"{need[1]:+.1f} m, E {need[2]:+.1f} … {need[3]:+.1f} m) does not fit the "
+                f"simulated world (N {n0:+.1f} … {n1:+.1f} m, E {e0:+.1f} … {e1:+.1f} m): "
+                "enlarge [sim] size_px or resolution_m_px, or shrink [area]")
 
     def to_px(self, north_m: float, east_m: float) -> tuple[float, float]:
         cx, cy = self.soil.center_px
@@ -87,6 +113,7 @@ class SimProcess:
         self.ready: dict[str, Any] = {}
         self.final: dict[str, Any] | None = None
         self._stderr: Any = None
+        self._world: SimWorld | None = None
 
     def argv(self) -> list[str]:
         m, s = self.mission, self.mission.sim
@@ -115,13 +142,19 @@ class SimProcess:
         return self.proc.pid if self.proc else None
 
     def world(self) -> SimWorld:
-        s = self.mission.sim
-        if s.map_png:
-            return SimWorld(load_map_png(s.map_png, s.resolution_m_px), s.resolution_m_px)
-        return SimWorld.generate(self.seed, s.size_px, s.resolution_m_px,
-                                 s.abundance if s.abundance > 0 else None)
+        """The simulator's world, recomputed once."""
+        if self._world is None:
+            s = self.mission.sim
+            if s.map_png:
+                self._world = SimWorld(load_map_png(s.map_png, s.resolution_m_px),
+                                       s.resolution_m_px)
+            else:
+                self._world = SimWorld.generate(self.seed, s.size_px, s.resolution_m_px,
+                                                s.abundance if s.abundance > 0 else None)
+        return self._world
 
     async def __aenter__(self) -> SimProcess:
+        self.world().check_area(self.mission.area)
         stderr: Any = asyncio.subprocess.DEVNULL
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -130,7 +163,8 @@ class SimProcess:
         try:
             self.proc = await asyncio.create_subprocess_exec(
                 *self.argv(), stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
-                stderr=stderr, preexec_fn=_pdeathsig if sys.platform == "linux" else None)
+                stderr=stderr, start_new_session=True,
+                preexec_fn=_pdeathsig if sys.platform == "linux" else None)
         except OSError as exc:
             raise VehicleError(f"cannot start sim-vehicle: {exc}") from exc
         assert self.proc.stdout is not None

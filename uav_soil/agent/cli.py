@@ -61,6 +61,9 @@ def register(sub: Any) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
     p.add_argument("--allow-arm", action="store_true",
                    help="allow arming a vehicle this agent did not start (--connect)")
+    p.add_argument("--sysid", type=int, default=0, metavar="N",
+                   help="MAVLink system id of the autopilot to fly (default: the first heard; "
+                        "it is logged and shown)")
     p.add_argument("--seed", type=int, default=1, help="simulator world seed (default 1)")
     p.add_argument("--speedup", type=_float, default=None, metavar="F",
                    help="simulation speed-up (default: the mission's [sim] speedup)")
@@ -119,6 +122,10 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     st = summary.get("status")
     print(f"status       {st} (exit {summary.get('exit_code')})"
           + (f": {summary['error']}" if summary.get("error") else ""))
+    if summary.get("autopilot"):
+        print(f"vehicle      {summary['autopilot']} sysid {summary.get('sysid')}")
+    for failed in summary.get("end_action_failed") or ():
+        print(f"END ACTION   FAILED: {failed}")
     print(f"steps        {summary.get('steps')}, distance {summary.get('distance_m', 0):.1f} m, "
           f"wall {summary.get('duration_wall_s', 0):.1f} s"
           + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
@@ -165,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         parse_mqtt_url(args.mqtt)
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
+    if not 0 <= args.sysid <= 255:
+        raise ConfigError(f"--sysid must be in 1..255 (0: the first heard), got {args.sysid}")
     plan = plan_summary(mission)
     if args.dry_run:
         if args.json:
@@ -206,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
+                                     sysid=args.sysid,
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory))
     try:
