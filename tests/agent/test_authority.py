@@ -225,10 +225,12 @@ def test_an_old_failsafe_text_does_not_excuse_a_pilot() -> None:
     assert a.yielded is not None and a.yielded.by == "pilot"
 
 
-def test_a_critical_heartbeat_is_a_failsafe() -> None:
+@pytest.mark.parametrize("state,name", [(5, "CRITICAL"), (6, "EMERGENCY"),
+                                        (8, "FLIGHT_TERMINATION")])
+def test_a_critical_heartbeat_is_a_failsafe(state: int, name: str) -> None:
     a = _searching()
-    y = a.heartbeat(mode=F.LAND, armed=True, now_s=20.0, system_status=5)
-    assert y is not None and y.by == "failsafe" and "CRITICAL" in y.reason
+    y = a.heartbeat(mode=F.LAND, armed=True, now_s=20.0, system_status=state)
+    assert y is not None and y.by == "failsafe" and f"MAV_STATE_{name}" in y.reason
 
 
 def test_a_mode_change_after_the_agents_own_stall_is_the_autopilots() -> None:

@@ -38,6 +38,9 @@ __all__ = ["Control", "FlightResult", "fly_mission"]
 EXIT_FOUND, EXIT_NOT_FOUND, EXIT_INPUT, EXIT_VEHICLE, EXIT_OVERRIDE, EXIT_INTERRUPTED = (
     0, 1, 2, 3, 4, 130)
 
+_FAILSAFE_WORDS_WAIT_S = 0.5
+"""After a takeover, how long the link keeps listening for the autopilot's failsafe text."""
+
 
 @dataclass
 class Control:
@@ -333,7 +336,12 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                         events.emit("interrupted")
                         await vehicle.hold_then_rtl()
                         vehicle.finished()
-                    except (LinkLostError, PilotOverrideError, VehicleFailsafeError):
+                    except PilotOverrideError:
+                        # The autopilot's words may trail its mode change: a failsafe text
+                        # arriving now still makes it the autopilot's (bounded wait).
+                        await asyncio.sleep(_FAILSAFE_WORDS_WAIT_S)
+                        raise
+                    except (LinkLostError, VehicleFailsafeError):
                         raise  # nobody to command / not ours to command
                     except VehicleError as exc:
                         # The link still answers: return home rather than leave it to the

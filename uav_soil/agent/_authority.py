@@ -11,10 +11,11 @@ every send and moves bytes and time; the rules live here, in one place:
    whatever it is doing: searching, ending, holding after Ctrl-C, returning after an error or
    waiting for a landing. The :class:`Yield` says what was pending.
 2. An autopilot failsafe is not a pilot. The change is the autopilot's own when the heartbeat
-   carrying it reports MAV_STATE_CRITICAL or EMERGENCY (ArduCopter and PX4 do while a failsafe
-   is active), when the autopilot said so in a STATUSTEXT shortly before or after (the
-   simulator's "Failsafe: offboard_loss, hold", PX4's "Failsafe activated…", ArduCopter's
-   "GCS Failsafe", a fence breach), or when it follows the agent's own stream stopping.
+   carrying it reports MAV_STATE_CRITICAL, EMERGENCY or FLIGHT_TERMINATION (PX4 reports
+   CRITICAL while armed with a failsafe active, ArduCopter while any failsafe is triggered),
+   when the autopilot said so in a STATUSTEXT shortly before or after (the simulator's
+   "Failsafe: offboard_loss, hold", ArduCopter's "GCS Failsafe", a fence breach), or when it
+   follows the agent's own setpoint stream stopping on a stall.
    Exit 3 with the autopilot's words; exit 4 stays for a person.
 
 A vehicle's authority is one object: several vehicles in one process each have their own.
@@ -39,6 +40,9 @@ _FAILSAFE_WORDS = re.compile(
 
 MAV_STATE_CRITICAL = 5
 MAV_STATE_EMERGENCY = 6
+MAV_STATE_FLIGHT_TERMINATION = 8
+_FAILSAFE_STATES = {MAV_STATE_CRITICAL: "CRITICAL", MAV_STATE_EMERGENCY: "EMERGENCY",
+                    MAV_STATE_FLIGHT_TERMINATION: "FLIGHT_TERMINATION"}
 
 _SUCCESSORS = {FlightMode.TAKEOFF: frozenset({FlightMode.HOLD}),
                FlightMode.RTL: frozenset({FlightMode.LAND})}
@@ -222,15 +226,13 @@ class Authority:
         else:
             return None
         said = tuple(t for t0, t in self._texts if now_s - t0 <= self.failsafe_window_s)
-        critical = system_status in (MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY)
+        critical = system_status in _FAILSAFE_STATES
         if said or critical or self.stream_stop is not None:
             why = [what, "by the autopilot"]
             if self.stream_stop is not None:
                 why.append(f"after the agent's setpoint stream stopped ({self.stream_stop})")
             if critical:
-                why.append("reporting MAV_STATE_"
-                           + ("CRITICAL" if system_status == MAV_STATE_CRITICAL
-                              else "EMERGENCY"))
+                why.append(f"reporting MAV_STATE_{_FAILSAFE_STATES[system_status]}")
             self.yielded = Yield(by="failsafe", reason=" ".join(why), pending=self.pending,
                                  autopilot_said=said, at_s=now_s)
         else:
