@@ -49,7 +49,8 @@ def register(sub: Any) -> None:
                     "centre of the soil and report where it is. See docs/flying.md.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input, 3 vehicle or link "
-               "failure, 4 pilot override, 130 interrupted")
+               "failure or the autopilot's failsafe, 4 pilot override (a person took over), "
+               "130 interrupted")
     p.add_argument("--mission", default=DEFAULT_MISSION, metavar="FILE",
                    help=f"mission TOML (default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
