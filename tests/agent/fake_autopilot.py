@@ -54,6 +54,8 @@ class FakePx4(asyncio.DatagramProtocol):
         self.arm_result: Callable[[], int] | None = None
         """Called on an arm command; returns the MAV_RESULT (default: accept in Hold)."""
         self._task: asyncio.Task[None] | None = None
+        self.unknown_height_after_takeoff = False
+        """After NAV_TAKEOFF, report LOCAL_POSITION_NED z as NaN and climb no further."""
 
     async def start(self) -> FakePx4:
         loop = asyncio.get_running_loop()
@@ -123,8 +125,9 @@ class FakePx4(asyncio.DatagramProtocol):
             self.send(M.MAVLink_global_position_int_message(
                 0, 473977420, 85455940, int((488.0 + self.height_m) * 1000),
                 int(self.height_m * 1000), 0, 0, 0, 0))
-            self.send(M.MAVLink_local_position_ned_message(0, 0.0, 0.0, -self.height_m,
-                                                           0.0, 0.0, 0.0))
+            z = float("nan") if self.unknown_height_after_takeoff and self.armed \
+                else -self.height_m
+            self.send(M.MAVLink_local_position_ned_message(0, 0.0, 0.0, z, 0.0, 0.0, 0.0))
             await asyncio.sleep(0.05)
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
@@ -153,7 +156,8 @@ class FakePx4(asyncio.DatagramProtocol):
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             self.mode = TAKEOFF
             self.ack(cmd, M.MAV_RESULT_ACCEPTED)
-            self.height_m = m.param7 - 488.0
+            if not self.unknown_height_after_takeoff:
+                self.height_m = m.param7 - 488.0
             self.heartbeat()
             self.mode = HOLD
         else:

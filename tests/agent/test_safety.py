@@ -458,6 +458,17 @@ def _fly_sim_in_a_terminal(out: Path, *extra: str) -> subprocess.Popen[str]:
                             stdin=subprocess.DEVNULL, text=True, start_new_session=True)
 
 
+def _ctrl_c_in_terminal(agent: subprocess.Popen[str], timeout_s: float) -> tuple[str, str]:
+    """SIGINT to the agent's whole process group, as a terminal's Ctrl-C; its output."""
+    os.killpg(agent.pid, signal.SIGINT)
+    try:
+        return agent.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(agent.pid, signal.SIGKILL)
+        agent.communicate(timeout=5)
+        pytest.fail("the agent did not exit in time")
+
+
 def _sim_pid(out: Path) -> int:
     for e in _events(out):
         if e["event"] == "sim_started":
@@ -472,13 +483,7 @@ def test_a_terminal_ctrl_c_reaches_only_the_agent(tmp_path: Path) -> None:
     agent = _fly_sim_in_a_terminal(out)
     try:
         _wait_steps(out)
-        os.killpg(agent.pid, signal.SIGINT)  # what the terminal does
-        try:
-            _, err = agent.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            os.killpg(agent.pid, signal.SIGKILL)
-            agent.communicate(timeout=5)
-            pytest.fail("the agent did not exit in time")
+        _, err = _ctrl_c_in_terminal(agent, 60)
     finally:
         if agent.poll() is None:
             os.killpg(agent.pid, signal.SIGKILL)
@@ -499,13 +504,7 @@ def test_a_failed_end_action_is_reported_on_screen_and_in_the_summary(tmp_path: 
         _wait_steps(out)
         sim_pid = _sim_pid(out)
         os.kill(sim_pid, signal.SIGSTOP)  # the vehicle stops answering
-        os.killpg(agent.pid, signal.SIGINT)
-        try:
-            stdout, err = agent.communicate(timeout=90)
-        except subprocess.TimeoutExpired:
-            os.killpg(agent.pid, signal.SIGKILL)
-            agent.communicate(timeout=5)
-            pytest.fail("the agent did not exit in time")
+        stdout, err = _ctrl_c_in_terminal(agent, 90)
     finally:
         if sim_pid is not None:
             with contextlib.suppress(ProcessLookupError):

@@ -20,7 +20,7 @@ from tests.agent.fake_autopilot import HOLD, LAND, POSCTL, RTL, FakePx4, M
 from uav_soil.agent import Setpoint, Vehicle, load_mission
 from uav_soil.agent._events import EventLog
 from uav_soil.agent._link import MavLink
-from uav_soil.errors import CommandError, PilotOverrideError, StallError
+from uav_soil.errors import CommandError, PilotOverrideError, StallError, VehicleError
 
 PAPER = MISSIONS / "paper-high-visibility.toml"
 _COMMANDS = (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
@@ -201,4 +201,16 @@ def test_an_arming_refusal_reports_the_result_and_the_autopilots_words(tmp_path:
             msg = str(exc.value)
             assert "TEMPORARILY_REJECTED" in msg and "no acknowledgement" not in msg
             assert "Resolve system health failures first" in msg
+    _run(main)
+
+
+def test_an_unknown_height_never_ends_the_takeoff_as_success(tmp_path: Path) -> None:
+    """Issue 7.5: a NaN height made the take-off loop's comparison false and the climb
+    'done'."""
+    async def main() -> None:
+        async with flying(tmp_path, airborne=False) as (v, fake):
+            fake.unknown_height_after_takeoff = True
+            with pytest.raises(VehicleError) as exc:
+                await asyncio.wait_for(v.arm_and_takeoff(3.0, 1.5), 20)
+            assert "unknown height" in str(exc.value)
     _run(main)
