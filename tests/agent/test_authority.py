@@ -158,9 +158,9 @@ def test_waiting_for_the_landing_a_foreign_mode_still_ends_authority() -> None:
     a.heartbeat(mode=F.LAND, armed=True, now_s=20.0)
     a.mode_confirmed(F.LAND)
     a.doing("landing at the found point")
-    a.heartbeat(mode=F.LAND, armed=False, now_s=25.0)  # the autopilot's own disarm
+    a.heartbeat(mode=F.LAND, armed=True, now_s=25.0)
     assert a.yielded is None
-    a.heartbeat(mode=F.MANUAL, armed=False, now_s=26.0)
+    a.heartbeat(mode=F.MANUAL, armed=True, now_s=26.0)  # a pilot catches it in the air
     assert a.yielded is not None and "landing at the found point" in a.yielded.pending
 
 
@@ -168,6 +168,25 @@ def test_disarm_in_the_air_is_someone_elses_but_not_after_a_planned_landing() ->
     a = _searching()
     a.heartbeat(mode=F.OFFBOARD, armed=False, now_s=20.0)
     assert a.yielded is not None and "disarmed" in a.yielded.reason
+    b = _searching()
+    b.doing("end action land", (F.LAND,))
+    b.landing_planned()
+    assert b.request_mode(F.LAND)
+    b.heartbeat(mode=F.LAND, armed=True, now_s=20.0)
+    b.mode_confirmed(F.LAND)
+    # landed: PX4 may report another mode in the same heartbeat as its disarm
+    assert b.heartbeat(mode=F.HOLD, armed=False, now_s=30.0) is None
+    assert b.yielded is None and b.expected is None
+
+
+def test_a_foreign_mode_before_arming_is_someone_elses() -> None:
+    a = Authority()
+    a.heartbeat(mode=F.MANUAL, armed=False, now_s=0.0)
+    assert a.request_mode(F.HOLD)
+    a.heartbeat(mode=F.HOLD, armed=False, now_s=0.1)
+    a.mode_confirmed(F.HOLD)
+    y = a.heartbeat(mode=F.MANUAL, armed=False, now_s=0.2)
+    assert y is not None and y.by == "pilot" and not a.request_mode(F.HOLD)
 
 
 def test_after_the_last_command_the_vehicle_is_no_longer_watched() -> None:

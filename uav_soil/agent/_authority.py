@@ -114,6 +114,8 @@ class Authority:
         """Arming of the last heartbeat."""
         self.stream_stop: str | None = None
         """Why the agent's own setpoint stream stopped on a fault (a stall), if it did."""
+        self.landing = False
+        """The agent's end action lands (LAND, or RTL that ends in a landing)."""
         self._texts: deque[tuple[float, str]] = deque(maxlen=8)
 
     # -- decisions out -------------------------------------------------------------------
@@ -185,10 +187,14 @@ class Authority:
             self.requested = None
             self.plan = []
             self.step = "finished"
+            self.landing = False
 
     def landing_planned(self) -> None:
-        """The agent's end action lands: the autopilot's disarm on the ground is expected."""
+        """The agent's end action lands: the autopilot's disarm on the ground is expected, and
+        once disarmed the flight is over (what mode a landed autopilot reports next is its
+        own business)."""
         self.expect_armed = False
+        self.landing = True
 
     # -- events in -----------------------------------------------------------------------
 
@@ -218,6 +224,9 @@ class Authority:
         """A heartbeat from the autopilot; returns the Yield it causes (only once)."""
         self.mode, self.armed = mode, armed
         if self.yielded is not None or self.expected is None:
+            return None
+        if self.landing and not armed:
+            self.finish()  # landed and disarmed as planned: nothing more to command
             return None
         if mode not in self.expected:
             what = f"flight mode changed to {mode.value} (custom_mode {custom_mode})"
