@@ -177,6 +177,12 @@ def test_disarm_in_the_air_is_someone_elses_but_not_after_a_planned_landing() ->
     # landed: PX4 may report another mode in the same heartbeat as its disarm
     assert b.heartbeat(mode=F.HOLD, armed=False, now_s=30.0) is None
     assert b.yielded is None and b.expected is None
+    c = _searching()  # a disarm before the landing mode is confirmed is someone else's
+    c.doing("end action rtl", (F.RTL,))
+    c.landing_planned()
+    assert c.request_mode(F.RTL)
+    y = c.heartbeat(mode=F.OFFBOARD, armed=False, now_s=20.0)
+    assert y is not None and "disarmed" in y.reason
 
 
 def test_a_foreign_mode_before_arming_is_someone_elses() -> None:

@@ -225,7 +225,7 @@ class Authority:
         self.mode, self.armed = mode, armed
         if self.yielded is not None or self.expected is None:
             return None
-        if self.landing and not armed:
+        if self.landing and not armed and self.requested is None:
             self.finish()  # landed and disarmed as planned: nothing more to command
             return None
         if mode not in self.expected:
