@@ -101,7 +101,8 @@ class Authority:
         self.expected: frozenset[FlightMode] | None = None
         """Modes the agent asked for (None: not watching yet, before its first command)."""
         self.expect_armed = False
-        """A disarm is someone else's (False before arming and once landing is the plan)."""
+        """A disarm is someone else's (False before arming; after a planned landing is
+        confirmed a disarm ends the flight instead)."""
         self.requested: FlightMode | None = None
         """A mode commanded and not yet reported by the vehicle."""
         self.step = "connecting"
@@ -193,7 +194,6 @@ class Authority:
         """The agent's end action lands: the autopilot's disarm on the ground is expected, and
         once disarmed the flight is over (what mode a landed autopilot reports next is its
         own business)."""
-        self.expect_armed = False
         self.landing = True
 
     # -- events in -----------------------------------------------------------------------
