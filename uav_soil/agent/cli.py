@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
-from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, nonempty
+from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, int_in, nonempty
 from uav_soil._args import finite_float as _float
 from uav_soil._args import seed as _seed
 from uav_soil.errors import EXIT_INTERNAL, ConfigError, MapError, MissionError
@@ -77,8 +77,9 @@ def register(sub: Any) -> None:
                     "centre of the soil and report where it is. See docs/flying.md.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input (one line naming the "
-               "flag or mission field), 3 vehicle or link failure, 4 pilot override, "
-               f"{EXIT_INTERNAL} internal error (a bug), 130 interrupted")
+               "flag or mission field), 3 vehicle or link failure or the autopilot's failsafe, "
+               f"4 pilot override (a person took over), {EXIT_INTERNAL} internal error (a bug), "
+               "130 interrupted")
     p.add_argument("--mission", type=nonempty, default=DEFAULT_MISSION, metavar="FILE",
                    help=f"mission TOML (default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
@@ -90,6 +91,9 @@ def register(sub: Any) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
     p.add_argument("--allow-arm", action="store_true",
                    help="allow arming a vehicle this agent did not start (--connect)")
+    p.add_argument("--sysid", type=int_in(0, 255), default=0, metavar="N",
+                   help="MAVLink system id of the autopilot to fly (default 0: the first heard; "
+                        "it is logged and shown)")
     p.add_argument("--seed", type=_seed, default=DEFAULT_SEED,
                    help=f"simulator world seed, >= 0 (default {DEFAULT_SEED}); `uav-soil demo "
                         "--seed N` draws the same map")
@@ -151,6 +155,10 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     st = summary.get("status")
     print(f"status       {st} (exit {summary.get('exit_code')})"
           + (f": {summary['error']}" if summary.get("error") else ""))
+    if summary.get("autopilot"):
+        print(f"vehicle      {summary['autopilot']} sysid {summary.get('sysid')}")
+    for failed in summary.get("end_action_failed") or ():
+        print(f"END ACTION   FAILED: {failed}")
     print(f"steps        {summary.get('steps')}, distance {summary.get('distance_m', 0):.1f} m, "
           f"wall {summary.get('duration_wall_s', 0):.1f} s"
           + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
@@ -251,6 +259,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
+                                     sysid=args.sysid,
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory))
     try:
