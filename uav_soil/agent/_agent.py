@@ -99,6 +99,8 @@ class _Flight:
         """Why the search ended without soil (summary ``not_found_reason``)."""
         self.mqtt: Any = None
         """The MQTT bridge, for the status line (None without --mqtt)."""
+        self.sampling: Any = None
+        """A sampling flight's record (:class:`._sampling.SampleLog`); None for one search."""
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -184,7 +186,8 @@ class _Flight:
         self.events.emit("resumed", step=self.stats.steps)
         self.phase = "searching"
 
-    async def run(self) -> str:
+    async def take_off(self) -> None:
+        """Connect, check, take off to the start height and start the setpoint stream."""
         m, v = self.m, self.v
         await v.connect()
         self.phase = "preflight"
@@ -197,8 +200,20 @@ class _Flight:
         here = self.pl.clamp(Setpoint(tel.north_m, tel.east_m, start.down_m, start.yaw_deg))[0]
         await v.start_setpoints(here)
         self.phase = "searching"
-        await self.move_to(start)
-        for _ in range(m.search.max_steps):
+
+    async def run(self) -> str:
+        await self.take_off()
+        await self.move_to(self.pl.start_setpoint())
+        if await self.search(self.m.search.max_steps):
+            return "found"
+        self.not_found_reason = self._why_not_found()
+        self.events.emit("not_found", **self.not_found_reason)
+        return "not_found"
+
+    async def search(self, max_steps: int) -> bool:
+        """Search with :attr:`pl` from where the vehicle is, at most ``max_steps`` images;
+        True when found (the vehicle is over the found point)."""
+        for _ in range(max_steps):
             await self._paused()
             self._check_control()
             cap = await self.cam.capture()
@@ -219,11 +234,9 @@ class _Flight:
                          "dlevel": d.action.dlevel} if d.action else None),
                 setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms)
             if d.found:
-                return "found"
+                return True
             await self.move_to(d.setpoint)
-        self.not_found_reason = self._why_not_found()
-        self.events.emit("not_found", **self.not_found_reason)
-        return "not_found"
+        return False
 
     def _why_not_found(self) -> dict[str, Any]:
         """The step budget ran out (setpoints are clamped, so the agent never leaves the area
@@ -338,7 +351,13 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     if bridge is not None:
                         side.append(tg.create_task(bridge.telemetry_loop(), name="mqtt-telemetry"))
                     try:
-                        status = await flight.run()
+                        if mission.sampling.scheme == "single":
+                            status = await flight.run()
+                        else:
+                            from uav_soil.agent._sampling import fly_sampling
+                            from uav_soil.plan import sampling_plan
+                            status = await fly_sampling(flight, sampling_plan(mission), run_dir,
+                                                        (sim_context or {}).get("world"))
                         flight.phase = "ending"
                         if status == "found":
                             code = EXIT_FOUND
@@ -347,8 +366,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                                 flight.phase = "landing"
                                 flight.landed = await vehicle.wait_landed(
                                     mission.vehicle.takeoff_timeout_s)
-                        else:
-                            code = EXIT_NOT_FOUND
+                        else:  # not found, or a sampling flight's last cell done
+                            code = EXIT_FOUND if status == "sampled" else EXIT_NOT_FOUND
                             await vehicle.end("rtl")
                         vehicle.finished()
                     except _Aborted:
@@ -471,6 +490,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         "duration_vehicle_s": ((st.t_boot_ms - st.t0_boot_ms) / 1000.0
                                if st.t0_boot_ms is not None else None),
     }
+    if flight is not None and flight.sampling is not None:
+        out["sampling"] = flight.sampling.counts()
     if flight is not None and flight.landed is not None:
         out["landed"] = flight.landed
     if flight is not None and flight.not_found_reason is not None and status == "not_found":

@@ -15,9 +15,13 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import shapely
 
 from uav_soil.agent._mission import Mission
 from uav_soil.errors import UnknownStateError
+from uav_soil.field.cellsearch import cell_waypoints, fitted_patterns
+from uav_soil.field.geometry import FieldShape
+from uav_soil.field.sampling import Cell
 from uav_soil.frames import PixelGrid
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import Action, HeuristicConfig, Observation, SearchPolicy
@@ -79,9 +83,16 @@ class Decision:
 
 
 class FlightPlanner:
-    """Mission → SearchPolicy in virtual pixels, and captures → setpoints."""
+    """Mission → SearchPolicy in virtual pixels, and captures → setpoints.
 
-    def __init__(self, mission: Mission) -> None:
+    With a ``cell`` (a sampling flight) the search starts at the cell's sample point with the
+    method's pattern fitted to the cell (:mod:`uav_soil.field.cellsearch`), setpoints are
+    kept inside the cell as well as the field, ``rng`` is the flight's one stream, and
+    ``remembered_px`` (blobs sampled or exhausted in earlier cells, world px) is carried in."""
+
+    def __init__(self, mission: Mission, *, cell: Cell | None = None,
+                 rng: np.random.Generator | None = None,
+                 remembered_px: tuple[tuple[float, float], ...] = ()) -> None:
         self.mission = mission
         band, cam = mission.altitude, mission.camera
         self.res_m = mission.res_m
@@ -104,11 +115,26 @@ class FlightPlanner:
         self.heuristic = HeuristicConfig(theta=s.theta, on_sighting=s.on_sighting,
                                          f_means=s.f_means)
         spec = s.spec
-        self.waypoints = make_pattern(spec.pattern, self.patterns, (0.0, 0.0), self.bounds)
-        self.policy = SearchPolicy(spec, center=(0.0, 0.0), bounds=self.bounds,
+        center = (0.0, 0.0)
+        self.cell = cell
+        self._cell_room = None
+        if cell is None:
+            self.waypoints = make_pattern(spec.pattern, self.patterns, center, self.bounds)
+        else:
+            center, self.bounds = cell.center_px(self.res_m), cell.bounds_px(self.res_m)
+            self.patterns = fitted_patterns(center, self.bounds, spacing=float(cam.image_px),
+                                            lissajous_a=s.lissajous_a,
+                                            lissajous_b=s.lissajous_b)
+            r = self.res_m
+            cell_px = shapely.transform(cell.polygon, lambda xy: xy * np.array([1 / r, -1 / r]))
+            self.waypoints = cell_waypoints(spec.pattern, self.patterns, center, self.bounds,
+                                            cell_px)
+            self._cell_room = cell.polygon.intersection(a.shape.inset(a.geofence_margin_m))
+        self.policy = SearchPolicy(spec, center=center, bounds=self.bounds,
                                    footprint=self.footprint, patterns=self.patterns,
                                    heuristic=self.heuristic, waypoints=self.waypoints)
-        self.rng = np.random.default_rng(s.seed)
+        self.policy.remember_exhausted(remembered_px)
+        self.rng = rng if rng is not None else np.random.default_rng(s.seed)
 
     # -- conversions ---------------------------------------------------------------------
 
@@ -140,6 +166,9 @@ class FlightPlanner:
         n, e, h = sp.north_m, sp.east_m, -sp.down_m
         yaw = sp.yaw_deg if math.isfinite(sp.yaw_deg) else m.search.yaw_deg
         cn, ce = m.area.clamp(n, e)
+        room = self._cell_room
+        if room is not None and not room.is_empty and not room.covers(shapely.Point(ce, cn)):
+            cn, ce = FieldShape.nearest_in(room, cn, ce)  # the cell's search stays in it
         ch = m.altitude.clamp(h)
         out = Setpoint(cn, ce, -ch, yaw % 360.0)
         changed = (not sp.is_finite() or abs(cn - sp.north_m) > 1e-9

@@ -163,6 +163,11 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
           f"wall {summary.get('duration_wall_s', 0):.1f} s"
           + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
              if summary.get("duration_vehicle_s") is not None else ""))
+    smp = summary.get("sampling")
+    if smp:
+        print(f"sampling     {smp['sampled']} of {smp['cells']} cells sampled, "
+              f"{smp['not_found']} not found, {smp['not_visited']} not visited, "
+              f"{smp['skipped']} skipped (samples.geojson, .csv, .kml, cells.geojson)")
     why = summary.get("not_found_reason")
     if why:
         print(f"why          {why['text']}")
@@ -181,6 +186,22 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     if mq:
         print(f"mqtt         {mq['text']}")
     print(f"artefacts    {run_dir}")
+
+
+def _check_sampling_endurance(mission: Mission) -> None:
+    """A sampling mission whose worst case does not fit the endurance is refused before
+    take-off, saying how many cells (in tour order, with the way home) would fit."""
+    from uav_soil.field.budget import endurance_check
+    from uav_soil.plan import sampling_budget, sampling_plan
+
+    check = endurance_check(sampling_plan(mission), sampling_budget(mission))
+    if not check["fits_endurance"]:
+        raise MissionError(mission.path, "vehicle.endurance_s",
+                           f"the sampling worst case ({check['worst_case_time_s']:.0f} s for "
+                           f"{check['cells']} cells) exceeds the usable endurance "
+                           f"({check['usable_s']:.0f} s); {check['cells_that_fit']} of "
+                           f"{check['cells']} cells fit: lower "
+                           "sampling.max_steps_per_sample, raise cell_m or the endurance")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -231,7 +252,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print_plan(plan)
         return 0
-    if not plan["fits_endurance"]:
+    if mission.sampling.scheme != "single":
+        _check_sampling_endurance(mission)
+    elif not plan["fits_endurance"]:
         raise MissionError(mission.path, "vehicle.endurance_s",
                            f"the worst case ({plan['worst_case_time_s']:.0f} s) exceeds the "
                            f"usable endurance ({plan['usable_s']:.0f} s of "

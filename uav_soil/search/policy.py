@@ -193,6 +193,11 @@ class SearchPolicy:
     def exhausted_blobs(self) -> list[tuple[float, float]]:
         return list(self._mem.exhausted)
 
+    def remember_exhausted(self, points: tuple[tuple[float, float], ...]) -> None:
+        """Carry blobs given up (or already sampled) elsewhere into this policy's memory,
+        world px; ``ours`` ignores sightings of them (a sampling flight's next cell)."""
+        self._mem.exhausted.extend((float(x), float(y)) for x, y in points)
+
     def act(self, obs: Observation, rng: np.random.Generator) -> Action:
         """The next action for an observation; ``rng`` draws the dive/explore decision."""
         if self.spec.kind == "naive":

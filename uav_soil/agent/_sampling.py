@@ -1,0 +1,306 @@
+"""The sampling flight: a mission's ``[sampling]`` plan flown cell by cell, every sample recorded.
+
+After the take-off (the single search's, :meth:`_Flight.take_off`) the agent visits the
+:class:`~uav_soil.field.SamplingPlan`'s cells in tour order. Per cell: climb to the transit
+height (the search's start height), fly the in-field path to the cell's sample point
+(:meth:`~uav_soil.field.FieldShape.path`, the same visibility graph that made the plan's legs,
+from wherever the last search ended), then search the cell with the mission's method, its
+pattern fitted to the cell and setpoints kept inside it (:class:`FlightPlanner` with a
+``cell``), at most ``max_steps_per_sample`` images, with the one search loop
+(:meth:`_Flight.search`) and the one ``move_to``. Blobs sampled or given up are remembered
+across cells in world pixels. On found the mission's ``on_found``: ``hover`` holds over the
+sample for :data:`HOVER_S` (vehicle clock), ``rtl`` only marks it (a return home would end the
+tour), ``land`` is not flown between cells yet and holds as ``hover`` does (recorded as such).
+A cell without soil within its budget is recorded ``not_found`` with the reason and the flight
+goes on; after the last cell the agent's end action is RTL.
+
+The record (:class:`SampleLog`) is rewritten after every cell, each file replaced atomically,
+so a crash or a Ctrl-C keeps every sample taken so far: ``samples.geojson``, ``samples.csv``,
+``samples.kml`` (one point per visited cell) and ``cells.geojson`` (every cell with its
+status: ``pending``, ``sampled``, ``not_found``, ``not_visited`` after an interruption, and the
+plan's ``skipped`` pieces).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import itertools
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from uav_soil.agent._planner import FlightPlanner, Setpoint
+from uav_soil.errors import ConfigError
+from uav_soil.field.sampling import Cell, SamplingPlan
+from uav_soil.field.writers import (
+    PointRecord,
+    geometry_lonlat,
+    points_geojson,
+    points_kml,
+    write_points_csv,
+)
+from uav_soil.frames import LocalFrame
+
+if TYPE_CHECKING:
+    from uav_soil.agent._agent import _Flight
+    from uav_soil.agent._sim import SimWorld
+
+__all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
+
+HOVER_S = 3.0
+"""``on_found = "hover"``: vehicle-clock seconds held over a sample before the next cell."""
+_HOVER_WALL_S = 60.0
+"""Upper bound of that hold in wall seconds (a vehicle clock that does not advance)."""
+COLUMNS = ("id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
+           "steps", "in_soil", "north_m", "east_m", "reason")
+"""The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SampleRecord:
+    """One visited cell: where its sample was taken, or why none was."""
+
+    id: int
+    """The cell's position in the tour (1-based)."""
+    cell: str
+    """The cell's label (``G003``, ``Z02``)."""
+    status: str
+    """``sampled`` or ``not_found``."""
+    lat: float
+    """WGS84 latitude of the sample (``not_found``: of the best image), degrees."""
+    lon: float
+    """WGS84 longitude, degrees."""
+    time_utc: str
+    """When the record was made, ISO 8601 UTC."""
+    height_m: float
+    """Height above home of the capture, metres."""
+    soil_fraction: float
+    """Soil share of the image (``not_found``: the best image of the cell)."""
+    steps: int
+    """Images taken in this cell."""
+    in_soil: bool | None
+    """Simulation only: the simulator's truth under the point (None on a real flight)."""
+    north_m: float
+    """Local position, metres north of home."""
+    east_m: float
+    """Local position, metres east of home."""
+    reason: str
+    """``found`` (with the on_found action), or why the cell has no sample."""
+
+
+class SampleLog:
+    """The record of a sampling flight, on disk after every change."""
+
+    def __init__(self, run_dir: Path, plan: SamplingPlan, frame: LocalFrame,
+                 world: SimWorld | None) -> None:
+        self.run_dir = run_dir
+        self.plan = plan
+        self.frame = frame
+        self.world = world
+        self.records: list[SampleRecord] = []
+        self.status: dict[int, str] = {c.id: "pending" for c in plan.cells}
+        self.write()
+
+    def add(self, rec: SampleRecord) -> None:
+        self.records.append(rec)
+        self.status[rec.id] = rec.status
+        self.write()
+
+    def close(self) -> None:
+        """The flight is over: cells never reached are ``not_visited``."""
+        for k, st in self.status.items():
+            if st == "pending":
+                self.status[k] = "not_visited"
+        self.write()
+
+    def counts(self) -> dict[str, Any]:
+        """For ``summary.json``."""
+        sts = list(self.status.values())
+        return {"scheme": self.plan.spec.scheme, "cells": len(self.plan.cells),
+                "sampled": sts.count("sampled"), "not_found": sts.count("not_found"),
+                "not_visited": sts.count("not_visited") + sts.count("pending"),
+                "skipped": len(self.plan.skipped),
+                "samples_in_soil": sum(1 for r in self.records
+                                       if r.status == "sampled" and r.in_soil),
+                "files": ["samples.geojson", "samples.csv", "samples.kml", "cells.geojson"]}
+
+    # -- files ---------------------------------------------------------------------------
+
+    def _points(self) -> list[PointRecord]:
+        out = []
+        for r in self.records:
+            props = {k: v for k, v in asdict(r).items() if k not in ("lat", "lon")}
+            if self.world is None:
+                props.pop("in_soil")
+            out.append(PointRecord(lat_deg=r.lat, lon_deg=r.lon, properties=props))
+        return out
+
+    def _cells_geojson(self) -> dict[str, Any]:
+        feats = []
+        by_id = {r.id: r for r in self.records}
+        for c in self.plan.cells:
+            g = json.loads(_geojson(geometry_lonlat(c.polygon, self.frame)))
+            r = by_id.get(c.id)
+            feats.append({"type": "Feature", "geometry": g, "properties": {
+                "id": c.id, "cell": c.label, "status": self.status[c.id],
+                "area_m2": round(c.area_m2, 1), "reason": r.reason if r else None}})
+        for s in self.plan.skipped:
+            g = json.loads(_geojson(geometry_lonlat(s.polygon, self.frame)))
+            feats.append({"type": "Feature", "geometry": g, "properties": {
+                "id": None, "cell": s.label, "status": "skipped",
+                "area_m2": round(float(s.polygon.area), 1), "reason": s.reason}})
+        return {"type": "FeatureCollection", "features": feats}
+
+    def write(self) -> None:
+        pts = self._points()
+        cols = [c for c in COLUMNS if c not in ("lat", "lon")
+                and (c != "in_soil" or self.world is not None)]
+        _atomic(self.run_dir / "samples.geojson",
+                lambda p: p.write_text(json.dumps(points_geojson(pts), indent=1) + "\n"))
+        _atomic(self.run_dir / "samples.csv", lambda p: write_points_csv(p, pts, cols))
+        _atomic(self.run_dir / "samples.kml",
+                lambda p: p.write_text(points_kml(pts, "samples", label="cell")))
+        _atomic(self.run_dir / "cells.geojson",
+                lambda p: p.write_text(json.dumps(self._cells_geojson(), indent=1) + "\n"))
+
+
+def _geojson(geom: Any) -> str:
+    import shapely
+    return str(shapely.to_geojson(shapely.orient_polygons(geom)))
+
+
+def _atomic(path: Path, write: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _utc_now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+# -- the flight ----------------------------------------------------------------------------
+
+async def _transit(flight: _Flight, field_pl: FlightPlanner, target_ne: tuple[float, float],
+                   height_m: float) -> None:
+    """Climb where the vehicle is, then fly the in-field path to ``target_ne`` at
+    ``height_m``, in pieces short enough for one ``move_to`` each."""
+    m, tel = flight.m, flight.v.tel
+    flight.pl = field_pl  # transit is clamped to the field, not to a cell
+    yaw = m.search.yaw_deg
+    here = field_pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m, yaw))[0]
+    await flight.move_to(here)
+    shape, margin = m.area.shape, m.area.geofence_margin_m
+    try:
+        path = shape.path((here.north_m, here.east_m), target_ne, margin)
+    except ConfigError:
+        path = [(here.north_m, here.east_m), target_ne]  # clamped point by point below
+    # one move_to must fit its step timeout even in real time: half of it at cruise speed
+    piece_m = max(5.0, 0.5 * m.safety.step_timeout_s * m.speeds.horizontal_m_s)
+    for (n0, e0), (n1, e1) in itertools.pairwise(path):
+        k = max(1, math.ceil(math.hypot(n1 - n0, e1 - e0) / piece_m))
+        for i in range(1, k + 1):
+            f = i / k
+            await flight.move_to(Setpoint(n0 + f * (n1 - n0), e0 + f * (e1 - e0), -height_m,
+                                          yaw))
+
+
+async def _hold(flight: _Flight, seconds: float) -> None:
+    """Hold the current target for ``seconds`` of the vehicle's clock (bounded in wall)."""
+    tel, v = flight.v.tel, flight.v
+    t0 = tel.time_boot_ms
+    end = time.monotonic() + _HOVER_WALL_S
+    while (tel.time_boot_ms - t0) & 0xFFFFFFFF < seconds * 1000.0 and time.monotonic() < end:
+        flight._check_control()
+        await v.sleep(0.05)
+
+
+async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.Generator,
+                       remembered: list[tuple[float, float]], height_m: float) -> bool:
+    """One cell's search from its sample point; remembered blobs grow with this cell's."""
+    m = flight.m
+    pl = FlightPlanner(m, cell=cell, rng=rng, remembered_px=tuple(remembered))
+    flight.pl = pl
+    await flight.move_to(Setpoint(cell.north_m, cell.east_m, -height_m, m.search.yaw_deg))
+    found = await flight.search(budget)
+    known = set(remembered)
+    remembered.extend(p for p in pl.policy.exhausted_blobs if p not in known)
+    cap = flight.stats.last_capture
+    if found and cap is not None:
+        remembered.append(pl.grid.to_px(cap.north_m, cap.east_m))
+    return found
+
+
+async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
+                       world: SimWorld | None) -> str:
+    """Fly every cell of ``plan``; ``sampled`` when at least one sample was taken, else
+    ``not_found``. The vehicle is left at the last cell for the agent's RTL."""
+    m = flight.m
+    field_pl = flight.pl
+    await flight.take_off()
+    v = flight.v
+    assert v.home is not None
+    log = SampleLog(run_dir, plan, v.home, world)
+    flight.sampling = log
+    band = m.altitude
+    transit_h = band.altitude(band.start_level)
+    budget = m.sampling.max_steps_per_sample or m.search.max_steps
+    rng = np.random.default_rng(m.search.seed)  # one stream for the whole flight
+    remembered: list[tuple[float, float]] = []
+    try:
+        for cell in plan.cells:
+            flight.phase = f"to {cell.label}"
+            flight.events.emit("cell_start", id=cell.id, cell=cell.label,
+                               north_m=cell.north_m, east_m=cell.east_m)
+            await _transit(flight, field_pl, (cell.north_m, cell.east_m), transit_h)
+            flight.phase = f"cell {cell.label}"
+            first = len(flight.stats.captures)
+            found = await _search_cell(flight, cell, budget, rng, remembered, transit_h)
+            caps = flight.stats.captures[first:]
+            cap = flight.stats.last_capture
+            if found and cap is not None:
+                d = flight.stats.last_decision
+                action = {"hover": "hover", "land": "hover (land between cells not flown)",
+                          "rtl": "marked"}[m.on_found]
+                if m.on_found in ("hover", "land"):
+                    await _hold(flight, HOVER_S)
+                g = v.home.to_geodetic(cap.north_m, cap.east_m)
+                rec = SampleRecord(
+                    id=cell.id, cell=cell.label, status="sampled", lat=g.lat_deg,
+                    lon=g.lon_deg, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
+                    soil_fraction=round(d.soil_fraction if d else math.nan, 4),
+                    steps=len(caps),
+                    in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
+                    north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
+                    reason=f"found; {action}")
+            else:
+                best = max(caps, key=lambda c: c["soil_fraction"], default=None)
+                n, e = ((best["north_m"], best["east_m"]) if best
+                        else (cell.north_m, cell.east_m))
+                g = v.home.to_geodetic(n, e)
+                text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil "
+                        f"at level <= {m.found.max_level} in {len(caps)} steps "
+                        "(sampling.max_steps_per_sample)")
+                if best is not None:
+                    text += (f"; best {100 * best['soil_fraction']:.0f} % soil at level "
+                             f"{best['level']:.0f}")
+                rec = SampleRecord(
+                    id=cell.id, cell=cell.label, status="not_found", lat=g.lat_deg,
+                    lon=g.lon_deg, time_utc=_utc_now(),
+                    height_m=round(best["height_m"], 3) if best else transit_h,
+                    soil_fraction=round(best["soil_fraction"], 4) if best else 0.0,
+                    steps=len(caps),
+                    in_soil=world.is_soil_ne(n, e) if world else None,
+                    north_m=round(n, 3), east_m=round(e, 3), reason=text)
+            log.add(rec)
+            flight.events.emit("cell_end", **asdict(rec))
+    finally:
+        flight.pl = field_pl
+        log.close()
+    return "sampled" if any(r.status == "sampled" for r in log.records) else "not_found"
