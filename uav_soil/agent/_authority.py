@@ -190,6 +190,13 @@ class Authority:
             self.step = "finished"
             self.landing = False
 
+    def touchdown_planned(self) -> None:
+        """The agent lands to take a sample and takes off again (a sampling flight): the
+        autopilot's disarm on the ground is expected, but the flight is not over, so every
+        mode the agent did not ask for still ends it."""
+        if self.yielded is None:
+            self.expect_armed = False
+
     def landing_planned(self) -> None:
         """The agent's end action lands: the autopilot's disarm on the ground is expected, and
         once disarmed the flight is over (what mode a landed autopilot reports next is its

@@ -10,7 +10,9 @@ pattern fitted to the cell and setpoints kept inside it (:class:`FlightPlanner` 
 (:meth:`_Flight.search`) and the one ``move_to``. Blobs sampled or given up are remembered
 across cells in world pixels. On found the mission's ``on_found``: ``hover`` holds over the
 sample for :data:`HOVER_S` (vehicle clock), ``rtl`` only marks it (a return home would end the
-tour), ``land`` is not flown between cells yet and holds as ``hover`` does (recorded as such).
+tour), ``land`` lands on it (:meth:`Vehicle.land_to_sample`: the disarm on the ground is
+expected, any foreign mode still ends everything) and takes off again with the vehicle's own
+phases.
 A cell without soil within its budget is recorded ``not_found`` with the reason and the flight
 goes on; after the last cell the agent's end action is RTL.
 
@@ -221,6 +223,19 @@ async def _hold(flight: _Flight, seconds: float) -> None:
         await v.sleep(0.05)
 
 
+async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
+    """Land on the sample, then take off again to ``height_m`` with the vehicle's own
+    phases (the authority's rules hold on the ground too)."""
+    v, tel, timeout_s = flight.v, flight.v.tel, flight.m.vehicle.takeoff_timeout_s
+    flight.phase = "landing"
+    await v.land_to_sample(timeout_s)
+    flight.phase = "takeoff"
+    await v.arm_and_takeoff(height_m, timeout_s)
+    here = flight.pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m,
+                                    flight.m.search.yaw_deg))[0]
+    await v.start_setpoints(here)
+
+
 async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.Generator,
                        remembered: list[tuple[float, float]], height_m: float) -> bool:
     """One cell's search from its sample point; remembered blobs grow with this cell's."""
@@ -266,11 +281,12 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
             cap = flight.stats.last_capture
             if found and cap is not None:
                 d = flight.stats.last_decision
-                action = {"hover": "hover", "land": "hover (land between cells not flown)",
-                          "rtl": "marked"}[m.on_found]
-                if m.on_found in ("hover", "land"):
-                    await _hold(flight, HOVER_S)
+                action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
                 g = v.home.to_geodetic(cap.north_m, cap.east_m)
+                if m.on_found == "hover":
+                    await _hold(flight, HOVER_S)
+                elif m.on_found == "land":
+                    await _land_and_take_off(flight, transit_h)
                 rec = SampleRecord(
                     id=cell.id, cell=cell.label, status="sampled", lat=g.lat_deg,
                     lon=g.lon_deg, time_utc=_utc_now(), height_m=round(cap.height_m, 3),

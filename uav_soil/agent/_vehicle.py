@@ -253,6 +253,29 @@ class Vehicle(VehicleLink):
         self.events.emit("land_timeout", height_m=self.tel.height_m)
         return False
 
+    async def land_to_sample(self, timeout_s: float) -> None:
+        """A sampling flight's ``on_found = "land"``: land here and wait (bounded) until the
+        autopilot has disarmed on the ground; :meth:`arm_and_takeoff` and
+        :meth:`start_setpoints` take off again. Unlike :meth:`end` nothing ends: the stream
+        keeps holding its target (LAND does not fly it) and the watchdog is kicked, the
+        disarm on the ground is expected, and any mode the agent did not ask for (on the
+        ground too) still ends everything."""
+        self.authority.doing("landing to sample", (FlightMode.LAND,))
+        await self.set_mode(FlightMode.LAND)
+        self.authority.touchdown_planned()
+        end = time.monotonic() + timeout_s
+        while self.tel.armed:
+            if time.monotonic() > end:
+                h = self.tel.height_m
+                raise VehicleError(f"landing to sample: not down and disarmed within "
+                                   f"{timeout_s:.0f} s (at "
+                                   + (f"{h:.1f} m)" if math.isfinite(h) else "an unknown "
+                                      "height)"))
+            await self.guard()
+            await asyncio.sleep(0.05)
+        self._set_state(VehicleState.READY)
+        self.events.emit("landed_to_sample", height_m=self.tel.height_m)
+
     async def hold_then_rtl(self) -> None:
         """Ctrl-C: hold where we are, then return to launch (best effort, bounded; a failed
         step is recorded in :attr:`end_failures`). A vehicle that is not armed (interrupted
