@@ -1,0 +1,214 @@
+"""``uav-soil fly --sim`` with ``[sampling] scheme = "grid"``: the plan's cells flown one by one
+over a small field with a pond, against a soil map written here so that the west and east
+cells have a soil patch and the middle one has none. The record (samples.geojson/.csv/.kml,
+cells.geojson, summary.json) is checked against the field and the simulator's truth; a cell
+without soil is ``not_found`` with its reason and the flight goes on; a Ctrl-C mid-field keeps
+the samples taken; a plan that does not fit the endurance is refused before take-off."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.agent.conftest import REPO, fly_cmd, pid_alive, run_fly
+from uav_soil.agent._mission import load_mission
+from uav_soil.frames import GeoPoint, LocalFrame
+
+HOME = (47.397742, 8.545594, 488.0)
+RES_M = 0.25
+MAP_PX = 721  # ±90 m around home at 0.25 m/px
+FIELD_NE = [(-20.0, -60.0), (-20.0, 60.0), (20.0, 60.0), (20.0, -60.0)]
+"""A 120 m × 40 m field (north, east), home at its centre, cut in three 40 m cells."""
+POND_NE = [(-6.0, 6.0), (-6.0, 14.0), (6.0, 14.0), (6.0, 6.0)]
+"""A pond in the middle cell, east of home."""
+PATCHES_NE = [(0.0, -40.0), (0.0, 40.0)]
+"""Soil discs of 8 m radius in the west and the east cell; the middle cell has none."""
+
+
+def _ring_lonlat(frame: LocalFrame, ring: list[tuple[float, float]]) -> list[list[float]]:
+    pts = [frame.to_geodetic(n, e) for n, e in ring]
+    out = [[g.lon_deg, g.lat_deg] for g in pts]
+    return [*out, out[0]]
+
+
+def _mission(tmp: Path, *, on_found: str = "land", endurance_s: float = 3000.0,
+             speedup: float = 40.0) -> Path:
+    frame = LocalFrame(GeoPoint(*HOME))
+    field = {"type": "Feature", "properties": {"name": "test field"}, "geometry": {
+        "type": "Polygon", "coordinates": [_ring_lonlat(frame, FIELD_NE),
+                                           _ring_lonlat(frame, POND_NE[::-1])]}}
+    (tmp / "field.geojson").write_text(json.dumps(field))
+    mask = np.zeros((MAP_PX, MAP_PX), np.uint8)
+    c = MAP_PX // 2
+    for n, e in PATCHES_NE:
+        cv2.circle(mask, (c + round(e / RES_M), c - round(n / RES_M)), round(8.0 / RES_M),
+                   255, -1)
+    cv2.imwrite(str(tmp / "soil.png"), mask)
+    text = (REPO / "uav_soil/missions/grid-sampling.toml").read_text()
+    text = text.replace('boundary = "fields/demo-farm.geojson"', 'boundary = "field.geojson"')
+    text = text.replace("cell_m = 100.0", "cell_m = 40.0")
+    text = text.replace('action = "land"', f'action = "{on_found}"')
+    text = text.replace("endurance_s = 3000.0", f"endurance_s = {endurance_s}")
+    text = text.replace("size_px = 800", f'size_px = {MAP_PX}\nmap = "soil.png"')
+    text = text.replace("speedup = 40.0", f"speedup = {speedup}")
+    p = tmp / "grid.toml"
+    p.write_text(text)
+    return p
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def _events(out: Path) -> list[dict]:
+    return [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines() if ln]
+
+
+def _local(lat: float, lon: float) -> tuple[float, float]:
+    n, e, _ = LocalFrame(GeoPoint(*HOME)).to_ned(GeoPoint(lat, lon, HOME[2]))
+    return n, e
+
+
+def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path) -> None:
+    mission_path = _mission(tmp_path)
+    mission = load_mission(mission_path)
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = _summary(out)
+    assert s["status"] == "sampled"
+    assert s["sampling"] | {"files": None} == {
+        "scheme": "grid", "cells": 3, "sampled": 2, "not_found": 1, "not_visited": 0,
+        "skipped": 0, "samples_in_soil": 2, "files": None}
+    assert s["sim"]["final"]["counters"]["setpoints_rejected"] == 0
+    assert s["sim"]["final"]["counters"]["failsafes"] == []
+    assert s["sim"]["final"]["mode"] == "RTL"  # the end of the tour
+    assert "2 of 3 cells sampled, 1 not found" in r.stdout
+
+    # samples.geojson: one point per cell, in tour order, inside the field
+    doc = json.loads((out / "samples.geojson").read_text())
+    assert doc["type"] == "FeatureCollection"
+    feats = doc["features"]
+    assert [f["properties"]["id"] for f in feats] == [1, 2, 3]
+    shape = mission.area.shape
+    by_status: dict[str, list[dict]] = {}
+    for f in feats:
+        p = f["properties"]
+        assert f["geometry"]["type"] == "Point"
+        lon, lat = f["geometry"]["coordinates"]
+        assert (p["lat"], p["lon"]) == (lat, lon)
+        n, e = _local(lat, lon)
+        assert shape.contains(n, e, mission.area.geofence_margin_m - 0.6), (n, e)
+        assert abs(n - p["north_m"]) < 0.05 and abs(e - p["east_m"]) < 0.05
+        assert {"cell", "status", "time_utc", "height_m", "soil_fraction", "steps",
+                "in_soil", "reason"} <= set(p)
+        assert p["time_utc"].endswith("Z") and 1 <= p["steps"] <= 25
+        by_status.setdefault(p["status"], []).append(p)
+    assert len(by_status["sampled"]) == 2 and len(by_status["not_found"]) == 1
+    for p in by_status["sampled"]:
+        assert p["in_soil"] is True and p["soil_fraction"] > 0.9
+        assert abs(p["north_m"]) < 10 and abs(abs(p["east_m"]) - 40) < 10  # on a patch
+        assert p["reason"] == "found; landed"
+    empty = by_status["not_found"][0]
+    assert -20.0 < empty["east_m"] < 20.0  # the middle cell
+    assert empty["steps"] == 25 and empty["in_soil"] is False
+    assert empty["reason"].startswith("truncated: no image with > 90 % soil")
+
+    # the flight went on after the cell without soil
+    ev = _events(out)
+    kinds = [(e["event"], e.get("cell")) for e in ev if e["event"] in ("cell_start",
+                                                                       "cell_end")]
+    assert len(kinds) == 6
+    i_empty = kinds.index(("cell_end", empty["cell"]))
+    assert i_empty < len(kinds) - 1, kinds
+    assert sum(e["event"] == "landed_to_sample" for e in ev) == 2
+    assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "rtl"
+
+    # samples.csv: the same rows and columns
+    with (out / "samples.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(x["id"]) for x in rows] == [1, 2, 3]
+    assert [x["status"] for x in rows] == [f["properties"]["status"] for f in feats]
+    assert {"id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
+            "steps", "in_soil"} <= set(rows[0])
+    assert float(rows[0]["lat"]) == pytest.approx(feats[0]["properties"]["lat"], abs=1e-9)
+
+    # samples.kml: a placemark per sample named by its cell
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    kml = ET.parse(out / "samples.kml").getroot()
+    names = [pm.findtext("k:name", namespaces=ns) for pm in kml.iter(f"{{{ns['k']}}}Placemark")]
+    assert names == [f["properties"]["cell"] for f in feats]
+
+    # cells.geojson: every cell with its status and polygon
+    cells = json.loads((out / "cells.geojson").read_text())["features"]
+    assert {c["properties"]["cell"]: c["properties"]["status"] for c in cells} == {
+        f["properties"]["cell"]: f["properties"]["status"] for f in feats}
+    assert all(c["geometry"]["type"] in ("Polygon", "MultiPolygon") for c in cells)
+    middle = next(c for c in cells if c["properties"]["status"] == "not_found")
+    assert len(middle["geometry"]["coordinates"]) == 2  # the pond is a hole of the cell
+    assert not pid_alive(s["sim"]["pid"])
+
+
+def _wait_records(out: Path, n: int, timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        p = out / "samples.csv"
+        if p.exists() and len(p.read_text().splitlines()) >= n + 1:
+            return
+        time.sleep(0.1)
+    pytest.fail(f"fewer than {n} sample records within {timeout_s} s")
+
+
+def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
+    mission_path = _mission(tmp_path, on_found="hover", speedup=10.0)
+    out = tmp_path / "run"
+    agent = subprocess.Popen(fly_cmd("--sim", "--mission", str(mission_path), "--out",
+                                     str(out)), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                             cwd=REPO, start_new_session=True)
+    try:
+        _wait_records(out, 1, 120)
+        before = json.loads((out / "samples.geojson").read_text())["features"]
+        os.killpg(agent.pid, signal.SIGINT)
+        _, err = agent.communicate(timeout=60)
+    finally:
+        if agent.poll() is None:
+            os.killpg(agent.pid, signal.SIGKILL)
+            agent.communicate(timeout=5)
+    assert agent.returncode == 130, err
+    s = _summary(out)
+    assert s["status"] == "interrupted"
+    after = json.loads((out / "samples.geojson").read_text())["features"]
+    assert len(after) >= len(before) >= 1
+    assert after[:len(before)] == before  # nothing taken back
+    smp = s["sampling"]
+    assert smp["sampled"] + smp["not_found"] == len(after)
+    assert smp["not_visited"] == 3 - len(after) >= 1
+    statuses = [c["properties"]["status"]
+                for c in json.loads((out / "cells.geojson").read_text())["features"]]
+    assert statuses.count("not_visited") == smp["not_visited"]
+    with (out / "samples.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) == len(after)
+    assert not any(p.name.endswith(".tmp") for p in out.iterdir())
+    assert [e["mode"] for e in _events(out) if e["event"] == "mode_set"][-2:] == ["hold",
+                                                                                 "rtl"]
+
+
+def test_a_plan_that_does_not_fit_the_endurance_is_refused_before_take_off(
+        tmp_path: Path) -> None:
+    mission_path = _mission(tmp_path, endurance_s=500.0)
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "vehicle.endurance_s" in r.stderr and "of 3 cells fit" in r.stderr
+    assert not (out / "flight.tlog").exists()  # nothing was started
