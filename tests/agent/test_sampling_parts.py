@@ -1,0 +1,134 @@
+"""The pieces of a sampling flight without a vehicle: a cell's planner (pattern fitted to the
+cell, targets kept in it, memory carried in), the authority while landing to sample, and the
+record files (written atomically, complete after every change)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from uav_soil.agent import FlightPlanner, Setpoint, load_mission
+from uav_soil.agent._authority import Authority
+from uav_soil.agent._modes import FlightMode
+from uav_soil.agent._sampling import SampleLog, SampleRecord
+from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.plan import sampling_plan
+
+REPO = Path(__file__).resolve().parents[2]
+GRID = REPO / "uav_soil/missions/grid-sampling.toml"
+F = FlightMode
+
+
+def test_a_cell_planner_searches_the_cell_and_keeps_its_targets_in_it() -> None:
+    m = load_mission(GRID)
+    plan = sampling_plan(m)
+    whole = FlightPlanner(m)
+    cell = plan.cells[2]
+    pl = FlightPlanner(m, cell=cell, rng=np.random.default_rng(0))
+    r = pl.res_m
+    # the pattern is the cell's: every waypoint inside the cell, none of the whole field's
+    wp_ne = np.c_[-pl.waypoints[:, 1] * r, pl.waypoints[:, 0] * r]
+    assert shapely.contains_xy(cell.polygon.buffer(1e-6), wp_ne[:, 1], wp_ne[:, 0]).all()
+    assert len(pl.waypoints) != len(whole.waypoints) or not np.allclose(pl.waypoints,
+                                                                       whole.waypoints)
+    assert pl.policy.center == pytest.approx(cell.center_px(r))
+    # a target far outside the cell comes back into it (and stays in the field)
+    far = Setpoint(cell.north_m + 500.0, cell.east_m - 500.0, -6.0, 0.0)
+    sp, clamped = pl.clamp(far)
+    assert clamped
+    assert cell.polygon.buffer(1e-6).covers(shapely.Point(sp.east_m, sp.north_m))
+    assert m.area.contains(sp.north_m, sp.east_m, m.area.geofence_margin_m - 1e-3)
+    # the sample point itself is unchanged
+    sp0, c0 = pl.clamp(Setpoint(cell.north_m, cell.east_m, -6.0, 0.0))
+    assert not c0 and (sp0.north_m, sp0.east_m) == (cell.north_m, cell.east_m)
+    # the field's planner does not clamp to the cell
+    assert whole.clamp(far)[0] != sp
+
+
+def test_blobs_remembered_in_earlier_cells_are_carried_into_the_next() -> None:
+    m = load_mission(GRID)
+    cell = sampling_plan(m).cells[0]
+    pl = FlightPlanner(m, cell=cell, rng=np.random.default_rng(0),
+                       remembered_px=((10.0, -20.0), (3.5, 4.5)))
+    assert pl.policy.exhausted_blobs == [(10.0, -20.0), (3.5, 4.5)]
+    assert FlightPlanner(m, cell=cell).policy.exhausted_blobs == []
+
+
+def _landing_to_sample() -> Authority:
+    """Armed and searching in OFFBOARD, then LAND commanded and confirmed to sample."""
+    a = Authority()
+    a.heartbeat(mode=F.HOLD, armed=False, now_s=0.0)
+    assert a.request_mode(F.OFFBOARD)
+    a.heartbeat(mode=F.OFFBOARD, armed=True, now_s=0.1)
+    a.mode_confirmed(F.OFFBOARD)
+    a.armed_by_agent()
+    a.doing("landing to sample", (F.LAND,))
+    assert a.request_mode(F.LAND)
+    a.heartbeat(mode=F.LAND, armed=True, now_s=0.2)
+    a.mode_confirmed(F.LAND)
+    a.touchdown_planned()
+    assert a.yielded is None
+    return a
+
+
+def test_landing_to_sample_expects_the_disarm_but_not_a_foreign_mode() -> None:
+    a = _landing_to_sample()
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=0.3) is None  # down and disarmed
+    assert a.may_command and a.step == "landing to sample"  # the flight is not over
+    y = a.heartbeat(mode=F.HOLD, armed=False, now_s=0.4)  # a person, on the ground
+    assert y is not None and y.by == "pilot" and not a.may_command
+    assert "landing to sample" in y.pending
+
+
+def test_a_foreign_mode_during_the_descent_to_sample_ends_authority() -> None:
+    a = _landing_to_sample()
+    y = a.heartbeat(mode=F.MANUAL, armed=True, now_s=0.3)  # a pilot's stick mode
+    assert y is not None and y.by == "pilot"
+    assert not a.may_command and not a.request_mode(F.HOLD)
+
+
+def test_after_taking_off_again_a_disarm_is_someone_elses() -> None:
+    a = _landing_to_sample()
+    a.heartbeat(mode=F.LAND, armed=False, now_s=0.3)
+    assert a.request_mode(F.HOLD)
+    a.heartbeat(mode=F.HOLD, armed=False, now_s=0.4)
+    a.mode_confirmed(F.HOLD)
+    a.heartbeat(mode=F.HOLD, armed=True, now_s=0.5)
+    a.armed_by_agent()
+    a.expect(frozenset({F.HOLD, F.TAKEOFF}))
+    y = a.heartbeat(mode=F.HOLD, armed=False, now_s=0.6)
+    assert y is not None and y.reason.startswith("vehicle disarmed")
+
+
+def test_the_record_is_complete_after_every_change(tmp_path: Path) -> None:
+    m = load_mission(GRID)
+    plan = sampling_plan(m)
+    frame = LocalFrame(GeoPoint(47.397742, 8.545594, 488.0))
+    log = SampleLog(tmp_path, plan, frame, world=None)
+    cells = json.loads((tmp_path / "cells.geojson").read_text())["features"]
+    assert [c["properties"]["status"] for c in cells] == ["pending"] * len(plan.cells)
+    assert json.loads((tmp_path / "samples.geojson").read_text())["features"] == []
+    c = plan.cells[0]
+    g = frame.to_geodetic(c.north_m, c.east_m)
+    log.add(SampleRecord(id=1, cell=c.label, status="sampled", lat=g.lat_deg, lon=g.lon_deg,
+                         time_utc="2026-01-01T00:00:00.000Z", height_m=4.1, soil_fraction=0.97,
+                         steps=6, in_soil=None, north_m=c.north_m, east_m=c.east_m,
+                         reason="found; landed"))
+    feats = json.loads((tmp_path / "samples.geojson").read_text())["features"]
+    assert len(feats) == 1 and feats[0]["properties"]["cell"] == c.label
+    assert "in_soil" not in feats[0]["properties"]  # not a simulation: no truth to give
+    with (tmp_path / "samples.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0]["status"] == "sampled" and "in_soil" not in rows[0]
+    log.close()
+    sts = [c["properties"]["status"]
+           for c in json.loads((tmp_path / "cells.geojson").read_text())["features"]]
+    assert sts == ["sampled"] + ["not_visited"] * (len(plan.cells) - 1)
+    assert log.counts()["sampled"] == 1 and log.counts()["not_visited"] == len(plan.cells) - 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "cells.geojson", "samples.csv", "samples.geojson", "samples.kml"]
