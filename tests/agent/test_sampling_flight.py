@@ -212,3 +212,72 @@ def test_a_plan_that_does_not_fit_the_endurance_is_refused_before_take_off(
     assert r.returncode == 2, r.stdout + r.stderr
     assert "vehicle.endurance_s" in r.stderr and "of 3 cells fit" in r.stderr
     assert not (out / "flight.tlog").exists()  # nothing was started
+
+
+PX4_LAND = (4 << 16) | (6 << 24)
+PX4_HOLD = (4 << 16) | (3 << 24)
+
+
+def test_a_ground_station_taking_over_during_the_landing_to_sample_ends_the_flight(
+        tmp_path: Path) -> None:
+    """The authority holds across cells: a mode change while the agent lands on a sample is
+    a takeover (exit 4), and the agent neither takes off again nor flies to the next cell."""
+    from pymavlink import mavutil
+
+    from tests.agent.conftest import free_udp_port
+    from uav_soil.agent._sim import SimProcess
+
+    mission_path = _mission(tmp_path, speedup=4.0)
+    agent_port, gcs_port = free_udp_port(), free_udp_port()
+    argv = SimProcess(load_mission(mission_path), out_port=agent_port, seed=1, speedup=4.0,
+                      extra_args=("--out", f"udp:127.0.0.1:{gcs_port}")).argv()
+    simp = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.DEVNULL, text=True)
+    gcs = None
+    agent = None
+    out = tmp_path / "run"
+    try:
+        assert simp.stdout is not None
+        assert json.loads(simp.stdout.readline())["event"] == "ready"
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=250,
+                                         source_component=190)
+        agent = subprocess.Popen(
+            fly_cmd("--connect", f"udpin://127.0.0.1:{agent_port}", "--allow-arm",
+                    "--mission", str(mission_path), "--out", str(out)),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+            text=True, cwd=REPO)
+        landing = None
+        end = time.monotonic() + 120
+        while time.monotonic() < end and landing is None and agent.poll() is None:
+            m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if (m is not None and m.get_srcSystem() == 1 and m.get_srcComponent() == 1
+                    and m.custom_mode == PX4_LAND
+                    and m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                landing = m
+        assert landing is not None, "the agent never landed to sample"
+        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1 | 128, 4, 3,
+                                  0, 0, 0, 0)
+        _, err = agent.communicate(timeout=60)
+        assert agent.returncode == 4, err
+    finally:
+        if agent is not None and agent.poll() is None:
+            agent.kill()
+            agent.communicate(timeout=5)
+        if gcs is not None:
+            gcs.close()
+        simp.send_signal(signal.SIGINT)
+        try:
+            simp.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            simp.kill()
+            simp.communicate(timeout=5)
+    s = _summary(out)
+    assert s["status"] == "pilot_override"
+    assert "landing to sample" in s["yielded"]["pending"]
+    ev = _events(out)
+    assert not any(e["event"] == "landed_to_sample" for e in ev)
+    starts = [e["cell"] for e in ev if e["event"] == "cell_start"]
+    ends = [e["cell"] for e in ev if e["event"] == "cell_end"]
+    assert ends == starts[:-1]  # the cell being landed on never ended, no next cell began
+    assert s["sampling"]["sampled"] == 0 and s["sampling"]["not_visited"] == 3 - len(ends)
+    assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "land"  # nothing after
