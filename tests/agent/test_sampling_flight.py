@@ -79,19 +79,25 @@ def _local(lat: float, lon: float) -> tuple[float, float]:
     return n, e
 
 
-def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path) -> None:
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopilot: str
+                                                         ) -> None:
     mission_path = _mission(tmp_path)
     mission = load_mission(mission_path)
     out = tmp_path / "run"
-    r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=240)
+    r = run_fly("--sim", "--autopilot", autopilot, "--mission", str(mission_path), "--out",
+                str(out), timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
-    assert s["status"] == "sampled"
+    assert s["status"] == "sampled" and s["autopilot"] == autopilot
     assert s["sampling"] | {"files": None} == {
         "scheme": "grid", "cells": 3, "sampled": 2, "not_found": 1, "not_visited": 0,
-        "skipped": 0, "samples_in_soil": 2, "files": None}
-    assert s["sim"]["final"]["counters"]["setpoints_rejected"] == 0
-    assert s["sim"]["final"]["counters"]["failsafes"] == []
+        "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2, "files": None}
+    counters = s["sim"]["final"]["counters"]
+    assert counters["setpoints_out_of_fence"] == counters["setpoints_nonfinite"] == 0
+    if autopilot == "px4":  # ArduPilot refuses the stream on the ground and in LAND
+        assert counters["setpoints_rejected"] == 0
+    assert counters["failsafes"] == []
     assert s["sim"]["final"]["mode"] == "RTL"  # the end of the tour
     assert "2 of 3 cells sampled, 1 not found" in r.stdout
 
@@ -279,5 +285,11 @@ def test_a_ground_station_taking_over_during_the_landing_to_sample_ends_the_flig
     starts = [e["cell"] for e in ev if e["event"] == "cell_start"]
     ends = [e["cell"] for e in ev if e["event"] == "cell_end"]
     assert ends == starts[:-1]  # the cell being landed on never ended, no next cell began
-    assert s["sampling"]["sampled"] == 0 and s["sampling"]["not_visited"] == 3 - len(ends)
+    smp = s["sampling"]
+    assert smp["sampled"] == 0 and smp["found_action_not_done"] == 1
+    assert smp["not_visited"] == 3 - len(ends) - 1
+    # the sample found is on disk although its landing never completed
+    last = json.loads((out / "samples.geojson").read_text())["features"][-1]["properties"]
+    assert last["cell"] == starts[-1] and last["status"] == "found"
+    assert last["reason"] == "found; land started"
     assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "land"  # nothing after

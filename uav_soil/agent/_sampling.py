@@ -19,7 +19,8 @@ goes on; after the last cell the agent's end action is RTL.
 The record (:class:`SampleLog`) is rewritten after every cell, each file replaced atomically,
 so a crash or a Ctrl-C keeps every sample taken so far: ``samples.geojson``, ``samples.csv``,
 ``samples.kml`` (one point per visited cell) and ``cells.geojson`` (every cell with its
-status: ``pending``, ``sampled``, ``not_found``, ``not_visited`` after an interruption, and the
+status: ``pending``, ``sampled``, ``not_found``, ``found`` (the flight ended during the on_found
+action; the record is written before it), ``not_visited`` after an interruption, and the
 plan's ``skipped`` pieces).
 """
 
@@ -31,7 +32,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -73,7 +74,8 @@ class SampleRecord:
     cell: str
     """The cell's label (``G003``, ``Z02``)."""
     status: str
-    """``sampled`` or ``not_found``."""
+    """``sampled``, ``not_found``, or ``found`` (soil found, the on_found action not
+    completed: the flight ended during it)."""
     lat: float
     """WGS84 latitude of the sample (``not_found``: of the best image), degrees."""
     lon: float
@@ -114,6 +116,12 @@ class SampleLog:
         self.status[rec.id] = rec.status
         self.write()
 
+    def replace_last(self, rec: SampleRecord) -> None:
+        """The last record, completed (its on_found action done)."""
+        self.records[-1] = rec
+        self.status[rec.id] = rec.status
+        self.write()
+
     def close(self) -> None:
         """The flight is over: cells never reached are ``not_visited``."""
         for k, st in self.status.items():
@@ -126,6 +134,7 @@ class SampleLog:
         sts = list(self.status.values())
         return {"scheme": self.plan.spec.scheme, "cells": len(self.plan.cells),
                 "sampled": sts.count("sampled"), "not_found": sts.count("not_found"),
+                "found_action_not_done": sts.count("found"),
                 "not_visited": sts.count("not_visited") + sts.count("pending"),
                 "skipped": len(self.plan.skipped),
                 "samples_in_soil": sum(1 for r in self.records
@@ -230,9 +239,12 @@ async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
     flight.phase = "landing"
     await v.land_to_sample(timeout_s)
     flight.phase = "takeoff"
-    await v.arm_and_takeoff(height_m, timeout_s)
+    # The stream still holds the found point's height; an autopilot that follows targets as
+    # soon as it flies (ArduPilot GUIDED) would stop the climb there: aim it at the take-off.
     here = flight.pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m,
                                     flight.m.search.yaw_deg))[0]
+    v.set_target(here)
+    await v.arm_and_takeoff(height_m, timeout_s)
     await v.start_setpoints(here)
 
 
@@ -283,18 +295,21 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 d = flight.stats.last_decision
                 action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
                 g = v.home.to_geodetic(cap.north_m, cap.east_m)
-                if m.on_found == "hover":
-                    await _hold(flight, HOVER_S)
-                elif m.on_found == "land":
-                    await _land_and_take_off(flight, transit_h)
                 rec = SampleRecord(
-                    id=cell.id, cell=cell.label, status="sampled", lat=g.lat_deg,
+                    id=cell.id, cell=cell.label, status="found", lat=g.lat_deg,
                     lon=g.lon_deg, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
                     soil_fraction=round(d.soil_fraction if d else math.nan, 4),
                     steps=len(caps),
                     in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
                     north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
-                    reason=f"found; {action}")
+                    reason=f"found; {m.on_found} started")
+                log.add(rec)  # on disk before the on_found action: never lost
+                if m.on_found == "hover":
+                    await _hold(flight, HOVER_S)
+                elif m.on_found == "land":
+                    await _land_and_take_off(flight, transit_h)
+                rec = replace(rec, status="sampled", reason=f"found; {action}")
+                log.replace_last(rec)
             else:
                 best = max(caps, key=lambda c: c["soil_fraction"], default=None)
                 n, e = ((best["north_m"], best["east_m"]) if best
@@ -314,7 +329,7 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                     steps=len(caps),
                     in_soil=world.is_soil_ne(n, e) if world else None,
                     north_m=round(n, 3), east_m=round(e, 3), reason=text)
-            log.add(rec)
+                log.add(rec)
             flight.events.emit("cell_end", **asdict(rec))
     finally:
         flight.pl = field_pl
