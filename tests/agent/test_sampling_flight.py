@@ -218,6 +218,11 @@ def test_a_plan_that_does_not_fit_the_endurance_is_refused_before_take_off(
     assert r.returncode == 2, r.stdout + r.stderr
     assert "vehicle.endurance_s" in r.stderr and "of 3 cells fit" in r.stderr
     assert not (out / "flight.tlog").exists()  # nothing was started
+    dry = run_fly("--dry-run", "--mission", str(mission_path), timeout=60)
+    assert dry.returncode == 0, dry.stderr
+    assert "DOES NOT FIT" in dry.stdout and "of 3 cells fit" in dry.stdout
+    ok = run_fly("--dry-run", "--json", "--mission", str(_mission(tmp_path)), timeout=60)
+    assert json.loads(ok.stdout)["sampling"]["fits_endurance"] is True
 
 
 PX4_LAND = (4 << 16) | (6 << 24)

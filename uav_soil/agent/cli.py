@@ -148,6 +148,14 @@ def _print_plan(plan: dict[str, Any]) -> None:
         "reserve -> "
         + ("fits" if plan["fits_endurance"] else "DOES NOT FIT"),
     ]
+    smp: Any = plan.get("sampling")
+    if smp:
+        lines[-1] += " (one search; the sampling flight's is below)"
+        lines.append(
+            f"sampling     {smp['cells']} cells, tour {smp['tour_length_m']:.0f} m; worst case "
+            f"{smp['worst_case_time_s']:.0f} s of usable {smp['usable_s']:.0f} s -> "
+            + ("fits" if smp["fits_endurance"] else
+               f"DOES NOT FIT ({smp['cells_that_fit']} of {smp['cells']} cells fit)"))
     print("\n".join(lines))
 
 
@@ -188,13 +196,17 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     print(f"artefacts    {run_dir}")
 
 
-def _check_sampling_endurance(mission: Mission) -> None:
-    """A sampling mission whose worst case does not fit the endurance is refused before
-    take-off, saying how many cells (in tour order, with the way home) would fit."""
+def _sampling_check(mission: Mission) -> dict[str, Any]:
+    """The sampling plan's worst case against the endurance (``uav-soil plan``'s)."""
     from uav_soil.field.budget import endurance_check
     from uav_soil.plan import sampling_budget, sampling_plan
 
-    check = endurance_check(sampling_plan(mission), sampling_budget(mission))
+    return endurance_check(sampling_plan(mission), sampling_budget(mission))
+
+
+def _refuse_sampling(mission: Mission, check: dict[str, Any]) -> None:
+    """A sampling mission whose worst case does not fit the endurance is refused before
+    take-off, saying how many cells (in tour order, with the way home) would fit."""
     if not check["fits_endurance"]:
         raise MissionError(mission.path, "vehicle.endurance_s",
                            f"the sampling worst case ({check['worst_case_time_s']:.0f} s for "
@@ -246,14 +258,17 @@ def run(args: argparse.Namespace) -> int:
         _check_camera(args.camera)
     _check_sim_map(mission)
     plan = plan_summary(mission)
+    check = _sampling_check(mission) if mission.sampling.scheme != "single" else None
+    if check is not None:
+        plan["sampling"] = check
     if args.dry_run:
         if args.json:
             print(json.dumps(plan, indent=2))
         else:
             _print_plan(plan)
         return 0
-    if mission.sampling.scheme != "single":
-        _check_sampling_endurance(mission)
+    if check is not None:
+        _refuse_sampling(mission, check)
     elif not plan["fits_endurance"]:
         raise MissionError(mission.path, "vehicle.endurance_s",
                            f"the worst case ({plan['worst_case_time_s']:.0f} s) exceeds the "
