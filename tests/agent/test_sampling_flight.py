@@ -298,3 +298,21 @@ def test_a_ground_station_taking_over_during_the_landing_to_sample_ends_the_flig
     assert last["cell"] == starts[-1] and last["status"] == "found"
     assert last["reason"] == "found; land started"
     assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "land"  # nothing after
+
+
+def test_the_shipped_zone_mission_flies_its_zones(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(REPO / "uav_soil/missions/zone-sampling.toml"),
+                "--out", str(out), timeout=240)
+    assert r.returncode in (0, 1), r.stdout + r.stderr
+    s = _summary(out)
+    smp = s["sampling"]
+    assert smp["scheme"] == "zones" and smp["cells"] == 5
+    assert smp["sampled"] + smp["not_found"] == 5 and smp["not_visited"] == 0
+    assert smp["samples_in_soil"] == smp["sampled"]
+    feats = json.loads((out / "samples.geojson").read_text())["features"]
+    assert [f["properties"]["cell"] for f in feats] == [f"Z{i:02d}" for i in range(1, 6)]
+    mission = load_mission(REPO / "uav_soil/missions/zone-sampling.toml")
+    for f in feats:
+        n, e = _local(f["properties"]["lat"], f["properties"]["lon"])
+        assert mission.area.shape.contains(n, e), (n, e)

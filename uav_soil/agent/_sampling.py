@@ -228,8 +228,7 @@ async def _hold(flight: _Flight, seconds: float) -> None:
     t0 = tel.time_boot_ms
     end = time.monotonic() + _HOVER_WALL_S
     while (tel.time_boot_ms - t0) & 0xFFFFFFFF < seconds * 1000.0 and time.monotonic() < end:
-        flight._check_control()
-        await v.sleep(0.05)
+        await v.sleep(0.05)  # its guard raises on Ctrl-C, an abort or a takeover
 
 
 async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
