@@ -237,11 +237,11 @@ async def _signals(control: Control) -> AsyncIterator[None]:
 async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_us: bool,
                       allow_arm: bool = False, camera_source: str | None = None,
                       mqtt_url: str | None = None, live: bool = False,
-                      control: Control | None = None,
+                      control: Control | None = None, web: str | None = None,
                       sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
-    port."""
+    port. With ``web`` ([HOST:]PORT) the mission view is served (uav_soil.web)."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -261,6 +261,13 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
             parse_mqtt_url(mqtt_url)
             bridge = await outer.enter_async_context(
                 MqttBridge(mqtt_url, mission.vehicle.name, events, None, control))
+        server: Any = None
+        if web is not None:
+            from uav_soil.web import serve_flight
+            server = await outer.enter_async_context(
+                serve_flight(web, mission, events, control))
+            server.bridge = bridge
+            print(f"web view     {server.url}", file=sys.stderr, flush=True)
         try:
             async with contextlib.AsyncExitStack() as stack:
                 await stack.enter_async_context(_signals(control))
@@ -275,6 +282,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     sim_context["world_matches"] = bool(
                         abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
                             "abundance", -1))) < 1e-4)
+                    if server is not None:
+                        server.sim_world = w
                     events.emit("sim_started", pid=sim.pid, ready=sim.ready)
                 vehicle = await stack.enter_async_context(
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
@@ -290,6 +299,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
                 if bridge is not None:
                     bridge.vehicle = vehicle
+                if server is not None:
+                    server.flight = flight
                 async with asyncio.TaskGroup() as tg:
                     side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
                     if live:

@@ -78,6 +78,9 @@ def register(sub: Any) -> None:
                         "/dev/video0 or 'frames/*.png' (colour-segmented)")
     p.add_argument("--mqtt", default=None, metavar="URL", help="mqtt://HOST:PORT telemetry "
                    "and commands (see docs/mqtt.md)")
+    p.add_argument("--web", default=None, metavar="[HOST:]PORT",
+                   help="serve the live mission view (host default 127.0.0.1, port 0 = any "
+                        "free one; the printed URL carries the control token; docs/web.md)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="artefact directory (default runs/<UTC time>)")
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
@@ -163,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
     if args.mqtt:
         from uav_soil.agent._mqtt import parse_mqtt_url
         parse_mqtt_url(args.mqtt)
+    if args.web is not None:
+        from uav_soil.web import parse_web_address
+        parse_web_address(args.web)
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     plan = plan_summary(mission)
@@ -207,7 +213,8 @@ def run(args: argparse.Namespace) -> int:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
                                      allow_arm=args.allow_arm, camera_source=args.camera,
-                                     mqtt_url=args.mqtt, live=live, sim_factory=factory))
+                                     mqtt_url=args.mqtt, live=live, sim_factory=factory,
+                                     web=args.web))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))

@@ -1,0 +1,456 @@
+"""The mission view's HTTP + WebSocket server (aiohttp), run in the agent's own event loop.
+
+The flight side never waits on a page: the ``EventLog`` subscriber only appends to one
+bounded deque; a broadcaster task encodes each message once and hands it to every page's
+own bounded deque (drop-oldest, counted); a sender task per page drains it. Telemetry is
+sampled beside the decision loop (like the MQTT bridge's), never from inside it.
+
+Routes: ``/`` the page, ``/static/*`` its assets, ``/ws`` the live stream, ``GET /api/state``,
+``POST /api/command``, ``/api/image/{index}.png`` (``?kind=mask`` for the soil mask) and
+``/api/soilmap.png`` (simulation only). Commands need the per-run token.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import json
+import math
+import secrets
+import time
+from collections import OrderedDict, deque
+from collections.abc import Callable
+from importlib import resources
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+from aiohttp import WSMsgType, web
+
+from uav_soil.agent._events import json_safe
+from uav_soil.errors import ConfigError
+from uav_soil.web._state import ViewState
+
+if TYPE_CHECKING:
+    from uav_soil.agent._agent import Control
+    from uav_soil.agent._events import EventLog
+
+__all__ = ["COMMANDS", "WebServer", "parse_web_address"]
+
+COMMANDS = ("pause", "resume", "abort")
+_IMAGES_KEPT = 64
+_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
+          ".svg": "image/svg+xml"}
+
+
+def parse_web_address(text: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` → (host, port); the host defaults to 127.0.0.1, port 0 picks one."""
+    host, sep, port_text = str(text).strip().rpartition(":")
+    if not sep:
+        host = "127.0.0.1"
+    host = host.strip("[]") or "127.0.0.1"
+    try:
+        port = int(port_text)
+    except ValueError as exc:
+        raise ConfigError(f"--web {text!r}: use [HOST:]PORT, e.g. 8080 or 0.0.0.0:0") from exc
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"--web {text!r}: port must be in 0..65535")
+    return host, port
+
+
+def _assets() -> dict[str, tuple[bytes, str]]:
+    root = resources.files("uav_soil.web") / "static"
+    out: dict[str, tuple[bytes, str]] = {}
+    for item in root.iterdir():
+        suffix = "." + item.name.rpartition(".")[2]
+        if item.is_file() and suffix in _TYPES:
+            out[item.name] = (item.read_bytes(), _TYPES[suffix])
+    return out
+
+
+def _png(img: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return bytes(buf.tobytes())
+
+
+def soilmap_png(mask: np.ndarray, max_px: int = 1000) -> bytes:
+    """A soil mask as a transparent PNG: soil brown, the rest clear."""
+    m = np.asarray(mask, dtype=np.uint8)
+    step = max(1, int(math.ceil(max(m.shape) / max_px)))
+    m = m[::step, ::step]
+    rgba = np.zeros((*m.shape, 4), np.uint8)
+    rgba[m > 0] = (48, 92, 150, 200)  # BGRA of a soil brown
+    return _png(rgba)
+
+
+class _Page:
+    """One connected page: its own bounded queue, drained by its sender."""
+
+    def __init__(self, ws: web.WebSocketResponse, size: int) -> None:
+        self.ws = ws
+        self.queue: deque[str] = deque(maxlen=size)
+        self.wake = asyncio.Event()
+        self.dropped = 0
+
+    def put(self, data: str) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.dropped += 1
+        self.queue.append(data)
+        self.wake.set()
+
+
+class WebServer:
+    """The mission view, an async context manager: ``async with WebServer(...) as web:``.
+
+    Live: pass ``events`` (the flight's ``EventLog``) and ``control``; set ``flight`` (the
+    agent's flight: ``v`` vehicle, ``phase``, ``stats``, ``pl`` planner), ``bridge`` (MQTT)
+    and ``sim_world`` once they exist. Replay: pass ``replay`` (the timeline) instead.
+    """
+
+    def __init__(self, address: str, state: ViewState, *, events: EventLog | None = None,
+                 control: Control | None = None, replay: dict[str, Any] | None = None,
+                 token: str | None = None, telemetry_hz: float = 10.0, queue_size: int = 256,
+                 images: Callable[[int, str], bytes | None] | None = None,
+                 soilmap: Callable[[], tuple[bytes, dict[str, float]] | None] | None = None
+                 ) -> None:
+        self.host, self.port = parse_web_address(address)
+        self.state = state
+        self.events = events
+        self.control = control
+        self.replay = replay
+        self.token = token or secrets.token_urlsafe(16)
+        self.telemetry_period_s = 1.0 / telemetry_hz
+        self.queue_size = queue_size
+        self.flight: Any = None
+        """The agent's flight, once it exists (telemetry, phase, latest capture)."""
+        self.bridge: Any = None
+        """The MQTT bridge, when there is one (its health is shown)."""
+        self.sim_world: Any = None
+        """The simulator's world (the true soil map layer)."""
+        self._images_fn = images
+        self._soilmap_fn = soilmap
+        self._pending: deque[dict[str, Any]] = deque(maxlen=4 * queue_size)
+        self._wake = asyncio.Event()
+        self._pages: set[_Page] = set()
+        self._captures: OrderedDict[int, Any] = OrderedDict()
+        self._png_cache: OrderedDict[tuple[int, str], bytes] = OrderedDict()
+        self._soilmap: tuple[bytes, dict[str, float]] | None = None
+        self._assets = _assets()
+        self._runner: web.AppRunner | None = None
+        self._tg: asyncio.TaskGroup | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._t0 = time.monotonic()
+        self.dropped = 0
+        """Messages dropped for slow pages (oldest first), all pages together."""
+        self.sent = 0
+        self.commands: list[str] = []
+
+    # -- addresses --------------------------------------------------------------------------
+
+    @property
+    def base_url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}/"
+
+    @property
+    def url(self) -> str:
+        """The page with the token: whoever has it may pause, resume and abort."""
+        return f"{self.base_url}?token={self.token}" if self.control is not None \
+            else self.base_url
+
+    @property
+    def pages(self) -> int:
+        return len(self._pages)
+
+    # -- flight side (never blocks) ---------------------------------------------------------
+
+    def _on_event(self, rec: dict[str, Any]) -> None:
+        msg: dict[str, Any] = {"type": "ev", "rec": rec}
+        kind = rec.get("event")
+        if kind == "step":
+            rec = dict(rec)
+            self._keep_capture(rec)
+            if rec.get("found"):
+                rec["geo"] = self._geo(rec.get("capture") or {})
+            msg["rec"] = rec
+        elif kind == "sim_started" and self.sim_world is not None:
+            msg["soilmap"] = self._soilmap_extent()
+        self.publish(msg)
+
+    def publish(self, msg: dict[str, Any]) -> None:
+        """Apply a message to the state and queue it for every page (drop-oldest)."""
+        self.state.apply(msg)
+        if "soilmap" in msg:
+            self.state.soilmap = msg["soilmap"]
+        if len(self._pending) == self._pending.maxlen:
+            self.dropped += 1
+        self._pending.append(msg)
+        self._wake.set()
+
+    def _keep_capture(self, rec: dict[str, Any]) -> None:
+        fl = self.flight
+        cap = getattr(getattr(fl, "stats", None), "last_capture", None)
+        index = (rec.get("capture") or {}).get("index")
+        if cap is None or index is None or cap.index != index:
+            return
+        self._captures[int(index)] = cap.image  # a reference: encoded when a page asks
+        while len(self._captures) > _IMAGES_KEPT:
+            self._captures.popitem(last=False)
+
+    def _geo(self, cap: dict[str, Any]) -> dict[str, float] | None:
+        home: Any = getattr(getattr(self.flight, "v", None), "home", None)
+        if home is None:
+            return None
+        try:
+            g = home.to_geodetic(float(cap["north_m"]), float(cap["east_m"]), 0.0)
+        except (AttributeError, KeyError, TypeError, ValueError):
+            return None
+        return {"lat": g.lat_deg, "lon": g.lon_deg}
+
+    def _telemetry(self) -> dict[str, Any] | None:
+        fl = self.flight
+        v = getattr(fl, "v", None)
+        if v is None:
+            return None
+        tel = v.tel
+        now = time.monotonic()
+        hb = v.last_heartbeat
+        link: dict[str, Any] = {
+            "state": v.state.value, "heartbeat_age_s": (now - hb) if hb else None,
+            "lost": v.link_lost_since is not None, "received": v.link.received,
+            "bad": v.link.bad}
+        b = self.bridge
+        mqtt = None if b is None else {"connected": b.connected, "dropped": b.dropped,
+                                       "published": b.published}
+        return {"type": "tel", "t": round(now - self._t0, 3), "t_wall": time.time(),
+                "north_m": tel.north_m, "east_m": tel.east_m, "height_m": tel.height_m,
+                "yaw_deg": tel.yaw_deg, "lat": tel.lat_deg, "lon": tel.lon_deg,
+                "mode": tel.mode.value, "armed": tel.armed, "battery_pct": tel.battery_pct,
+                "speed_m_s": math.hypot(tel.vn_m_s, tel.ve_m_s), "phase": fl.phase,
+                "step": fl.stats.steps, "paused": bool(getattr(self.control, "paused", False)),
+                "link": link, "mqtt": mqtt,
+                "web": {"pages": len(self._pages), "dropped": self.dropped}}
+
+    async def _telemetry_loop(self) -> None:
+        while True:
+            msg = self._telemetry()
+            if msg is not None:
+                self.publish(json_safe(msg))
+            await asyncio.sleep(self.telemetry_period_s)
+
+    async def _broadcaster(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            while self._pending:
+                data = json.dumps(json_safe(self._pending.popleft()))
+                for page in list(self._pages):
+                    page.put(data)
+            await asyncio.sleep(0)
+
+    # -- network side -----------------------------------------------------------------------
+
+    async def __aenter__(self) -> WebServer:
+        app = web.Application(client_max_size=64 * 1024)
+        app.router.add_get("/", self._index)
+        app.router.add_get("/static/{name}", self._static)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_get("/api/state", self._api_state)
+        app.router.add_post("/api/command", self._api_command)
+        app.router.add_get("/api/image/{index}.png", self._image)
+        app.router.add_get("/api/soilmap.png", self._soilmap_png)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
+                                     shutdown_timeout=1.0)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port)
+        try:
+            await site.start()
+        except OSError as exc:
+            await self._runner.cleanup()
+            raise ConfigError(f"--web {self.host}:{self.port}: cannot listen: "
+                              f"{exc.strerror or exc}") from exc
+        self.port = int(self._runner.addresses[0][1])
+        if self.events is not None:
+            self.events.subscribe(self._on_event)
+        self._tg = asyncio.TaskGroup()
+        await self._tg.__aenter__()
+        self._tasks.append(self._tg.create_task(self._broadcaster(), name="web-broadcaster"))
+        if self.replay is None:
+            self._tasks.append(self._tg.create_task(self._telemetry_loop(),
+                                                    name="web-telemetry"))
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        # Let the last messages (the end of the flight) reach the pages, bounded.
+        self.publish_final()
+        end = time.monotonic() + 1.0
+        while (self._pending or any(p.queue for p in self._pages)) and \
+                time.monotonic() < end:
+            await asyncio.sleep(0.02)
+        for t in self._tasks:
+            t.cancel()
+        assert self._tg is not None
+        with contextlib.suppress(asyncio.CancelledError):
+            await self._tg.__aexit__(None, None, None)
+        for page in list(self._pages):
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(page.ws.close(), 0.5)
+        assert self._runner is not None
+        await self._runner.cleanup()
+
+    def publish_final(self) -> None:
+        msg = self._telemetry()
+        if msg is not None:
+            self.publish(json_safe(msg))
+
+    def _authorised(self, token: Any) -> bool:
+        return isinstance(token, str) and hmac.compare_digest(token.encode(),
+                                                              self.token.encode())
+
+    async def _index(self, request: web.Request) -> web.Response:
+        body, ctype = self._assets["index.html"]
+        return web.Response(body=body, content_type=ctype, charset="utf-8",
+                            headers={"Cache-Control": "no-store"})
+
+    async def _static(self, request: web.Request) -> web.Response:
+        item = self._assets.get(request.match_info["name"])
+        if item is None or item[1] == "text/html":
+            raise web.HTTPNotFound(text="no such asset")
+        return web.Response(body=item[0], content_type=item[1], charset="utf-8")
+
+    def _hello(self, control: bool) -> dict[str, Any]:
+        snap = self.state.snapshot()
+        snap.update(type="init", control=control and self.control is not None,
+                    soilmap=self.state.soilmap, replay=self.replay,
+                    server_t=round(time.monotonic() - self._t0, 3))
+        return snap
+
+    async def _ws(self, request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024)
+        await ws.prepare(request)
+        page = _Page(ws, self.queue_size)
+        page.put(json.dumps(json_safe(self._hello(
+            self._authorised(request.query.get("token"))))))
+        self._pages.add(page)
+        sender = asyncio.create_task(self._send(page), name="web-page-sender")
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT and msg.data == "ping":
+                    page.put(json.dumps({"type": "pong", "t_wall": time.time()}))
+        finally:
+            self._pages.discard(page)
+            self.dropped += page.dropped
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sender
+        return ws
+
+    async def _send(self, page: _Page) -> None:
+        with contextlib.suppress(ConnectionError, RuntimeError):
+            while not page.ws.closed:
+                await page.wake.wait()
+                page.wake.clear()
+                while page.queue:
+                    await page.ws.send_str(page.queue.popleft())
+                    self.sent += 1
+
+    async def _api_state(self, request: web.Request) -> web.Response:
+        out = self.state.api_state()
+        out["pages"] = len(self._pages)
+        out["dropped"] = self.dropped + sum(p.dropped for p in self._pages)
+        out["paused"] = bool(getattr(self.control, "paused", False))
+        return web.json_response(json_safe(out))
+
+    async def _api_command(self, request: web.Request) -> web.Response:
+        try:
+            body = await request.json()
+        except (ValueError, UnicodeDecodeError):
+            return _error(400, "the body must be JSON: {\"command\": ..., \"token\": ...}")
+        if not isinstance(body, dict):
+            return _error(400, "the body must be a JSON object")
+        if not self._authorised(body.get("token")):
+            return _error(403, "refused: this needs the per-run token from the agent's URL")
+        cmd = body.get("command")
+        if cmd not in COMMANDS:
+            return _error(400, f"unknown command {cmd!r}; use one of {', '.join(COMMANDS)}")
+        c = self.control
+        if c is None:
+            return _error(409, "this is a replay: there is no flight to command")
+        if self.state.status is not None:
+            return _error(409, f"the flight has ended ({self.state.status})")
+        if cmd == "abort":
+            c.abort.set()
+        elif cmd == "pause":
+            c.paused = True
+        else:
+            c.paused = False
+        self.commands.append(cmd)
+        if self.events is not None:
+            self.events.emit("web_command", command=cmd, accepted=True)
+        return web.json_response({"command": cmd, "accepted": True})
+
+    async def _image(self, request: web.Request) -> web.Response:
+        try:
+            index = int(request.match_info["index"])
+        except ValueError:
+            raise web.HTTPBadRequest(text="the image index must be an integer") from None
+        kind = request.query.get("kind", "image")
+        if kind not in ("image", "mask"):
+            raise web.HTTPBadRequest(text="kind must be image or mask")
+        key = (index, kind)
+        data = self._png_cache.get(key)
+        if data is None:
+            data = await asyncio.to_thread(self._encode_image, index, kind)
+            if data is None:
+                raise web.HTTPNotFound(text=f"no image {index}")
+            self._png_cache[key] = data
+            while len(self._png_cache) > 2 * _IMAGES_KEPT:
+                self._png_cache.popitem(last=False)
+        return web.Response(body=data, content_type="image/png",
+                            headers={"Cache-Control": "max-age=3600"})
+
+    def _encode_image(self, index: int, kind: str) -> bytes | None:
+        if self._images_fn is not None:
+            return self._images_fn(index, kind)
+        img = self._captures.get(index)
+        if img is None:
+            return None
+        img = np.asarray(img)
+        if kind == "mask":
+            pl = getattr(self.flight, "pl", None)
+            binary = pl.binary(img) if pl is not None else np.asarray(img) >= 128
+            return _png(np.asarray(binary, np.uint8) * 255)
+        if img.dtype == bool:
+            img = img.astype(np.uint8) * 255
+        return _png(img)
+
+    def _soilmap_extent(self) -> dict[str, float] | None:
+        w = self.sim_world
+        if w is None:
+            return None
+        cx, cy = w.soil.center_px
+        h, wd = np.asarray(w.soil.mask).shape[:2]
+        r = float(w.res_m)
+        return {"url": "/api/soilmap.png", "east_min_m": (-0.5 - cx) * r,
+                "north_max_m": (cy + 0.5) * r, "width_m": wd * r, "height_m": h * r}
+
+    async def _soilmap_png(self, request: web.Request) -> web.Response:
+        if self._soilmap is None:
+            if self._soilmap_fn is not None:
+                self._soilmap = await asyncio.to_thread(self._soilmap_fn)
+            elif self.sim_world is not None:
+                ext = self._soilmap_extent()
+                assert ext is not None
+                data = await asyncio.to_thread(soilmap_png, self.sim_world.soil.mask)
+                self._soilmap = (data, ext)
+        if self._soilmap is None:
+            raise web.HTTPNotFound(text="no soil map: this is not a simulated flight")
+        return web.Response(body=self._soilmap[0], content_type="image/png",
+                            headers={"Cache-Control": "max-age=3600"})
+
+
+def _error(status: int, text: str) -> web.Response:
+    return web.json_response({"error": text, "accepted": False}, status=status)
