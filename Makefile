@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker clean
+.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker chromium clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,13 +28,23 @@ broker:
 	  else echo "not root: MQTT tests use the amqtt fallback broker"; fi; \
 	fi
 
+# Debian's chromium for the mission view's browser tests (Playwright drives /usr/bin/chromium;
+# no browser download): installed where we are root; elsewhere those tests skip.
+chromium:
+	@if ! command -v chromium >/dev/null && [ ! -x /usr/bin/chromium ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+	      || echo "chromium could not be installed: the browser tests skip"; \
+	  else echo "not root: the browser tests skip unless chromium is installed"; fi; \
+	fi
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
-pytest: $(STAMP) broker
+pytest: $(STAMP) broker chromium
 	$(VENV)/bin/pytest -q
 
 test: lint typecheck pytest

@@ -114,13 +114,15 @@ class WebServer:
                  control: Control | None = None, replay: dict[str, Any] | None = None,
                  token: str | None = None, telemetry_hz: float = 10.0, queue_size: int = 256,
                  images: Callable[[int, str], bytes | None] | None = None,
-                 soilmap: Callable[[], tuple[bytes, dict[str, float]] | None] | None = None
-                 ) -> None:
+                 soilmap: Callable[[], tuple[bytes, dict[str, float]] | None] | None = None,
+                 final_state: ViewState | None = None) -> None:
         self.host, self.port = parse_web_address(address)
         self.state = state
         self.events = events
         self.control = control
         self.replay = replay
+        self.final_state = final_state
+        """A replay's state at its end (``GET /api/state``); live: None, ``state`` is."""
         self.token = token or secrets.token_urlsafe(16)
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.queue_size = queue_size
@@ -358,7 +360,7 @@ class WebServer:
                     self.sent += 1
 
     async def _api_state(self, request: web.Request) -> web.Response:
-        out = self.state.api_state()
+        out = (self.final_state or self.state).api_state()
         out["pages"] = len(self._pages)
         out["dropped"] = self.dropped + sum(p.dropped for p in self._pages)
         out["paused"] = bool(getattr(self.control, "paused", False))
@@ -371,14 +373,14 @@ class WebServer:
             return _error(400, "the body must be JSON: {\"command\": ..., \"token\": ...}")
         if not isinstance(body, dict):
             return _error(400, "the body must be a JSON object")
+        c = self.control
+        if c is None:
+            return _error(409, "this is a replay: there is no flight to command")
         if not self._authorised(body.get("token")):
             return _error(403, "refused: this needs the per-run token from the agent's URL")
         cmd = body.get("command")
         if cmd not in COMMANDS:
             return _error(400, f"unknown command {cmd!r}; use one of {', '.join(COMMANDS)}")
-        c = self.control
-        if c is None:
-            return _error(409, "this is a replay: there is no flight to command")
         if self.state.status is not None:
             return _error(409, f"the flight has ended ({self.state.status})")
         if cmd == "abort":
