@@ -87,17 +87,22 @@ def soilmap_png(mask: np.ndarray, max_px: int = 1000) -> bytes:
 
 
 class _Page:
-    """One connected page: its own bounded queue, drained by its sender."""
+    """One connected page: its own bounded queue, drained by its sender. A page that fell
+    so far behind that its queue overflowed (oldest dropped, counted) is sent a fresh
+    snapshot next, so it never shows a flight with steps missing."""
 
-    def __init__(self, ws: web.WebSocketResponse, size: int) -> None:
+    def __init__(self, ws: web.WebSocketResponse, size: int, control: bool) -> None:
         self.ws = ws
+        self.control = control
         self.queue: deque[str] = deque(maxlen=size)
         self.wake = asyncio.Event()
         self.dropped = 0
+        self.resync = False
 
     def put(self, data: str) -> None:
         if len(self.queue) == self.queue.maxlen:
             self.dropped += 1
+            self.resync = True
         self.queue.append(data)
         self.wake.set()
 
@@ -183,10 +188,7 @@ class WebServer:
         self.publish(msg)
 
     def publish(self, msg: dict[str, Any]) -> None:
-        """Apply a message to the state and queue it for every page (drop-oldest)."""
-        self.state.apply(msg)
-        if "soilmap" in msg:
-            self.state.soilmap = msg["soilmap"]
+        """Queue a message for the state and every page (drop-oldest, counted)."""
         if len(self._pending) == self._pending.maxlen:
             self.dropped += 1
         self._pending.append(msg)
@@ -248,7 +250,13 @@ class WebServer:
             await self._wake.wait()
             self._wake.clear()
             while self._pending:
-                data = json.dumps(json_safe(self._pending.popleft()))
+                # the state and the pages take each message at the same moment, so a
+                # snapshot (state) plus what follows it (queue) is never missing or twice
+                msg = self._pending.popleft()
+                self.state.apply(msg)
+                if "soilmap" in msg:
+                    self.state.soilmap = msg["soilmap"]
+                data = json.dumps(json_safe(msg))
                 for page in list(self._pages):
                     page.put(data)
             await asyncio.sleep(0)
@@ -333,9 +341,8 @@ class WebServer:
     async def _ws(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024)
         await ws.prepare(request)
-        page = _Page(ws, self.queue_size)
-        page.put(json.dumps(json_safe(self._hello(
-            self._authorised(request.query.get("token"))))))
+        page = _Page(ws, self.queue_size, self._authorised(request.query.get("token")))
+        page.put(json.dumps(json_safe(self._hello(page.control))))
         self._pages.add(page)
         sender = asyncio.create_task(self._send(page), name="web-page-sender")
         try:
@@ -356,6 +363,10 @@ class WebServer:
                 await page.wake.wait()
                 page.wake.clear()
                 while page.queue:
+                    if page.resync:
+                        page.resync = False
+                        page.queue.clear()
+                        page.queue.append(json.dumps(json_safe(self._hello(page.control))))
                     await page.ws.send_str(page.queue.popleft())
                     self.sent += 1
 

@@ -111,7 +111,7 @@
     const pb = [1, 3, 5].map((i) => parseInt(b.slice(i, i + 2), 16));
     return pa.map((v, i) => Math.round(v + (pb[i] - v) * t));
   }
-  const SCAN0 = "#2f6f48", SCAN1 = "#c4843f";
+  const SCAN0 = "#3d8fd6", SCAN1 = "#ffb000", SAMPLE = "#ff4fd8";
   function gridStep() {
     for (const s of [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000]) if (s * view.s >= 60) return s;
     return 2000;
@@ -137,8 +137,12 @@
     for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) { ctx.moveTo(X(e), 0); ctx.lineTo(X(e), h); }
     for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) { ctx.moveTo(0, Y(n)); ctx.lineTo(w, Y(n)); }
     ctx.stroke();
-    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) ctx.fillText(`E${e}`, X(e) + 2, h - 4);
-    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) ctx.fillText(`N${n}`, 3, Y(n) - 2);
+    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) {
+      if (X(e) > 110 && X(e) < w - 340) ctx.fillText(`E${e}`, X(e) + 2, h - 4);
+    }
+    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) {
+      if (Y(n) > 60 && Y(n) < h - 70) ctx.fillText(`N${n}`, 3, Y(n) - 2);
+    }
     // area
     if (a) {
       poly(a.boundary); ctx.fillStyle = "rgba(64, 128, 84, 0.16)"; ctx.fill();
@@ -188,8 +192,8 @@
     // samples
     S.samples.forEach((s, i) => {
       const x = X(s.east_m), y = Y(s.north_m);
-      ctx.beginPath(); ctx.arc(x, y, 11, 0, 2 * Math.PI); ctx.strokeStyle = "#ffd24c"; ctx.lineWidth = 2.5; ctx.stroke();
-      ctx.beginPath(); ctx.arc(x, y, 3, 0, 2 * Math.PI); ctx.fillStyle = "#ffd24c"; ctx.fill();
+      ctx.beginPath(); ctx.arc(x, y, 11, 0, 2 * Math.PI); ctx.strokeStyle = SAMPLE; ctx.lineWidth = 2.5; ctx.stroke();
+      ctx.beginPath(); ctx.arc(x, y, 3, 0, 2 * Math.PI); ctx.fillStyle = SAMPLE; ctx.fill();
       ctx.font = "bold 12px system-ui, sans-serif"; ctx.fillText(`S${i + 1}`, x + 14, y - 8);
     });
     // vehicle, heading up = north
@@ -278,8 +282,12 @@
     imageShown = S.lastImage;
     if (S.lastImage < 0) return;
     const img = $("cam-image"), mask = $("cam-mask");
-    img.onerror = () => { $("cam-note").textContent = `image ${imageShown} is not stored`; };
-    img.onload = () => { $("cam-note").textContent = ""; };
+    const rendered = S.mode === "replay" && RP.images === "rendered";
+    img.onerror = () => { $("cam-note").textContent = `image ${imageShown} is not stored in this run`; };
+    img.onload = () => {
+      $("cam-note").textContent = rendered
+        ? "re-rendered from the true soil map (the run did not store the camera's images)" : "";
+    };
     img.src = `/api/image/${S.lastImage}.png`;
     mask.src = `/api/image/${S.lastImage}.png?kind=mask`;
     img.dataset.index = String(S.lastImage);
@@ -315,7 +323,9 @@
       q.connected ? "good" : "bad");
     else set("st-mqtt", "off", "");
     const wp = t.web;
-    set("st-page", `${fmt(lastLatency, 0)} ms · ${wp ? wp.pages + " page(s) · " + wp.dropped + " dropped" : ""}`);
+    if (S.mode === "replay") set("st-page", "replay");
+    else set("st-page", `${fmt(lastLatency, 0)} ms behind · ${wp ? wp.pages + " page(s) · " + wp.dropped + " dropped" : ""}`);
+    $("layer-soil").parentElement.hidden = !S.soilmap;
     const res = $("result");
     if (S.status) {
       res.hidden = false;
@@ -414,12 +424,14 @@
   }
 
   // -- replay --------------------------------------------------------------------------------
-  const RP = {timeline: [], duration: 0, t: 0, i: 0, playing: false, speed: 5, base: null, last: 0};
+  const RP = {timeline: [], duration: 0, t: 0, i: 0, playing: false, speed: 5, base: null, last: 0,
+    images: null};
   function startReplay(init) {
     document.body.dataset.mode = "replay";
     $("chip-kind").textContent = "REPLAY";
     $("replaybar").hidden = false;
     RP.base = init; RP.timeline = init.replay.timeline; RP.duration = init.replay.duration || 0;
+    RP.images = init.replay.images;
     $("mission-name").textContent = init.mission ? `· ${init.mission.name} · ${init.mission.method} · ${init.replay.run}` : "";
     conn("run folder", "ok");
     seek(0);
