@@ -10,7 +10,12 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from tests.web.conftest import OfflinePage, open_offline, poll, serve
+import cv2
+import numpy as np
+
+from tests.web.conftest import REPO, OfflinePage, open_offline, poll, serve
+
+MISSIONS = REPO / "missions"
 
 
 def _state(p: OfflinePage) -> dict[str, Any]:
@@ -33,8 +38,16 @@ def _post(base: str, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:
 def test_live_flight_watched_paused_and_aborted_from_the_page(browser: Any,
                                                              tmp_path: Path) -> None:
     out = tmp_path / "run"
-    # seed 2 needs ~100 steps: long enough to watch, pause and abort at a slow speed-up
-    fly = serve(["fly", "--sim", "--seed", "2", "--speedup", "4", "--web", "0",
+    # a field of soil specks, none big enough to be found: the flight searches until aborted
+    rng = np.random.default_rng(7)
+    field = np.zeros((1000, 1000), np.uint8)
+    for x, y in rng.integers(20, 980, (400, 2)):
+        cv2.circle(field, (int(x), int(y)), 6, 255, -1)
+    cv2.imwrite(str(tmp_path / "specks.png"), field)
+    mission = tmp_path / "specks.toml"
+    mission.write_text((MISSIONS / "paper-high-visibility.toml").read_text().replace(
+        "[sim]\n", f"[sim]\nmap = \"{tmp_path / 'specks.png'}\"\n"))
+    fly = serve(["fly", "--sim", "--mission", str(mission), "--speedup", "4", "--web", "0",
                  "--out", str(out)], out)
     try:
         assert fly.url.startswith("http://127.0.0.1:") and fly.token
@@ -58,7 +71,9 @@ def test_live_flight_watched_paused_and_aborted_from_the_page(browser: Any,
         s1 = poll(moved_on, 90, "the vehicle to move 1 m and two more steps")
         marker = pilot.page.text_content("#st-ne")
         assert marker != "– / – m"
-        assert pilot.page.text_content("#st-step").startswith(str(s1["step"]))
+        poll(lambda: pilot.page.evaluate(  # the status panel shows the state's step
+            "() => document.getElementById('st-step').textContent"
+            " === `${window.uavView.state.step} / 300`"), 10, "the step in the status panel")
         assert s1["phase"] == "searching"
         poll(lambda: pilot.page.evaluate(
             f"() => {{ const i = document.getElementById('cam-image');"
