@@ -7,7 +7,8 @@
    message. Target p50 ≤ 100 ms, p95 ≤ 250 ms.
 3. Agent decision latency with 0 and 5 connected pages, against no ``--web`` at all: the
    planner's ``decide_ms`` and the step period (step event to step event, the whole loop:
-   capture, decide, move) from events.jsonl, same seed and speed-up.
+   capture, decide, move) from events.jsonl, same seed and speed-up, over a field of small
+   soil specks that is never found, so every flight takes ``--steps`` steps.
 
     .venv/bin/python bench/bench_web.py [--seed 2] [--speedup 10] [--pages 5] [--no-browser]
 """
@@ -53,11 +54,14 @@ def page_size() -> dict[str, int]:
 class Fly:
     """``uav-soil fly --sim`` as a child; ``url`` once it printed one."""
 
-    def __init__(self, out: Path, seed: int, speedup: float, web: bool) -> None:
+    def __init__(self, out: Path, seed: int, speedup: float, web: bool,
+                 mission: Path | None = None) -> None:
         args = [sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--seed", str(seed),
                 "--speedup", str(speedup), "--out", str(out), "--no-live"]
         if web:
             args += ["--web", "0"]
+        if mission is not None:
+            args += ["--mission", str(mission)]
         self.out = out
         self.proc = subprocess.Popen(args, cwd=REPO, text=True, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
@@ -91,6 +95,22 @@ class Fly:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(10)
+
+
+def specks_mission(tmp: Path, steps: int) -> Path:
+    """The paper's mission over 400 soil specks of 1.2 m: never found, ``steps`` steps."""
+    import cv2
+
+    rng = np.random.default_rng(7)
+    field = np.zeros((1000, 1000), np.uint8)
+    for x, y in rng.integers(20, 980, (400, 2)):
+        cv2.circle(field, (int(x), int(y)), 6, 255, -1)
+    cv2.imwrite(str(tmp / "specks.png"), field)
+    text = (REPO / "missions" / "paper-high-visibility.toml").read_text()
+    text = text.replace("[sim]\n", f"[sim]\nmap = \"{tmp / 'specks.png'}\"\n")
+    text = text.replace("max_steps = 300", f"max_steps = {steps}")
+    (tmp / "specks.toml").write_text(text)
+    return tmp / "specks.toml"
 
 
 def loop_figures(out: Path) -> dict[str, float]:
@@ -192,13 +212,14 @@ def _ws_pages(url: str, n: int, fly: Fly) -> None:
     asyncio.run(run())
 
 
-def decision(seed: int, speedup: float, pages: int, browser_ok: bool, tmp: Path
-             ) -> dict[str, dict[str, float]]:
+def decision(seed: int, speedup: float, pages: int, browser_ok: bool, tmp: Path,
+             steps: int) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
+    mission = specks_mission(tmp, steps)
     for label, web, n in (("no --web", False, 0), ("--web, 0 pages", True, 0),
                           (f"--web, {pages} pages", True, pages)):
         d = tmp / label.replace(" ", "_").replace(",", "")
-        fly = Fly(d, seed, speedup, web)
+        fly = Fly(d, seed, speedup, web, mission)
         try:
             if n:
                 url = fly.wait_url()
@@ -221,6 +242,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=2, help="simulator seed (2: ~100 steps)")
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--pages", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=60, help="steps per decision-loop flight")
     ap.add_argument("--seconds", type=float, default=15.0, help="latency sampling window")
     ap.add_argument("--no-browser", action="store_true",
                     help="measure with an aiohttp WebSocket client instead of chromium")
@@ -237,7 +259,8 @@ def main() -> int:
               f"{lat['samples']} samples at {lat['rate_hz']:.1f} Hz, p50 {lat['p50_ms']:.1f} ms,"
               f" p95 {lat['p95_ms']:.1f} ms, max {lat['max_ms']:.1f} ms; target <= 100/250 ms",
               flush=True)
-        dec = decision(args.seed, args.speedup, args.pages, not args.no_browser, tmp)
+        dec = decision(args.seed, args.speedup, args.pages, not args.no_browser, tmp,
+                       args.steps)
         for label, f in dec.items():
             print(f"decision loop    {label:>16}: {f['steps']:3.0f} steps, decide p50 "
                   f"{f['decide_p50_ms']:.2f} / p95 {f['decide_p95_ms']:.2f} ms, step period "

@@ -13,6 +13,7 @@
   // -- state ---------------------------------------------------------------------------------
   let S = null;
   function fresh(init) {
+    gen++;
     return {
       mission: init.mission, mode: init.mode || "live", control: !!init.control,
       tel: {}, phase: init.phase || "connecting", step: 0, status: null,
@@ -101,10 +102,10 @@
   }
   const X = (e) => canvas.clientWidth / 2 + (e - view.ce) * view.s;
   const Y = (n) => canvas.clientHeight / 2 - (n - view.cn) * view.s;
-  function poly(pts) {
-    ctx.beginPath();
-    pts.forEach((p, i) => (i ? ctx.lineTo(X(p[1]), Y(p[0])) : ctx.moveTo(X(p[1]), Y(p[0]))));
-    ctx.closePath();
+  function poly(c, pts) {
+    c.beginPath();
+    pts.forEach((p, i) => (i ? c.lineTo(X(p[1]), Y(p[0])) : c.moveTo(X(p[1]), Y(p[0]))));
+    c.closePath();
   }
   function mix(a, b, t) {
     const pa = [1, 3, 5].map((i) => parseInt(a.slice(i, i + 2), 16));
@@ -116,75 +117,100 @@
     for (const s of [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000]) if (s * view.s >= 60) return s;
     return 2000;
   }
+  // Three layers: the ground (grid, area, true soil map) redrawn when the view changes, the
+  // record (scans, track) drawn incrementally, and the live marks on top every frame.
+  const ground = document.createElement("canvas"), record = document.createElement("canvas");
+  const gctx = ground.getContext("2d"), rctx = record.getContext("2d");
+  let layerKey = "", drawnScans = 0, drawnTrack = 0, gen = 0;
+  function drawGround(w, h) {
+    const c = gctx, m = S.mission, a = m && m.area;
+    c.fillStyle = "#0b1117"; c.fillRect(0, 0, w, h);
+    const g = gridStep();
+    c.lineWidth = 1; c.strokeStyle = "#17222d"; c.fillStyle = "#4a5b6b";
+    c.font = "10px ui-monospace, monospace";
+    const eMin = view.ce - w / 2 / view.s, eMax = view.ce + w / 2 / view.s;
+    const nMin = view.cn - h / 2 / view.s, nMax = view.cn + h / 2 / view.s;
+    c.beginPath();
+    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) { c.moveTo(X(e), 0); c.lineTo(X(e), h); }
+    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) { c.moveTo(0, Y(n)); c.lineTo(w, Y(n)); }
+    c.stroke();
+    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) {
+      if (X(e) > 110 && X(e) < w - 340) c.fillText(`E${e}`, X(e) + 2, h - 4);
+    }
+    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) {
+      if (Y(n) > 60 && Y(n) < h - 70) c.fillText(`N${n}`, 3, Y(n) - 2);
+    }
+    if (a) { poly(c, a.boundary); c.fillStyle = "rgba(64, 128, 84, 0.16)"; c.fill(); }
+    if (soilImg && S.soilmap && $("layer-soil").checked) {
+      const sm = S.soilmap;
+      c.save(); c.globalAlpha = 0.55; c.imageSmoothingEnabled = view.s < 6;
+      c.drawImage(soilImg, X(sm.east_min_m), Y(sm.north_max_m), sm.width_m * view.s, sm.height_m * view.s);
+      c.restore();
+    }
+    if (!a) return;
+    for (const cell of a.cells || []) { poly(c, cell); c.strokeStyle = "rgba(127,208,138,.35)"; c.lineWidth = 1; c.stroke(); }
+    for (const hole of a.holes || []) {
+      poly(c, hole); c.fillStyle = "rgba(11,17,23,.85)"; c.fill();
+      c.setLineDash([4, 3]); c.strokeStyle = "#f2b33d"; c.lineWidth = 1.5; c.stroke(); c.setLineDash([]);
+    }
+    poly(c, a.boundary); c.setLineDash([6, 4]); c.strokeStyle = "#7fd08a"; c.lineWidth = 1.5; c.stroke();
+    c.setLineDash([]);
+  }
+  // footprint side = 2 h tan(hfov / 2), turned by the capture heading
+  function scanPath(c, sc, k) {
+    const [n, e, hh, yaw] = sc;
+    if (typeof n !== "number" || typeof e !== "number") return false;
+    const side = k * (hh || 0) * view.s;
+    c.save(); c.translate(X(e), Y(n)); c.rotate(((yaw || 0) * Math.PI) / 180);
+    c.beginPath(); c.rect(-side / 2, -side / 2, side, side); c.restore();
+    return true;
+  }
+  function drawRecord(k) {
+    const c = rctx;
+    if ($("layer-scans").checked) {
+      for (; drawnScans < S.scans.length; drawnScans++) {
+        const sc = S.scans[drawnScans];
+        if (!scanPath(c, sc, k)) continue;
+        const col = mix(SCAN0, SCAN1, Math.max(0, Math.min(1, sc[4] || 0)));
+        c.fillStyle = `rgba(${col[0]},${col[1]},${col[2]},0.5)`; c.fill();
+        c.lineWidth = 0.6; c.strokeStyle = `rgba(${col[0]},${col[1]},${col[2]},0.9)`; c.stroke();
+      }
+    }
+    if ($("layer-track").checked && S.track.length > 1) {
+      c.beginPath();
+      const from = Math.max(0, drawnTrack - 1);
+      for (let i = from; i < S.track.length; i++) {
+        const p = S.track[i];
+        if (i === from) c.moveTo(X(p[2]), Y(p[1])); else c.lineTo(X(p[2]), Y(p[1]));
+      }
+      c.strokeStyle = "rgba(76,194,255,.85)"; c.lineWidth = 1.4; c.lineJoin = "round"; c.stroke();
+      drawnTrack = S.track.length;
+    }
+  }
   function draw() {
     const dpr = window.devicePixelRatio || 1;
     const w = canvas.clientWidth, h = canvas.clientHeight;
-    if (canvas.width !== Math.round(w * dpr) || canvas.height !== Math.round(h * dpr)) {
-      canvas.width = Math.round(w * dpr); canvas.height = Math.round(h * dpr);
-    }
-    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-    ctx.fillStyle = "#0b1117"; ctx.fillRect(0, 0, w, h);
-    if (!S) return;
+    const pw = Math.round(w * dpr), ph = Math.round(h * dpr);
+    if (canvas.width !== pw || canvas.height !== ph) { canvas.width = pw; canvas.height = ph; }
+    ctx.setTransform(1, 0, 0, 1, 0, 0);
+    if (!S) { ctx.fillStyle = "#0b1117"; ctx.fillRect(0, 0, pw, ph); return; }
     if (!view.fitted) fit();
-    const m = S.mission, a = m && m.area;
-    // grid, metres
-    const g = gridStep();
-    ctx.lineWidth = 1; ctx.strokeStyle = "#17222d"; ctx.fillStyle = "#4a5b6b";
-    ctx.font = "10px ui-monospace, monospace";
-    const eMin = view.ce - w / 2 / view.s, eMax = view.ce + w / 2 / view.s;
-    const nMin = view.cn - h / 2 / view.s, nMax = view.cn + h / 2 / view.s;
-    ctx.beginPath();
-    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) { ctx.moveTo(X(e), 0); ctx.lineTo(X(e), h); }
-    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) { ctx.moveTo(0, Y(n)); ctx.lineTo(w, Y(n)); }
-    ctx.stroke();
-    for (let e = Math.ceil(eMin / g) * g; e <= eMax; e += g) {
-      if (X(e) > 110 && X(e) < w - 340) ctx.fillText(`E${e}`, X(e) + 2, h - 4);
+    const m = S.mission;
+    const key = [pw, ph, dpr, view.cn, view.ce, view.s, !!soilImg, gen, $("layer-soil").checked,
+      $("layer-scans").checked, $("layer-track").checked].join();
+    if (key !== layerKey || S.scans.length < drawnScans || S.track.length < drawnTrack) {
+      layerKey = key; drawnScans = 0; drawnTrack = 0;
+      for (const cv of [ground, record]) { cv.width = pw; cv.height = ph; }
+      gctx.setTransform(dpr, 0, 0, dpr, 0, 0); rctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+      drawGround(w, h);
     }
-    for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) {
-      if (Y(n) > 60 && Y(n) < h - 70) ctx.fillText(`N${n}`, 3, Y(n) - 2);
-    }
-    // area
-    if (a) {
-      poly(a.boundary); ctx.fillStyle = "rgba(64, 128, 84, 0.16)"; ctx.fill();
-    }
-    // true soil map (simulation)
-    if (soilImg && S.soilmap && $("layer-soil").checked) {
-      const sm = S.soilmap;
-      ctx.save(); ctx.globalAlpha = 0.55; ctx.imageSmoothingEnabled = view.s < 6;
-      ctx.drawImage(soilImg, X(sm.east_min_m), Y(sm.north_max_m), sm.width_m * view.s, sm.height_m * view.s);
-      ctx.restore();
-    }
-    if (a) {
-      for (const c of a.cells || []) { poly(c); ctx.strokeStyle = "rgba(127,208,138,.35)"; ctx.lineWidth = 1; ctx.stroke(); }
-      for (const hole of a.holes || []) {
-        poly(hole); ctx.fillStyle = "rgba(11,17,23,.85)"; ctx.fill();
-        ctx.setLineDash([4, 3]); ctx.strokeStyle = "#f2b33d"; ctx.lineWidth = 1.5; ctx.stroke(); ctx.setLineDash([]);
-      }
-      poly(a.boundary); ctx.setLineDash([6, 4]); ctx.strokeStyle = "#7fd08a"; ctx.lineWidth = 1.5; ctx.stroke();
-      ctx.setLineDash([]);
-    }
-    // scans: footprints (side 2 h tan(hfov / 2), rotated by the capture heading)
     const k = 2 * Math.tan(((m ? m.hfov_deg : 60) * Math.PI) / 360);
-    if ($("layer-scans").checked) {
-      S.scans.forEach((sc, i) => {
-        const [n, e, hh, yaw, soil] = sc;
-        if (typeof n !== "number" || typeof e !== "number") return;
-        const side = k * (hh || 0) * view.s;
-        const c = mix(SCAN0, SCAN1, Math.max(0, Math.min(1, soil || 0)));
-        ctx.save(); ctx.translate(X(e), Y(n)); ctx.rotate(((yaw || 0) * Math.PI) / 180);
-        ctx.fillStyle = `rgba(${c[0]},${c[1]},${c[2]},0.5)`;
-        ctx.fillRect(-side / 2, -side / 2, side, side);
-        ctx.lineWidth = i === S.scans.length - 1 ? 2 : 0.6;
-        ctx.strokeStyle = i === S.scans.length - 1 ? "#ffffff" : `rgba(${c[0]},${c[1]},${c[2]},0.9)`;
-        ctx.strokeRect(-side / 2, -side / 2, side, side);
-        ctx.restore();
-      });
-    }
-    // track
-    if ($("layer-track").checked && S.track.length > 1) {
-      ctx.beginPath();
-      S.track.forEach((p, i) => (i ? ctx.lineTo(X(p[2]), Y(p[1])) : ctx.moveTo(X(p[2]), Y(p[1]))));
-      ctx.strokeStyle = "rgba(76,194,255,.85)"; ctx.lineWidth = 1.4; ctx.stroke();
+    drawRecord(k);
+    ctx.drawImage(ground, 0, 0); ctx.drawImage(record, 0, 0);
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    const last = S.scans[S.scans.length - 1];
+    if (last && $("layer-scans").checked && scanPath(ctx, last, k)) {
+      ctx.lineWidth = 2; ctx.strokeStyle = "#ffffff"; ctx.stroke();
     }
     // home
     ctx.strokeStyle = "#d9e3ec"; ctx.lineWidth = 1.5; ctx.strokeRect(X(0) - 5, Y(0) - 5, 10, 10);
@@ -196,7 +222,7 @@
       ctx.beginPath(); ctx.arc(x, y, 3, 0, 2 * Math.PI); ctx.fillStyle = SAMPLE; ctx.fill();
       ctx.font = "bold 12px system-ui, sans-serif"; ctx.fillText(`S${i + 1}`, x + 14, y - 8);
     });
-    // vehicle, heading up = north
+    // the vehicle, its nose on its heading (north up)
     const t = S.tel;
     if (typeof t.north_m === "number" && typeof t.east_m === "number") {
       const x = X(t.east_m), y = Y(t.north_m), yaw = ((t.yaw_deg || 0) * Math.PI) / 180;
