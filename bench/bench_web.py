@@ -151,7 +151,7 @@ def open_pages(browser: Any, url: str, n: int) -> list[Any]:
 
 
 def latency_browser(seed: int, speedup: float, seconds: float, tmp: Path) -> dict[str, float]:
-    fly = Fly(tmp / "latency", seed, speedup, web=True)
+    fly = Fly(tmp / "latency", seed, speedup, web=True, mission=specks_mission(tmp, 300))
     try:
         url = fly.wait_url()
 
@@ -171,7 +171,7 @@ def latency_browser(seed: int, speedup: float, seconds: float, tmp: Path) -> dic
 def latency_ws(seed: int, speedup: float, seconds: float, tmp: Path) -> dict[str, float]:
     import aiohttp
 
-    fly = Fly(tmp / "latency", seed, speedup, web=True)
+    fly = Fly(tmp / "latency", seed, speedup, web=True, mission=specks_mission(tmp, 300))
     try:
         url = fly.wait_url()
         base = url.split("?")[0]
@@ -181,7 +181,10 @@ def latency_ws(seed: int, speedup: float, seconds: float, tmp: Path) -> dict[str
             async with aiohttp.ClientSession() as http, http.ws_connect(f"{base}ws") as ws:
                 end = time.monotonic() + seconds
                 while time.monotonic() < end:
-                    msg = json.loads((await ws.receive(timeout=10)).data)
+                    raw = await ws.receive(timeout=10)
+                    if raw.type != aiohttp.WSMsgType.TEXT:
+                        break
+                    msg = json.loads(raw.data)
                     if msg.get("type") == "tel":
                         lat.append(1e3 * (time.time() - msg["t_wall"]))
             return lat

@@ -239,11 +239,15 @@ class WebServer:
                 "web": {"pages": len(self._pages), "dropped": self.dropped}}
 
     async def _telemetry_loop(self) -> None:
+        period = self.telemetry_period_s
+        next_t = time.monotonic()
         while True:
             msg = self._telemetry()
             if msg is not None:
                 self.publish(json_safe(msg))
-            await asyncio.sleep(self.telemetry_period_s)
+            # a fixed schedule (no drift); a late loop skips samples rather than bunching
+            next_t = max(next_t + period, time.monotonic() - period)
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
 
     async def _broadcaster(self) -> None:
         while True:
