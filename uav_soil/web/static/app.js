@@ -76,12 +76,14 @@
   const canvas = $("map");
   const ctx = canvas.getContext("2d");
   const view = {cn: 0, ce: 0, s: 4, fitted: false};
-  let soilImg = null, soilFor = null, dirty = true;
+  let soilImg = null, soilFor = null, dirty = true, uiDirty = false, frameQueued = false;
+  function schedule() { if (!frameQueued) { frameQueued = true; requestAnimationFrame(onFrame); } }
+  function redraw() { dirty = true; schedule(); }
   function loadSoilmap() {
     if (!S.soilmap || soilFor === S.soilmap.url) return;
     soilFor = S.soilmap.url;
     const img = new Image();
-    img.onload = () => { soilImg = img; dirty = true; };
+    img.onload = () => { soilImg = img; redraw(); };
     img.src = S.soilmap.url;
   }
   function bounds() {
@@ -98,7 +100,7 @@
     const w = canvas.clientWidth || 800, h = canvas.clientHeight || 600;
     view.cn = (n0 + n1) / 2; view.ce = (e0 + e1) / 2;
     view.s = 0.92 * Math.min(w / Math.max(1, e1 - e0), h / Math.max(1, n1 - n0));
-    view.fitted = true; dirty = true;
+    view.fitted = true; redraw();
   }
   const X = (e) => canvas.clientWidth / 2 + (e - view.ce) * view.s;
   const Y = (n) => canvas.clientHeight / 2 - (n - view.cn) * view.s;
@@ -122,6 +124,7 @@
   const ground = document.createElement("canvas"), record = document.createElement("canvas");
   const gctx = ground.getContext("2d"), rctx = record.getContext("2d");
   let layerKey = "", drawnScans = 0, drawnTrack = 0, gen = 0;
+  const perf = {frames: 0, drawMs: 0, grounds: 0};
   function drawGround(w, h) {
     const c = gctx, m = S.mission, a = m && m.area;
     c.fillStyle = "#0b1117"; c.fillRect(0, 0, w, h);
@@ -202,7 +205,7 @@
       layerKey = key; drawnScans = 0; drawnTrack = 0;
       for (const cv of [ground, record]) { cv.width = pw; cv.height = ph; }
       gctx.setTransform(dpr, 0, 0, dpr, 0, 0); rctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-      drawGround(w, h);
+      drawGround(w, h); perf.grounds++;
     }
     const k = 2 * Math.tan(((m ? m.hfov_deg : 60) * Math.PI) / 360);
     drawRecord(k);
@@ -243,9 +246,21 @@
     ctx.fillRect(14, h - 44, sb * view.s, 4);
     ctx.font = "11px system-ui, sans-serif"; ctx.fillText(`${sb} m`, 14, h - 50);
   }
-  function frame() { if (dirty) { dirty = false; draw(); } requestAnimationFrame(frame); }
-  requestAnimationFrame(frame);
-  new ResizeObserver(() => { dirty = true; }).observe(canvas);
+  // Frames are drawn on demand only (a message, a resize, a zoom, the replay clock), never
+  // in an idle loop: a page that shows a hovering vehicle costs nothing.
+  function onFrame(now) {
+    frameQueued = false;
+    if (RP.playing) replayTick(now);
+    if (dirty) {
+      dirty = false;
+      const t0 = performance.now();
+      draw();
+      perf.frames++; perf.drawMs += performance.now() - t0;
+    }
+    if (uiDirty && S) { uiDirty = false; renderStatus(); renderLog(); renderCamera(); }
+    if (RP.playing) schedule();
+  }
+  new ResizeObserver(redraw).observe(canvas);
   let drag = null;
   canvas.addEventListener("mousedown", (ev) => { drag = [ev.clientX, ev.clientY]; canvas.classList.add("dragging"); });
   window.addEventListener("mouseup", () => { drag = null; canvas.classList.remove("dragging"); });
@@ -256,7 +271,7 @@
     $("cursor").textContent = `N ${n.toFixed(1)} m  E ${e.toFixed(1)} m`;
     if (!drag) return;
     view.ce -= (ev.clientX - drag[0]) / view.s; view.cn += (ev.clientY - drag[1]) / view.s;
-    drag = [ev.clientX, ev.clientY]; dirty = true;
+    drag = [ev.clientX, ev.clientY]; redraw();
   });
   canvas.addEventListener("mouseleave", () => { $("cursor").textContent = ""; });
   canvas.addEventListener("wheel", (ev) => {
@@ -265,11 +280,11 @@
     const px = ev.clientX - r.left - r.width / 2, py = ev.clientY - r.top - r.height / 2;
     const e = view.ce + px / view.s, n = view.cn - py / view.s;
     view.s *= Math.exp(-ev.deltaY * 0.0015);
-    view.ce = e - px / view.s; view.cn = n + py / view.s; dirty = true;
+    view.ce = e - px / view.s; view.cn = n + py / view.s; redraw();
   }, {passive: false});
   canvas.addEventListener("dblclick", fit);
   $("fit").addEventListener("click", fit);
-  for (const id of ["layer-soil", "layer-scans", "layer-track"]) $(id).addEventListener("change", () => { dirty = true; });
+  for (const id of ["layer-soil", "layer-scans", "layer-track"]) $(id).addEventListener("change", redraw);
 
   // -- panels --------------------------------------------------------------------------------
   function logLine(rec) {
@@ -319,7 +334,11 @@
     img.dataset.index = String(S.lastImage);
     $("cam-caption").textContent = `#${S.lastImage} · step ${S.step} · soil ${pct(S.lastSoil)}`;
   }
-  function set(id, text, cls) { const el = $(id); el.textContent = text; el.className = cls || ""; }
+  function set(id, text, cls) {
+    const el = $(id);
+    if (el.textContent !== text) el.textContent = text;
+    if (el.className !== (cls || "")) el.className = cls || "";
+  }
   function renderStatus() {
     const t = S.tel, m = S.mission || {};
     document.body.dataset.phase = S.phase;
@@ -376,16 +395,13 @@
     $("btn-pause").disabled = !live || S.phase === "paused" || !!t.paused;
     $("btn-resume").disabled = !live || !(S.phase === "paused" || t.paused);
     $("btn-abort").disabled = !live;
-    if (S.mode === "replay") $("control-note").textContent = "replay: nothing to command.";
-    else if (S.control) { if (!$("control-note").classList.contains("reply")) $("control-note").textContent = "you hold this run's token: commands go to the vehicle."; }
+    const note = $("control-note");
+    if (S.mode === "replay") set("control-note", "replay: nothing to command.", note.className);
+    else if (S.control && !note.classList.contains("reply")) {
+      set("control-note", "you hold this run's token: commands go to the vehicle.", note.className);
+    }
   }
-  let uiQueued = false;
-  function render() {
-    dirty = true;
-    if (uiQueued) return;
-    uiQueued = true;
-    requestAnimationFrame(() => { uiQueued = false; renderStatus(); renderLog(); renderCamera(); });
-  }
+  function render() { dirty = true; uiDirty = true; schedule(); }
 
   // -- controls ------------------------------------------------------------------------------
   async function command(cmd) {
@@ -480,17 +496,14 @@
     RP.playing = on && RP.t < RP.duration;
     $("rp-play").textContent = RP.playing ? "❚❚ pause" : "▶ play";
     RP.last = performance.now();
+    schedule();
   }
-  function tick(now) {
-    if (RP.playing) {
-      const dt = ((now - RP.last) / 1000) * RP.speed;
-      RP.last = now;
-      seek(RP.t + dt);
-      if (RP.t >= RP.duration) setPlaying(false);
-    }
-    requestAnimationFrame(tick);
+  function replayTick(now) {
+    const dt = (Math.max(0, now - RP.last) / 1000) * RP.speed;
+    RP.last = now;
+    seek(RP.t + dt);
+    if (RP.t >= RP.duration) setPlaying(false);
   }
-  requestAnimationFrame(tick);
   $("rp-play").addEventListener("click", () => {
     if (!RP.playing && RP.t >= RP.duration) seek(0);
     setPlaying(!RP.playing);
@@ -501,7 +514,7 @@
 
   // for scripts and tests: the page's view of the flight
   window.uavView = {
-    get state() { return S; }, latencies, get connected() { return wsUp; },
+    get state() { return S; }, latencies, perf, get connected() { return wsUp; },
     get replay() { return {t: RP.t, duration: RP.duration, playing: RP.playing}; },
     seek, setSpeed: (x) => { RP.speed = x; },
   };
