@@ -102,6 +102,11 @@ async def test_commands_need_the_token_and_bad_input_is_a_clear_4xx() -> None:
             assert r.status == 404
         async with http.get(f"{srv.base_url}static/../_server.py") as r:
             assert r.status == 404
+        async with http.get(f"{srv.base_url}api/state", headers={"Host": "evil.example"}) as r:
+            assert r.status == 421  # a rebound DNS name reads nothing
+        async with http.get(f"{srv.base_url}api/state",
+                            headers={"Host": f"localhost:{srv.port}"}) as r:
+            assert r.status == 200
         events.emit("end", status="aborted", exit_code=1, error="")
         for _ in range(100):
             if srv.state.status:
@@ -207,3 +212,20 @@ def test_the_page_is_small_and_fetches_nothing_from_outside() -> None:
     for n in names:
         text = (static / n).read_text()
         assert "http://" not in text and "https://" not in text and "//cdn" not in text, n
+
+
+def test_the_page_gets_the_field_polygon_with_its_holes_and_cells() -> None:
+    import dataclasses
+    from types import SimpleNamespace
+
+    ring = ((-10.0, -10.0), (20.0, -10.0), (20.0, 30.0), (-10.0, 30.0))
+    hole = ((0.0, 0.0), (5.0, 0.0), (5.0, 5.0))
+    area = SimpleNamespace(north_min_m=-10.0, north_max_m=20.0, east_min_m=-10.0,
+                           east_max_m=30.0, polygon_ne=ring, holes_ne=(hole,),
+                           cells_ne=(ring[:3], ((1.0, 1.0), (2.0, 2.0))))  # a degenerate cell
+    info = mission_info(dataclasses.replace(MISSION, area=area))
+    assert info["area"]["boundary"] == [list(p) for p in ring]
+    assert info["area"]["holes"] == [[list(p) for p in hole]]
+    assert len(info["area"]["cells"]) == 1  # fewer than 3 vertices: nothing to draw
+    box = mission_info(MISSION)["area"]
+    assert box["holes"] == [] and len(box["boundary"]) == 4

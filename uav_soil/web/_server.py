@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 __all__ = ["COMMANDS", "WebServer", "parse_web_address"]
 
 COMMANDS = ("pause", "resume", "abort")
+_LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 _IMAGES_KEPT = 64
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
           ".svg": "image/svg+xml"}
@@ -244,7 +245,7 @@ class WebServer:
         while True:
             msg = self._telemetry()
             if msg is not None:
-                self.publish(json_safe(msg))
+                self.publish(msg)
             # a fixed schedule (no drift); a late loop skips samples rather than bunching
             next_t = max(next_t + period, time.monotonic() - period)
             await asyncio.sleep(max(0.0, next_t - time.monotonic()))
@@ -268,7 +269,7 @@ class WebServer:
     # -- network side -----------------------------------------------------------------------
 
     async def __aenter__(self) -> WebServer:
-        app = web.Application(client_max_size=64 * 1024)
+        app = web.Application(client_max_size=64 * 1024, middlewares=[self._loopback_only])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static)
         app.router.add_get("/ws", self._ws)
@@ -318,7 +319,19 @@ class WebServer:
     def publish_final(self) -> None:
         msg = self._telemetry()
         if msg is not None:
-            self.publish(json_safe(msg))
+            self.publish(msg)
+
+    @web.middleware
+    async def _loopback_only(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        """Bound to loopback, answer only requests addressed to loopback: a web page
+        elsewhere cannot read the flight through a DNS name rebound to 127.0.0.1."""
+        if self.host in _LOOPBACK:
+            host = request.host.rsplit(":", 1)[0] if not request.host.endswith("]") \
+                else request.host
+            if host.strip("[]") not in _LOOPBACK:
+                return _error(421, "this view answers only at its loopback address")
+        resp: web.StreamResponse = await handler(request)
+        return resp
 
     def _authorised(self, token: Any) -> bool:
         return isinstance(token, str) and hmac.compare_digest(token.encode(),
