@@ -59,8 +59,9 @@ def test_live_flight_watched_paused_and_aborted_from_the_page(browser: Any,
             _state(pilot)), 90, "the first step with telemetry")
         img0 = poll(lambda: pilot.page.evaluate(
             "() => { const i = document.getElementById('cam-image');"
-            " return i.complete && i.naturalWidth > 0 ? Number(i.dataset.index) : null; }"),
-            30, "a camera image")
+            " const m = document.getElementById('cam-mask');"
+            " return i.complete && i.naturalWidth > 0 && m.complete && m.naturalWidth > 0"
+            " ? Number(i.dataset.index) : null; }"), 30, "a camera image and its mask")
         # the vehicle marker (its telemetry) and the status move while the simulator flies
         def moved_on() -> dict[str, Any] | None:
             s = _state(pilot)

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from uav_soil.errors import ConfigError
+from uav_soil.web._images import png, soilmap_extent, soilmap_png
 from uav_soil.web._state import ViewState, mission_info
 
 __all__ = ["Run", "load_run"]
@@ -58,8 +59,7 @@ class Run:
             small = cv2.resize(img, (n, n), interpolation=cv2.INTER_AREA) \
                 if img.shape[:2] != (n, n) else img
             img = np.asarray(small >= 128, np.uint8) * 255
-        ok, buf = cv2.imencode(".png", img)
-        return bytes(buf.tobytes()) if ok else None
+        return png(img)
 
     def _image(self, index: int) -> np.ndarray | None:
         for name in (f"{index}.png", f"{index:04d}.png", f"{index:06d}.png"):
@@ -93,8 +93,6 @@ class Run:
     def soilmap(self) -> tuple[bytes, dict[str, float]] | None:
         if self.world is None or self.state.soilmap is None:
             return None
-        from uav_soil.web._server import soilmap_png
-
         return soilmap_png(self.world.soil.mask), self.state.soilmap
 
     def final_state(self) -> ViewState:
@@ -223,11 +221,7 @@ def load_run(run_dir: str | Path) -> Run:
     world = _world(mission, summary)
     state = ViewState(mission_info(mission) if mission is not None else None, mode="replay")
     if world is not None:
-        cx, cy = world.soil.center_px
-        h, w = np.asarray(world.soil.mask).shape[:2]
-        r = float(world.res_m)
-        state.soilmap = {"url": "/api/soilmap.png", "east_min_m": (-0.5 - cx) * r,
-                         "north_max_m": (cy + 0.5) * r, "width_m": w * r, "height_m": h * r}
+        state.soilmap = soilmap_extent(world)
     t0 = float(events[0]["t_rel_s"])
     found_geo = summary.get("found") if isinstance(summary.get("found"), dict) else None
     timeline: list[dict[str, Any]] = []

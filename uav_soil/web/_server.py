@@ -19,17 +19,16 @@ import json
 import math
 import secrets
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from collections.abc import Callable
 from importlib import resources
 from typing import TYPE_CHECKING, Any
 
-import cv2
-import numpy as np
 from aiohttp import WSMsgType, web
 
 from uav_soil.agent._events import json_safe
 from uav_soil.errors import ConfigError
+from uav_soil.web._images import CaptureImages, soilmap_extent, soilmap_png
 from uav_soil.web._state import ViewState
 
 if TYPE_CHECKING:
@@ -40,7 +39,6 @@ __all__ = ["COMMANDS", "WebServer", "parse_web_address"]
 
 COMMANDS = ("pause", "resume", "abort")
 _LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
-_IMAGES_KEPT = 64
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
           ".svg": "image/svg+xml"}
 
@@ -68,23 +66,6 @@ def _assets() -> dict[str, tuple[bytes, str]]:
         if item.is_file() and suffix in _TYPES:
             out[item.name] = (item.read_bytes(), _TYPES[suffix])
     return out
-
-
-def _png(img: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError("PNG encoding failed")
-    return bytes(buf.tobytes())
-
-
-def soilmap_png(mask: np.ndarray, max_px: int = 1000) -> bytes:
-    """A soil mask as a transparent PNG: soil brown, the rest clear."""
-    m = np.asarray(mask, dtype=np.uint8)
-    step = max(1, int(math.ceil(max(m.shape) / max_px)))
-    m = m[::step, ::step]
-    rgba = np.zeros((*m.shape, 4), np.uint8)
-    rgba[m > 0] = (48, 92, 150, 200)  # BGRA of a soil brown
-    return _png(rgba)
 
 
 class _Page:
@@ -143,8 +124,7 @@ class WebServer:
         self._pending: deque[dict[str, Any]] = deque(maxlen=4 * queue_size)
         self._wake = asyncio.Event()
         self._pages: set[_Page] = set()
-        self._captures: OrderedDict[int, Any] = OrderedDict()
-        self._png_cache: OrderedDict[tuple[int, str], bytes] = OrderedDict()
+        self._captures = CaptureImages()
         self._soilmap: tuple[bytes, dict[str, float]] | None = None
         self._assets = _assets()
         self._runner: web.AppRunner | None = None
@@ -185,7 +165,7 @@ class WebServer:
                 rec["geo"] = self._geo(rec.get("capture") or {})
             msg["rec"] = rec
         elif kind == "sim_started" and self.sim_world is not None:
-            msg["soilmap"] = self._soilmap_extent()
+            msg["soilmap"] = soilmap_extent(self.sim_world)
         self.publish(msg)
 
     def publish(self, msg: dict[str, Any]) -> None:
@@ -201,9 +181,7 @@ class WebServer:
         index = (rec.get("capture") or {}).get("index")
         if cap is None or index is None or cap.index != index:
             return
-        self._captures[int(index)] = cap.image  # a reference: encoded when a page asks
-        while len(self._captures) > _IMAGES_KEPT:
-            self._captures.popitem(last=False)
+        self._captures.add(int(index), cap.image)  # a reference: encoded when a page asks
 
     def _geo(self, cap: dict[str, Any]) -> dict[str, float] | None:
         home: Any = getattr(getattr(self.flight, "v", None), "home", None)
@@ -430,52 +408,30 @@ class WebServer:
         kind = request.query.get("kind", "image")
         if kind not in ("image", "mask"):
             raise web.HTTPBadRequest(text="kind must be image or mask")
-        key = (index, kind)
-        data = self._png_cache.get(key)
+        data = self._captures.cached(index, kind)
         if data is None:
             data = await asyncio.to_thread(self._encode_image, index, kind)
             if data is None:
                 raise web.HTTPNotFound(text=f"no image {index}")
-            self._png_cache[key] = data
-            while len(self._png_cache) > 2 * _IMAGES_KEPT:
-                self._png_cache.popitem(last=False)
         return web.Response(body=data, content_type="image/png",
                             headers={"Cache-Control": "max-age=3600"})
 
     def _encode_image(self, index: int, kind: str) -> bytes | None:
         if self._images_fn is not None:
-            return self._images_fn(index, kind)
-        img = self._captures.get(index)
-        if img is None:
-            return None
-        img = np.asarray(img)
-        if kind == "mask":
-            pl = getattr(self.flight, "pl", None)
-            binary = pl.binary(img) if pl is not None else np.asarray(img) >= 128
-            return _png(np.asarray(binary, np.uint8) * 255)
-        if img.dtype == bool:
-            img = img.astype(np.uint8) * 255
-        return _png(img)
-
-    def _soilmap_extent(self) -> dict[str, float] | None:
-        w = self.sim_world
-        if w is None:
-            return None
-        cx, cy = w.soil.center_px
-        h, wd = np.asarray(w.soil.mask).shape[:2]
-        r = float(w.res_m)
-        return {"url": "/api/soilmap.png", "east_min_m": (-0.5 - cx) * r,
-                "north_max_m": (cy + 0.5) * r, "width_m": wd * r, "height_m": h * r}
+            data = self._images_fn(index, kind)
+            if data is not None:
+                self._captures.remember(index, kind, data)
+            return data
+        pl = getattr(self.flight, "pl", None)
+        return self._captures.encode(index, kind, pl.binary if pl is not None else None)
 
     async def _soilmap_png(self, request: web.Request) -> web.Response:
         if self._soilmap is None:
             if self._soilmap_fn is not None:
                 self._soilmap = await asyncio.to_thread(self._soilmap_fn)
             elif self.sim_world is not None:
-                ext = self._soilmap_extent()
-                assert ext is not None
                 data = await asyncio.to_thread(soilmap_png, self.sim_world.soil.mask)
-                self._soilmap = (data, ext)
+                self._soilmap = (data, soilmap_extent(self.sim_world))
         if self._soilmap is None:
             raise web.HTTPNotFound(text="no soil map: this is not a simulated flight")
         return web.Response(body=self._soilmap[0], content_type="image/png",
