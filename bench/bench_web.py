@@ -123,11 +123,19 @@ def loop_figures(out: Path) -> dict[str, float]:
             "step_p95_ms": _pct(period, 95)}
 
 
+def chromium() -> str | None:
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        return None
+    return next((p for p in (os.environ.get("UAV_SOIL_CHROMIUM"), shutil.which("chromium"),
+                             "/usr/bin/chromium") if p and os.access(p, os.X_OK)), None)
+
+
 def with_browser(fn: Callable[[Any], Any]) -> Any:
     from playwright.sync_api import sync_playwright
 
-    exe = next((p for p in (os.environ.get("UAV_SOIL_CHROMIUM"), shutil.which("chromium"),
-                            "/usr/bin/chromium") if p and os.access(p, os.X_OK)), None)
+    exe = chromium()
     if exe is None:
         raise RuntimeError("no chromium (make chromium), or run with --no-browser")
     with sync_playwright() as pw:
@@ -250,6 +258,9 @@ def main() -> int:
     ap.add_argument("--no-browser", action="store_true",
                     help="measure with an aiohttp WebSocket client instead of chromium")
     args = ap.parse_args()
+    if not args.no_browser and chromium() is None:
+        print("no chromium or playwright (make chromium): measuring with a WebSocket client")
+        args.no_browser = True
     sizes = page_size()
     print(f"page size        js+css {sizes['js+css'] / 1000:.1f} kB (app.js "
           f"{sizes.get('app.js', 0) / 1000:.1f}, app.css {sizes.get('app.css', 0) / 1000:.1f},"

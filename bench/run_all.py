@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-BENCHES = ("bench_campaign.py", "bench_sim.py", "bench_agent.py")
+BENCHES = ("bench_campaign.py", "bench_sim.py", "bench_agent.py", "bench_web.py")
 
 
 def main() -> int:
