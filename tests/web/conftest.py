@@ -33,10 +33,15 @@ _URL = re.compile(r"web view\s+(http://\S+)")
 
 
 def chromium_path() -> str | None:
-    for cand in (os.environ.get("UAV_SOIL_CHROMIUM"), shutil.which("chromium"),
-                 "/usr/bin/chromium", shutil.which("chromium-browser")):
-        if cand and os.access(cand, os.X_OK):
-            return cand
+    """The browser to drive: ``UAV_SOIL_CHROMIUM`` when set (even to nothing usable, which
+    skips the browser tests), else Debian's chromium."""
+    if "UAV_SOIL_CHROMIUM" in os.environ:
+        cand = os.environ["UAV_SOIL_CHROMIUM"]
+        return cand if cand and os.access(cand, os.X_OK) else None
+    for found in (shutil.which("chromium"), "/usr/bin/chromium",
+                  shutil.which("chromium-browser")):
+        if found and os.access(found, os.X_OK):
+            return found
     return None
 
 
@@ -104,7 +109,7 @@ def browser() -> Iterator[Any]:
     exe = chromium_path()
     if exe is None:
         pytest.skip("no Chromium found (make chromium installs Debian's as root; or set "
-                    "UAV_SOIL_CHROMIUM)")
+                    f"UAV_SOIL_CHROMIUM; it is {os.environ.get('UAV_SOIL_CHROMIUM')!r})")
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
