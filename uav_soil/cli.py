@@ -33,6 +33,7 @@ _COMMANDS = (
     "uav_soil.campaign.cli",
     "uav_soil.agent.cli",
     "uav_soil.plan",
+    "uav_soil.web.cli",
 )
 
 
