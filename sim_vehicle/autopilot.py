@@ -17,15 +17,14 @@ from __future__ import annotations
 
 import enum
 import math
-import time
 from dataclasses import dataclass, field, replace
 
-from sim_vehicle import dynamics
+from sim_vehicle import dynamics, protocol, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
-from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
 from sim_vehicle.params import ParamStore
 from sim_vehicle.world import World
 
@@ -41,16 +40,6 @@ _CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CA
                           M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
                           M.MAV_CMD_VIDEO_STOP_CAPTURE})
 _FORCE_DISARM = 21196
-_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
-            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK)
-_GEOFENCE_BIT = M.MAV_SYS_STATUS_GEOFENCE
-_CELLS = 4
 
 
 class Action(enum.Enum):
@@ -111,14 +100,6 @@ class Setpoint:
 
 def _finite(*v: float) -> bool:
     return all(math.isfinite(x) for x in v)
-
-
-def _i32(v: float) -> int:
-    return int(max(-2**31, min(2**31 - 1, round(v))))
-
-
-def _i16(v: float) -> int:
-    return int(max(-32768, min(32767, round(v))))
 
 
 class Autopilot:
@@ -414,17 +395,17 @@ class Autopilot:
                    M.MAVLINK_MSG_ID_PARAM_SET):
             if tgt_comp not in (0, COMPID_AUTOPILOT):
                 return []
-            return self._on_param(msg)
+            return protocol.on_param(self, msg)
         elif t in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
                    M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
                    M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
             if tgt_comp not in (0, COMPID_AUTOPILOT):
                 return []
-            return self._on_mission(msg, src_sys, src_comp)
+            return protocol.on_mission(msg, src_sys, src_comp)
         elif t == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
-            self._on_request_data_stream(msg)
+            protocol.on_request_data_stream(self, msg)
         elif t == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL and tgt_comp in (0, COMPID_AUTOPILOT):
-            return [_ftp_nak(msg, src_sys, src_comp)]
+            return [protocol.ftp_nak(msg, src_sys, src_comp)]
         return []
 
     # setpoints
@@ -754,66 +735,6 @@ class Autopilot:
 
     # parameters, missions, streams
 
-    def _on_param(self, m: Msg) -> list[Msg]:
-        t = m.get_msgId()
-        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            return [self.params.param_value_msg(s.name) for s in self.params.specs]
-        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            name: str | None = _param_name(m.param_id)
-            if int(m.param_index) >= 0:
-                name = self.params.name_at(int(m.param_index))
-            if name is None or self.params.index_of(name) is None:
-                return []  # PX4 and ArduPilot stay silent about unknown parameters
-            return [self.params.param_value_msg(name)]
-        name = _param_name(m.param_id)
-        if self.params.index_of(name) is None:
-            self.counters.params_rejected += 1
-            return []
-        value = self.params.decode_value(name, float(m.param_value), int(m.param_type))
-        if not self.params.set(name, value):
-            self.counters.params_rejected += 1
-        self._dyn = self._dynamics_config()
-        return [self.params.param_value_msg(name)]  # echo the value now in force
-
-    def _on_mission(self, m: Msg, src_sys: int, src_comp: int) -> list[Msg]:
-        t = m.get_msgId()
-        mtype = int(getattr(m, "mission_type", 0))
-        if mtype not in (0, 1, 2):
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp,
-                                                  M.MAV_MISSION_UNSUPPORTED, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            return [M.MAVLink_mission_count_message(src_sys, src_comp, 0, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_COUNT:
-            result = M.MAV_MISSION_ACCEPTED if int(m.count) == 0 else M.MAV_MISSION_UNSUPPORTED
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp, result, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp, M.MAV_MISSION_ACCEPTED,
-                                                  mtype)]
-        return [M.MAVLink_mission_ack_message(src_sys, src_comp,
-                                              M.MAV_MISSION_INVALID_SEQUENCE, mtype)]
-
-    def _on_request_data_stream(self, m: Msg) -> None:
-        groups = {
-            M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS,
-                                                M.MAVLINK_MSG_ID_GPS_RAW_INT),
-            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
-            M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
-            M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
-            M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
-                                       M.MAVLINK_MSG_ID_BATTERY_STATUS,
-                                       M.MAVLINK_MSG_ID_SYSTEM_TIME),
-        }
-        sid, rate, start = int(m.req_stream_id), int(m.req_message_rate), int(m.start_stop)
-        ids: tuple[int, ...] = ()
-        if sid == M.MAV_DATA_STREAM_ALL:
-            ids = tuple(i for g in groups.values() for i in g)
-        else:
-            ids = groups.get(sid, ())
-        for i in ids:
-            self.requested_intervals[i] = (1e6 / rate) if (start and rate > 0) else -1.0
-
-    # --- telemetry -----------------------------------------------------------------------------
 
     def heartbeat(self) -> Msg:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -829,100 +750,13 @@ class Autopilot:
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self.flavour.mav_autopilot,
                                            base, self.flavour.custom_mode(self.mode), status, 3)
 
-    def _prearm_ok(self) -> bool:
+    def prearm_ok(self) -> bool:
         return (self.ekf_ready and self.state.battery_frac > self.p("bat_low_frac", 0.15)
                 and self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m))
 
     def message(self, msg_id: int) -> Msg | None:
         """Build telemetry message ``msg_id`` from the current state, or None if unknown."""
-        s = self.state
-        n, e, d = s.pos_ned_m
-        vn, ve, vd = s.vel_ned_m_s
-        tb = self.clock.time_boot_ms
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return self.heartbeat()
-        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            return M.MAVLink_global_position_int_message(
-                tb, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(-d * 1000),
-                _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(s.yaw_deg * 100) % 36000)
-        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return M.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
-        if msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
-            roll, pitch, yaw = self.attitude_rad()
-            yr = math.radians(s.yaw_rate_deg_s)
-            if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-                return M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0.0, 0.0, yr)
-            q = euler_to_quaternion(roll, pitch, yaw)
-            return M.MAVLink_attitude_quaternion_message(tb, *q, 0.0, 0.0, yr, [0.0] * 4)
-        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            if s.on_ground:
-                landed = M.MAV_LANDED_STATE_ON_GROUND
-            elif self.mode == Mode.TAKEOFF or self._taking_off:
-                landed = M.MAV_LANDED_STATE_TAKEOFF
-            elif self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land"):
-                landed = M.MAV_LANDED_STATE_LANDING
-            else:
-                landed = M.MAV_LANDED_STATE_IN_AIR
-            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
-        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
-            health = _SENSORS
-            if not self.ekf_ready:
-                health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
-            if not self._prearm_ok():
-                health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-            present = _SENSORS | _GEOFENCE_BIT
-            if self.world.inside_fence(n, e, d, self.fence_alt_m):
-                health |= _GEOFENCE_BIT
-            return M.MAVLink_sys_status_message(
-                present, present, health, 200, self._voltage_mv(), self._current_ca(),
-                int(round(s.battery_frac * 100)), 0, 0, 0, 0, 0, 0)
-        if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
-            frac = s.battery_frac
-            charge = (M.MAV_BATTERY_CHARGE_STATE_CRITICAL if frac <= self.p("bat_crit_frac", .07)
-                      else M.MAV_BATTERY_CHARGE_STATE_LOW if frac <= self.p("bat_low_frac", .15)
-                      else M.MAV_BATTERY_CHARGE_STATE_OK)
-            return M.MAVLink_battery_status_message(
-                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
-                [self._voltage_mv()] + [65535] * 9, self._current_ca(),
-                int((1.0 - frac) * 5000), -1, int(round(frac * 100)), 0, charge)
-        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            lat, lon, alt = self.world.home
-            return M.MAVLink_home_position_message(
-                _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), 0.0, 0.0, 0.0,
-                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.clock.time_s * 1e6))
-        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            fix = 3 if self.ekf_ready else 1
-            return M.MAVLink_gps_raw_int_message(
-                int(self.clock.time_s * 1e6), fix, _i32(lat * 1e7), _i32(lon * 1e7),
-                _i32(alt * 1000), 80, 120, int(min(s.speed_h_m_s * 100, 65534)),
-                int(s.yaw_deg * 100) % 36000, 12 if self.ekf_ready else 3)
-        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            return M.MAVLink_vfr_hud_message(s.speed_h_m_s, s.speed_h_m_s, int(s.yaw_deg) % 360,
-                                             50 if self.armed and self.in_air else 0, alt, -vd)
-        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return M.MAVLink_system_time_message(int(time.time() * 1e6), tb)
-        if msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
-            flags = (0x37F & ~M.EKF_CONST_POS_MODE) | M.EKF_PRED_POS_HORIZ_ABS \
-                if self.ekf_ready else (M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE)
-            return M.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
-            if self.config.autopilot == "px4":
-                sw = (1 << 24) | (15 << 16) | (0 << 8) | 255
-            else:
-                sw = (4 << 24) | (6 << 16) | (0 << 8) | 255
-            return M.MAVLink_autopilot_version_message(
-                caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5EED0000 + self.sysid,
-                [0] * 18)
-        return None
+        return telemetry.build_message(self, msg_id)
 
     def attitude_rad(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) of a multicopter tilting into its acceleration."""
@@ -935,36 +769,3 @@ class Autopilot:
         roll = math.atan2(right, g) if self.armed and self.in_air else 0.0
         yaw = psi if psi <= math.pi else psi - 2 * math.pi
         return roll, pitch, yaw
-
-    def _voltage_mv(self) -> int:
-        return int((3.5 + 0.7 * self.state.battery_frac) * 1000 * _CELLS)
-
-    def _current_ca(self) -> int:
-        return 1500 if self.armed else 50
-
-
-def _param_name(raw: object) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0].strip()
-
-
-_FTP_NAK = 129
-_FTP_ERR_UNKNOWN_COMMAND = 7
-
-
-def _ftp_nak(m: Msg, src_sys: int, src_comp: int) -> Msg:
-    """No MAVLink FTP here: NAK every request at once, so ground stations (MAVProxy, QGC) fall
-    back to the PARAM protocol without waiting for their FTP timeouts."""
-    req = bytes(m.payload)
-    seq = int.from_bytes(req[0:2], "little") if len(req) >= 2 else 0
-    session = req[2] if len(req) > 2 else 0
-    req_opcode = req[3] if len(req) > 3 else 0
-    payload = bytearray(251)
-    payload[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    payload[2] = session
-    payload[3] = _FTP_NAK
-    payload[4] = 1  # size of the data: one error byte
-    payload[5] = req_opcode
-    payload[12] = _FTP_ERR_UNKNOWN_COMMAND
-    return M.MAVLink_file_transfer_protocol_message(0, src_sys, src_comp, list(payload))
