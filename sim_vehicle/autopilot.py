@@ -19,6 +19,8 @@ import enum
 import math
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from sim_vehicle import dynamics, protocol, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
@@ -26,6 +28,7 @@ from sim_vehicle.dynamics import Command, DynamicsConfig, State
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
 from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
 from sim_vehicle.params import ParamStore
+from sim_vehicle.px4 import EventLog, HomeEstimator, statustext_chunks
 from sim_vehicle.world import World
 
 __all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
@@ -122,7 +125,17 @@ class Autopilot:
                 raise ConfigError(f"parameter override {name}={value} is unknown or invalid")
         self.counters = Counters()
         self.state = State()
-        self.mode: Mode = self.flavour.boot_mode
+        px4 = self.flavour.name == "px4"
+        self.quirks: frozenset[str] = frozenset(
+            q for q in config.quirks if px4 or q == "duplicate-camera")
+        """The opt-in real-PX4 behaviour in force (:mod:`sim_vehicle.px4`)."""
+        self.mode: Mode = Mode.MANUAL if "manual-boot" in self.quirks else self.flavour.boot_mode
+        self.home = HomeEstimator(origin_lla=world.home, drift="home-drift" in self.quirks,
+                                  rng=np.random.default_rng([config.seed, config.sysid, 0x40E]))
+        """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin
+        (the world's home)."""
+        self.events = EventLog()
+        self._text_id = 0
         self.armed = False
         self.ekf_ready_s = (config.ekf_ready_s if config.ekf_ready_s is not None
                             else self.flavour.ekf_ready_s)
@@ -185,8 +198,21 @@ class Autopilot:
                 "battery_frac": self.state.battery_frac, "sim_time_s": self.clock.time_s,
                 "counters": self.counters.as_dict()}
 
+    @property
+    def home_lla(self) -> tuple[float, float, float]:
+        """The current home (lat, lon, alt AMSL): what HOME_POSITION and relative_alt use."""
+        return self.world.ned_to_geodetic(*self.home.home_ned_m)
+
+    def height_above_home_m(self) -> float:
+        """Height above the current home: GLOBAL_POSITION_INT and the camera's relative_alt."""
+        return -self.state.pos_ned_m[2] - self.home.alt_offset_m
+
     def _text(self, severity: int, text: str) -> None:
-        self.outbox.append(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+        if self.flavour.name == "px4":
+            self.outbox.extend(statustext_chunks(severity, text, self._text_id))
+            self._text_id += 1
+        else:
+            self.outbox.append(M.MAVLink_statustext_message(severity, text.encode()[:50]))
 
     # --- mode changes --------------------------------------------------------------------------
 
@@ -254,6 +280,10 @@ class Autopilot:
                            (after[2] - before[2]) / dt)
         self.clock.tick()
         self._transitions()
+        if self.armed and self.in_air:
+            self.home.on_takeoff(self.clock.time_s)
+        if self.home.step(self.clock.time_s):
+            self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
 
     def _check_failsafes(self) -> None:
         if not self.armed:
@@ -315,9 +345,10 @@ class Autopilot:
             if self._rtl_phase == "climb":
                 return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._rtl_down_m)
             if self._rtl_phase == "return":
-                return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=self._rtl_down_m,
+                return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2],
+                               down_m=self._rtl_down_m,
                                max_speed_h_m_s=lim)
-            return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=None,
+            return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2], down_m=None,
                            vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)))
         # OFFBOARD / GUIDED
         sp = self.setpoint
@@ -347,7 +378,9 @@ class Autopilot:
         if self.mode == Mode.RTL:
             if self._rtl_phase == "climb" and abs(s.pos_ned_m[2] - self._rtl_down_m) < 0.3:
                 self._rtl_phase = "return"
-            elif self._rtl_phase == "return" and math.hypot(*s.pos_ned_m[:2]) < max(
+            elif self._rtl_phase == "return" and math.hypot(
+                    s.pos_ned_m[0] - self.home.home_ned_m[0],
+                    s.pos_ned_m[1] - self.home.home_ned_m[1]) < max(
                     self.p("acc_rad_m", 1.0), 0.3) and s.speed_h_m_s < 0.5:
                 self._rtl_phase = "land"
         if not self.armed:
@@ -486,9 +519,10 @@ class Autopilot:
         frame = int(m.coordinate_frame)
         if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
             alt_amsl = float(m.alt)
-        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                       M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
-            alt_amsl = self.world.home[2] + float(m.alt)  # flat field: terrain = home
+        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            alt_amsl = self.home_lla[2] + float(m.alt)
+        elif frame in (M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            alt_amsl = self.world.home[2] + float(m.alt)  # a flat field at the origin
         else:
             self._reject("unsupported")
             return
@@ -595,11 +629,19 @@ class Autopilot:
         if not self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
             return refuse
-        if self.mode in (Mode.LAND, Mode.RTL) or (
-                self.mode == Mode.MANUAL and self.flavour.name == "px4"):
+        if self.mode == Mode.MANUAL and self.flavour.name == "px4":
+            # PX4 without RC: a manual mode fails the health checks; Hold/Loiter arms.
+            text = "Arming denied: Resolve system health failures first"
+            self._text(M.MAV_SEVERITY_CRITICAL, text)
+            self.outbox.append(self.events.event("commander_arm_denied_resolve_failures",
+                                                 self.clock.time_boot_ms))
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode in (Mode.LAND, Mode.RTL):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
             return refuse
         self.armed = True
+        if self.home.on_arm():
+            self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
         self._ground_since = self.clock.time_s
         self._bat_low_latched = self._bat_crit_latched = False
         s = self.state
@@ -699,7 +741,7 @@ class Autopilot:
         if not math.isfinite(z):
             alt = alt0
         elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt = self.world.home[2] + z
+            alt = self.home_lla[2] + z
         else:
             alt = z
         if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
@@ -751,6 +793,8 @@ class Autopilot:
                                            base, self.flavour.custom_mode(self.mode), status, 3)
 
     def prearm_ok(self) -> bool:
+        if self.flavour.name == "px4" and self.mode == Mode.MANUAL:
+            return False  # no RC: a manual mode fails PX4's health and arming checks
         return (self.ekf_ready and self.state.battery_frac > self.p("bat_low_frac", 0.15)
                 and self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m))
 

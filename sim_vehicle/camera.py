@@ -43,7 +43,10 @@ class Pose:
     alt_amsl_m: float
     """Altitude above mean sea level, metres."""
     height_m: float
-    """Height above the ground (home), metres: what sets the footprint."""
+    """Height above the ground, metres: what sets the footprint (the truth)."""
+    relative_alt_m: float
+    """Height above the autopilot's current home, metres: what CAMERA_IMAGE_CAPTURED reports
+    as ``relative_alt`` (PX4 re-estimates home, so it can differ from ``height_m``)."""
     north_m: float
     """Local NED north of home, metres (where on the map)."""
     east_m: float
@@ -215,7 +218,7 @@ class CameraComponent:
         msg = M.MAVLink_camera_image_captured_message(
             self.clock.time_boot_ms, int(time.time() * 1e6), 0,
             int(round(pose.lat_deg * 1e7)), int(round(pose.lon_deg * 1e7)),
-            int(round(pose.alt_amsl_m * 1000)), int(round(pose.height_m * 1000)),
+            int(round(pose.alt_amsl_m * 1000)), int(round(pose.relative_alt_m * 1000)),
             list(pose.q), index, 1, url)
         self._recent.append(_Capture(index, msg))
         return msg

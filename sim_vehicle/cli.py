@@ -21,6 +21,7 @@ from typing import Any
 
 from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
 from sim_vehicle.errors import ConfigError, SimVehicleError
+from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
 from sim_vehicle.world import WorldConfig
 
 __all__ = ["build_parser", "main", "sim_config_from_args"]
@@ -107,6 +108,10 @@ def _add_link_flags(p: argparse.ArgumentParser, *, default_bind: str) -> None:
                    help="send to this address unprompted (repeatable; default "
                         "udp:127.0.0.1:14540 and udp:127.0.0.1:14550); whoever speaks to the "
                         "vehicle is answered too")
+    g.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also talk to this ground station (repeatable), e.g. QGroundControl "
+                        "or MAVProxy --master=udpin:127.0.0.1:PORT: it sees every vehicle "
+                        "(ports not shifted by --instance/--count) and may command them")
     g.add_argument("--bind", default=default_bind, metavar="HOST:PORT",
                    help=f"local UDP address (port 0 = a free port; default {default_bind})")
     g.add_argument("--http-port", type=int, default=0,
@@ -149,6 +154,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "they grow with --speedup up to this (default 100)")
     v.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
                    help="set a parameter at boot (repeatable), e.g. COM_OF_LOSS_T=0.5")
+    v.add_argument("--px4-quirks", default=None, metavar="LIST",
+                   help="real-PX4 behaviour to switch on, comma-separated: "
+                        f"{', '.join(QUIRKS)}; 'all' or 'none' (default: "
+                        f"{','.join(sorted(DEFAULT_QUIRKS)) or 'none'}). home-drift: home "
+                        "re-set at arming and its altitude re-estimated after take-off; "
+                        "manual-boot: boots in Position, arming refused until Hold; "
+                        "duplicate-camera: camera commands and captures delivered twice")
+    v.add_argument("--duplicate-camera", action="store_true",
+                   help="the same as adding duplicate-camera to --px4-quirks")
     _add_world_flags(p)
     _add_link_flags(p, default_bind="127.0.0.1:18570")
     return p
@@ -207,6 +221,40 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
     return WorldConfig(**kw)
 
 
+def _quirks(args: argparse.Namespace) -> frozenset[str]:
+    text = args.px4_quirks
+    if text is None:
+        chosen = set(DEFAULT_QUIRKS)
+    else:
+        names = {t.strip() for t in text.split(",") if t.strip()}
+        if names == {"all"}:
+            chosen = set(QUIRKS)
+        elif names <= {"none"}:
+            chosen = set()
+        else:
+            unknown = sorted(names - set(QUIRKS))
+            if unknown:
+                raise ConfigError(f"--px4-quirks: unknown {', '.join(unknown)}; choose from "
+                                  f"{', '.join(QUIRKS)}, all or none")
+            chosen = names
+    if args.duplicate_camera:
+        chosen.add("duplicate-camera")
+    return frozenset(chosen)
+
+
+def _gcs(texts: list[str]) -> tuple[tuple[str, int], ...]:
+    out = []
+    for t in texts:
+        if t.strip().startswith("udpin"):
+            raise ConfigError(f"--gcs {t!r}: give the address the ground station listens on, "
+                              "udp:HOST:PORT (the simulator sends there)")
+        host, port = parse_host_port(t)
+        if port == 0:
+            raise ConfigError(f"--gcs {t!r}: needs a port")
+        out.append((host, port))
+    return tuple(dict.fromkeys(out))
+
+
 def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
     outs_text = args.out if args.out is not None else list(_DEFAULT_OUTS)
     outs = []
@@ -221,7 +269,8 @@ def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
         except ValueError as exc:
             raise ConfigError("--signing-key must be hex") from exc
     return LinkConfig(bind=(host, port + instance if port else port), outs=tuple(outs),
-                      loss=args.loss, latency_ms=args.latency_ms, signing_key=key)
+                      loss=args.loss, latency_ms=args.latency_ms, signing_key=key,
+                      gcs=_gcs(args.gcs))
 
 
 def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
@@ -231,7 +280,8 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
     vehicle = VehicleConfig(autopilot=args.autopilot, sysid=args.sysid + args.instance,
                             camera=not args.no_camera, physics_hz=args.physics_hz,
                             ekf_ready_s=args.ekf_ready_s, seed=world.seed + args.instance,
-                            params=tuple(args.param), max_stream_hz=args.max_stream_hz)
+                            params=tuple(args.param), max_stream_hz=args.max_stream_hz,
+                            quirks=_quirks(args))
     link = _link_config(args, instance=args.instance)
     return SimConfig(world=world, vehicle=vehicle, link=link, count=args.count,
                      speedup=args.speedup, http_host=args.http_host, http_port=args.http_port,

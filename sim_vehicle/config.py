@@ -13,6 +13,7 @@ from typing import Literal
 
 from sim_vehicle.dynamics import DynamicsConfig
 from sim_vehicle.errors import ConfigError
+from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
 from sim_vehicle.world import WorldConfig
 
 __all__ = [
@@ -73,6 +74,9 @@ class VehicleConfig:
     max_stream_hz: float = 100.0
     """Wall-time cap on any one telemetry stream: rates are sim-time rates (10 Hz position at
     10x is 100 Hz of wall), capped so a fast sim cannot flood a client."""
+    quirks: frozenset[str] = DEFAULT_QUIRKS
+    """Opt-in real-PX4 behaviour (:data:`sim_vehicle.px4.QUIRKS`): ``home-drift`` and
+    ``manual-boot`` act on the PX4 flavour only, ``duplicate-camera`` on both."""
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
@@ -89,6 +93,10 @@ class VehicleConfig:
         for name, value in self.params:
             if not name or not math.isfinite(value):
                 raise ConfigError(f"bad parameter override {name}={value}")
+        unknown = sorted(set(self.quirks) - set(QUIRKS))
+        if unknown:
+            raise ConfigError(f"unknown PX4 quirk(s) {', '.join(unknown)}: choose from "
+                              f"{', '.join(QUIRKS)}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -106,6 +114,9 @@ class LinkConfig:
     """Delay added to each datagram, in both directions."""
     signing_key: bytes | None = None
     """MAVLink 2 signing secret (32 bytes); when set, unsigned commands are rejected."""
+    gcs: tuple[tuple[str, int], ...] = ()
+    """Ground stations (QGroundControl, MAVProxy) every vehicle also sends to, unshifted by
+    the vehicle index: one station watches them all and may take any over."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.loss < 1.0:
@@ -158,5 +169,6 @@ class SimConfig:
 
         def shift(a: tuple[str, int]) -> tuple[str, int]:
             return (a[0], a[1] + i) if a[1] else a
+        gcs = tuple(g for g in self.link.gcs if g not in self.link.outs)
         return replace(self.link, bind=shift(self.link.bind),
-                       outs=tuple(shift(o) for o in self.link.outs))
+                       outs=tuple(shift(o) for o in self.link.outs) + gcs)

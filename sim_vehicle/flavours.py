@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from sim_vehicle.mav import mavlink
 from sim_vehicle.params import INT32, ParamSpec
+from sim_vehicle.px4 import EXTRA_STREAMS_HZ
 
 __all__ = ["ARDUPILOT", "PX4", "Flavour", "Mode", "flavour_for"]
 
@@ -55,6 +56,7 @@ _PX4_STREAMS: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    **EXTRA_STREAMS_HZ,
 }
 
 
@@ -149,7 +151,7 @@ class Flavour:
     def custom_mode(self, mode: Mode) -> int:
         if self.name == "px4":
             main, sub = {
-                Mode.MANUAL: (PX4_MAIN_MANUAL, 0),
+                Mode.MANUAL: (PX4_MAIN_POSCTL, 0),  # PX4 boots in Position without RC
                 Mode.HOLD: (PX4_MAIN_AUTO, PX4_SUB_LOITER),
                 Mode.TAKEOFF: (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF),
                 Mode.LAND: (PX4_MAIN_AUTO, PX4_SUB_LAND),

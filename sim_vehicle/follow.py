@@ -88,7 +88,8 @@ class FollowCamera:
             yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
         q = euler_to_quaternion(0.0, 0.0, yaw)
         return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=g.relative_alt / 1000,
-                    north_m=n, east_m=e, yaw_deg=math.degrees(yaw) % 360.0, q=q)
+                    relative_alt_m=g.relative_alt / 1000, north_m=n, east_m=e,
+                    yaw_deg=math.degrees(yaw) % 360.0, q=q)
 
     def _on_message(self, msg: Msg, addr: Addr) -> list[tuple[int, Msg]]:
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
@@ -135,8 +136,9 @@ class FollowCamera:
             return Link(vehicle=None, endpoint=endpoint, config=follow_cfg, rng=rng,
                         tlog=self.tlog, on_message=self._on_message)
         self.links.append(await open_link(loop, follow_factory, follow_cfg.bind))
-        if self.link_config.outs:
-            gcs_cfg = LinkConfig(bind=self.link_config.bind, outs=self.link_config.outs,
+        outs = tuple(dict.fromkeys(self.link_config.outs + self.link_config.gcs))
+        if outs:
+            gcs_cfg = LinkConfig(bind=self.link_config.bind, outs=outs,
                                  loss=self.link_config.loss,
                                  latency_ms=self.link_config.latency_ms,
                                  signing_key=self.link_config.signing_key)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from sim_vehicle.flavours import Mode
 from sim_vehicle.mav import Msg, euler_to_quaternion, mavlink
+from sim_vehicle.px4 import extra_message
 
 if TYPE_CHECKING:
     from sim_vehicle.autopilot import Autopilot
@@ -50,7 +51,8 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
     if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         lat, lon, alt = ap.world.ned_to_geodetic(n, e, d)
         return M.MAVLink_global_position_int_message(
-            tb, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(-d * 1000),
+            tb, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
+            _i32(ap.height_above_home_m() * 1000),
             _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(s.yaw_deg * 100) % 36000)
     if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
         return M.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
@@ -78,6 +80,8 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
         if not ap.prearm_ok():
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
         present = _SENSORS | _GEOFENCE_BIT
+        if ap.flavour.name == "px4":
+            present &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # PX4 reports pre-arm in health only
         if ap.world.inside_fence(n, e, d, ap.fence_alt_m):
             health |= _GEOFENCE_BIT
         return M.MAVLink_sys_status_message(
@@ -93,9 +97,10 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
             [voltage_mv(ap)] + [65535] * 9, current_ca(ap),
             int((1.0 - frac) * 5000), -1, int(round(frac * 100)), 0, charge)
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-        lat, lon, alt = ap.world.home
+        lat, lon, alt = ap.home_lla
+        hx, hy, hz = ap.home.home_ned_m
         return M.MAVLink_home_position_message(
-            _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), 0.0, 0.0, 0.0,
+            _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), hx, hy, hz,
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(ap.clock.time_s * 1e6))
     if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
         lat, lon, alt = ap.world.ned_to_geodetic(n, e, d)
@@ -128,6 +133,8 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
         return M.MAVLink_autopilot_version_message(
             caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5EED0000 + ap.sysid,
             [0] * 18)
+    if ap.flavour.name == "px4":
+        return extra_message(msg_id, ap.events, ap.clock.time_s, ap.counters.commands_accepted)
     return None
 
 

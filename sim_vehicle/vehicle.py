@@ -103,6 +103,18 @@ class Vehicle:
         self._beat_ap = _Beat()
         self._beat_cam = _Beat()
         self.bad_packets = 0
+        self._duplicate_camera = "duplicate-camera" in config.quirks
+
+    def _doubled(self, msgs: list[Msg]) -> list[Msg]:
+        """With ``duplicate-camera``, every CAMERA_IMAGE_CAPTURED goes out twice."""
+        if not self._duplicate_camera:
+            return msgs
+        out: list[Msg] = []
+        for m in msgs:
+            out.append(m)
+            if m.get_msgId() == M.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
+                out.append(m)
+        return out
 
     def pose(self) -> Pose:
         """The camera pose: the vehicle's position and heading. The camera hangs in a nadir
@@ -112,7 +124,8 @@ class Vehicle:
         n, e, d = ap.state.pos_ned_m
         lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
         _, _, yaw = ap.attitude_rad()
-        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, height_m=-d, north_m=n, east_m=e,
+        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, height_m=-d,
+                    relative_alt_m=ap.height_above_home_m(), north_m=n, east_m=e,
                     yaw_deg=ap.state.yaw_deg, q=euler_to_quaternion(0.0, 0.0, yaw))
 
     def handle(self, msg: Msg) -> list[tuple[int, Msg]]:
@@ -123,7 +136,11 @@ class Vehicle:
             return []  # our own packets echoed back by a router (an external camera is not)
         out = [(COMPID_AUTOPILOT, m) for m in self.autopilot.handle(msg, src_sys, src_comp)]
         if self.camera is not None:
-            out += [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]
+            cam = self.camera.handle(msg, src_sys, src_comp)
+            if self._duplicate_camera and cam and _to_camera(msg):
+                # PX4 SITL's link forwarding: the command reaches the camera a second time.
+                cam += self.camera.handle(msg, src_sys, src_comp)
+            out += [(COMPID_CAMERA, m) for m in self._doubled(cam)]
         req = self.autopilot.requested_intervals
         if req:
             for msg_id, interval in req.items():
@@ -150,7 +167,7 @@ class Vehicle:
             out += [(COMPID_AUTOPILOT, m) for m in ap.outbox]
             ap.outbox.clear()
         if self.camera is not None and self.camera.outbox:
-            out += [(COMPID_CAMERA, m) for m in self.camera.outbox]
+            out += [(COMPID_CAMERA, m) for m in self._doubled(self.camera.outbox)]
             self.camera.outbox.clear()
         for msg_id in self.streams.due(sim_s, wall_s):
             m = ap.message(msg_id)
@@ -163,6 +180,12 @@ class Vehicle:
         st["bad_packets"] = self.bad_packets
         st["images"] = self.camera.image_count if self.camera else 0
         return st
+
+
+def _to_camera(msg: Msg) -> bool:
+    """A command addressed to the camera component itself."""
+    return (msg.get_msgId() in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT)
+            and int(getattr(msg, "target_component", 0)) == COMPID_CAMERA)
 
 
 PoseSource = Callable[[], Pose | None]

@@ -95,7 +95,8 @@ def test_loaded_png_map(tmp_path: object) -> None:
 
 def _camera() -> tuple[CameraComponent, ImageStore]:
     store = ImageStore()
-    pose = Pose(lat_deg=47.4, lon_deg=8.5, alt_amsl_m=493.0, height_m=5.0, north_m=1.0,
+    pose = Pose(lat_deg=47.4, lon_deg=8.5, alt_amsl_m=493.0, height_m=5.0, relative_alt_m=5.0,
+                north_m=1.0,
                 east_m=2.0, yaw_deg=90.0, q=(math.cos(math.pi / 4), 0.0, 0.0,
                                              math.sin(math.pi / 4)))
     cam = CameraComponent(sysid=1, world=WORLD, clock=SimClock(), pose=lambda: pose,

@@ -1,0 +1,208 @@
+"""What PX4 (main of 2026-03, SIH) does on the wire that a generic autopilot does not (sans-IO).
+
+Always on in the PX4 flavour:
+
+* STATUSTEXT in PX4's chunks: every text gets a fresh ``id``; a text longer than 50 characters
+  goes out as several messages with ``chunk_seq`` 0, 1, ...; a short last chunk is padded
+  with NULs (PX4's log buffer holds 127 characters, so longer texts are cut there).
+* Events: EVENT (410) for what PX4 reports through its event interface (here: the arming
+  refusal and mode changes), CURRENT_EVENT_SEQUENCE (411), LINK_NODE_STATUS (8) and
+  TIME_ESTIMATE_TO_TARGET (380) as PX4 streams them (:mod:`sim_vehicle.px4_messages`).
+
+Opt-in :data:`QUIRKS` (``--px4-quirks``; :data:`DEFAULT_QUIRKS` is the one place to flip the
+default once the agent copes with them):
+
+* ``home-drift``: home is re-set at arming (a few decimetres sideways, as PX4 takes its
+  current estimate) and its altitude is re-estimated for two minutes after take-off, each
+  change sent as HOME_POSITION. ``relative_alt`` (GLOBAL_POSITION_INT and the camera's
+  CAMERA_IMAGE_CAPTURED) is above the *current* home; LOCAL_POSITION_NED stays in the fixed
+  EKF origin frame.
+* ``manual-boot``: boots in Position mode; without RC arming there is refused
+  (TEMPORARILY_REJECTED, "Arming denied: Resolve system health failures first") until the
+  vehicle is switched to Hold.
+* ``duplicate-camera``: as PX4 SITL's link forwarding does, every command to the camera
+  reaches it twice and every CAMERA_IMAGE_CAPTURED goes out twice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_vehicle.mav import Msg, mavlink
+from sim_vehicle.px4_messages import (
+    CURRENT_EVENT_SEQUENCE,
+    EVENT,
+    LINK_NODE_STATUS,
+    TIME_ESTIMATE_TO_TARGET,
+)
+
+__all__ = ["DEFAULT_QUIRKS", "QUIRKS", "EventLog", "HomeDriftConfig", "HomeEstimator",
+           "event_id", "extra_message", "statustext_chunks"]
+
+M = mavlink
+
+QUIRKS = ("home-drift", "manual-boot", "duplicate-camera")
+"""PX4 behaviour a simulator run may switch on (``--px4-quirks``)."""
+DEFAULT_QUIRKS: frozenset[str] = frozenset()
+"""On unless told otherwise. Empty while the agent cannot yet cope with them (issue 12 items
+1-4); the realistic setting is ``frozenset({"home-drift", "manual-boot"})``."""
+
+STATUSTEXT_CHUNK = 50
+"""Characters per STATUSTEXT."""
+PX4_LOG_TEXT_MAX = 127
+"""PX4's mavlink_log buffer (128 bytes with the terminator)."""
+
+EXTRA_STREAMS_HZ: dict[int, float] = {8: 1.0, 380: 1.0, 411: 1.0 / 3.0}
+"""LINK_NODE_STATUS and TIME_ESTIMATE_TO_TARGET at 1 Hz (PX4's normal and onboard modes),
+CURRENT_EVENT_SEQUENCE every 3 s."""
+
+
+def statustext_chunks(severity: int, text: str, text_id: int) -> list[Msg]:
+    """One text as PX4 sends it: 50-character chunks sharing ``id``, the last NUL-padded."""
+    raw = text.rstrip("\t").encode("ascii", "replace")[:PX4_LOG_TEXT_MAX]
+    out: list[Msg] = []
+    seq = 0
+    while raw:
+        chunk, raw = raw[:STATUSTEXT_CHUNK], raw[STATUSTEXT_CHUNK:]
+        out.append(M.MAVLink_statustext_message(severity, chunk.ljust(STATUSTEXT_CHUNK, b"\0"),
+                                                text_id & 0xFFFF, seq))
+        seq += 1
+    return out
+
+
+def event_id(name: str) -> int:
+    """PX4's event id of an event name: 24-bit FNV-1a of the name, autopilot component 1."""
+    h = 0x811C9DC5
+    for ch in name.encode():
+        h = ((h ^ ch) * 0x01000193) & 0xFFFFFFFF
+    return (h & 0xFFFFFF) | (1 << 24)
+
+
+class EventLog:
+    """PX4's event interface: a running sequence number and EVENT messages."""
+
+    def __init__(self) -> None:
+        self.sequence = 0
+        """Sequence of the next event (CURRENT_EVENT_SEQUENCE reports the last one sent)."""
+
+    def event(self, name: str, time_boot_ms: int, *, external: int = 2, internal: int = 6,
+              args: bytes = b"") -> Msg:
+        """An EVENT (log levels: external low nibble, internal high nibble, as libevents)."""
+        msg = EVENT(0, 0, event_id(name), time_boot_ms & 0xFFFFFFFF, self.sequence & 0xFFFF,
+                    (internal << 4) | external, list(args[:40]))
+        self.sequence += 1
+        return msg
+
+    def current(self) -> Msg:
+        return CURRENT_EVENT_SEQUENCE((self.sequence - 1) & 0xFFFF, 0)
+
+
+def extra_message(msg_id: int, events: EventLog, time_s: float, sent: int) -> Msg | None:
+    """LINK_NODE_STATUS / TIME_ESTIMATE_TO_TARGET / CURRENT_EVENT_SEQUENCE, or None."""
+    if msg_id == 8:
+        return LINK_NODE_STATUS(int(time_s * 1000), 0, 0, 0, 0, 0, 0, 0, sent & 0xFFFFFFFF, 0, 0)
+    if msg_id == 380:
+        return TIME_ESTIMATE_TO_TARGET(-1, -1, -1, -1, -1)  # no mission, nothing to estimate
+    if msg_id == 411:
+        return events.current()
+    return None
+
+
+@dataclass(frozen=True, kw_only=True)
+class HomeDriftConfig:
+    """How PX4's home moves (defaults from a real SIH flight: 50 altitude changes between
+    488.6 and 491.0 m in ~120 s after take-off, SIH ground at 489.4 m; 0.36 m sideways at
+    arming)."""
+
+    arm_offset_m: float = 0.36
+    """Horizontal distance of the home set at arming from the EKF origin, metres."""
+    arm_alt_sigma_m: float = 0.15
+    """Standard deviation of the altitude error of the home set at arming, metres."""
+    drift_s: float = 120.0
+    """Sim seconds after take-off during which the home altitude is re-estimated."""
+    updates: int = 50
+    """HOME_POSITION changes in that window."""
+    low_m: float = -0.8
+    """Lowest home altitude relative to the ground truth, metres."""
+    high_m: float = 1.6
+    """Highest, metres."""
+    step_sigma_m: float = 0.35
+    """Standard deviation of one re-estimation step, metres."""
+
+    def __post_init__(self) -> None:
+        vals = (self.arm_offset_m, self.arm_alt_sigma_m, self.drift_s, self.low_m, self.high_m,
+                self.step_sigma_m)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError("home drift parameters must be finite")
+        if self.drift_s <= 0 or self.updates < 1 or not self.low_m < 0.0 < self.high_m:
+            raise ValueError("home drift needs drift_s > 0, updates >= 1, low < 0 < high")
+
+
+class HomeEstimator:
+    """The autopilot's home (lat, lon, alt AMSL) as PX4 estimates it.
+
+    Without drift it is the EKF origin for ever. With drift: re-set at arming to the origin
+    plus a seeded offset; after take-off its altitude takes ``updates`` seeded steps over
+    ``drift_s`` sim seconds (a bounded random walk), each one a change the caller announces
+    with HOME_POSITION.
+    """
+
+    def __init__(self, *, origin_lla: tuple[float, float, float], drift: bool,
+                 rng: np.random.Generator, config: HomeDriftConfig | None = None) -> None:
+        self.origin_lla = origin_lla
+        self.drift = drift
+        self.config = config or HomeDriftConfig()
+        self._rng = rng
+        self.home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        """Home in the EKF origin's local NED frame (down = minus the altitude error)."""
+        self.changes = 0
+        """How often home moved (arming re-sets and altitude re-estimates)."""
+        self._window: tuple[float, float] | None = None  # (start_s, next_update_s)
+        self._done = 0
+
+    @property
+    def alt_offset_m(self) -> float:
+        """Home altitude minus the origin's, metres."""
+        return -self.home_ned_m[2]
+
+    def on_arm(self) -> bool:
+        """Arming re-sets home; True if it moved."""
+        if not self.drift:
+            return False
+        c = self.config
+        angle = float(self._rng.uniform(0.0, 2 * math.pi))
+        dz = float(np.clip(self._rng.normal(0.0, c.arm_alt_sigma_m), c.low_m, c.high_m))
+        self.home_ned_m = (c.arm_offset_m * math.cos(angle), c.arm_offset_m * math.sin(angle),
+                           -dz)
+        self._window = None
+        self._done = 0
+        self.changes += 1
+        return True
+
+    def on_takeoff(self, time_s: float) -> None:
+        """The vehicle left the ground: start re-estimating (once per arming)."""
+        if self.drift and self._window is None and self._done == 0:
+            self._window = (time_s, time_s + self.config.drift_s / self.config.updates)
+
+    def step(self, time_s: float) -> bool:
+        """Re-estimate when due; True if home moved."""
+        if self._window is None:
+            return False
+        start, due = self._window
+        if time_s + 1e-9 < due:
+            return False
+        c = self.config
+        n, e, d = self.home_ned_m
+        alt = -d
+        new = alt
+        while abs(new - alt) < 0.01:  # every re-estimate is a change, as observed
+            new = float(np.clip(alt + self._rng.normal(0.0, c.step_sigma_m), c.low_m, c.high_m))
+        self.home_ned_m = (n, e, -new)
+        self._done += 1
+        self.changes += 1
+        self._window = None if self._done >= c.updates else (
+            start, start + (self._done + 1) * c.drift_s / c.updates)
+        return True
