@@ -92,7 +92,8 @@ def _add_world_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--hfov", type=_float, default=None, metavar="DEG",
                    help="camera field of view in degrees (default 60)")
     g.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
-                   help="geodetic home at the map centre (default 47.397742,8.545594,488)")
+                   help="geodetic home at the map centre (default 47.397742,8.545594,488; "
+                        "`camera --follow`: the followed autopilot's HOME_POSITION)")
     g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
                    help="geofence = map extent plus this margin (default 10 m)")
     g.add_argument("--image-mode", choices=("gray", "rgb"), default=None,
@@ -326,9 +327,12 @@ def _camera_main(argv: list[str]) -> int:
         link = _link_config(args, instance=0) if args.out is not None else replace(
             _link_config(args, instance=0), outs=())
         from sim_vehicle.follow import FollowCamera
+        explicit_home = args.home is not None or (
+            args.world_json is not None and "home" in json.loads(Path(args.world_json)
+                                                                 .read_text()))
         cam = FollowCamera(world_config=world, follow=args.follow, sysid=args.sysid, link=link,
                            http_host=args.http_host, http_port=args.http_port, seed=world.seed,
-                           log_path=args.log)
+                           log_path=args.log, home_from_autopilot=not explicit_home)
         result = asyncio.run(cam.main())
     except (SimVehicleError, ValueError) as exc:
         return _fail(exc)

@@ -5,8 +5,10 @@ its telemetry (``udpout:HOST:PORT`` sends to an autopilot that waits for us inst
 GLOBAL_POSITION_INT (position, height above home) and ATTITUDE (attitude, yaw) of
 ``--sysid`` component 1, requests those streams with SET_MESSAGE_INTERVAL (ArduPilot sends
 nothing unasked), and serves the camera protocol as component 100 of that system both on the
-followed link and on every ``--out``. Images are rendered from the same world (``--home``
-must match the SITL's home for the soil to be where the agent expects it).
+followed link and on every ``--out``. The map is centred on the autopilot's home: taken from
+its HOME_POSITION (requested until it arrives; updates followed while on the ground, frozen
+once airborne, as PX4 re-estimates home in flight), or fixed with ``--home``. Until the pose
+and home are known a capture is TEMPORARILY_REJECTED.
 """
 
 from __future__ import annotations
@@ -52,8 +54,14 @@ class FollowCamera:
     def __init__(self, *, world_config: WorldConfig, follow: str, sysid: int,
                  link: LinkConfig, http_host: str = "127.0.0.1", http_port: int = 0,
                  seed: int = 0, log_path: str | None = None, out: TextIO | None = None,
-                 wall: WallClock | None = None) -> None:
+                 wall: WallClock | None = None, home_from_autopilot: bool = False) -> None:
         self.world = World(world_config)
+        self.home_from_autopilot = home_from_autopilot
+        """Anchor the map at the autopilot's HOME_POSITION (the default of ``camera``;
+        ``--home`` turns it off). Followed while the vehicle is on the ground, then frozen:
+        PX4 keeps re-estimating home in flight, the soil does not move."""
+        self.home_known = not home_from_autopilot
+        self.home_updates = 0
         self.mode, self.follow_addr = parse_follow_url(follow)
         self.sysid = sysid
         self.link_config = link
@@ -75,7 +83,7 @@ class FollowCamera:
 
     def pose(self) -> Pose | None:
         g = self._gpi
-        if g is None:
+        if g is None or not self.home_known:
             return None
         lat, lon = g.lat / 1e7, g.lon / 1e7
         alt_amsl = g.alt / 1000.0
@@ -87,7 +95,11 @@ class FollowCamera:
         else:
             yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
         q = euler_to_quaternion(0.0, 0.0, yaw)
-        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=g.relative_alt / 1000,
+        # With home from the autopilot the ground is the home it had at take-off, so the
+        # footprint does not follow PX4's in-flight home re-estimates; relative_alt is passed on.
+        height = alt_amsl - self.world.home[2] if self.home_from_autopilot else \
+            g.relative_alt / 1000
+        return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=height,
                     relative_alt_m=g.relative_alt / 1000, north_m=n, east_m=e,
                     yaw_deg=math.degrees(yaw) % 360.0, q=q)
 
@@ -102,6 +114,8 @@ class FollowCamera:
                 if abs(msg.lat) <= 900_000_000 and abs(msg.lon) <= 1_800_000_000 and all(
                         isinstance(v, int) for v in vals):
                     self._gpi = msg
+            elif t == "HOME_POSITION" and self.home_from_autopilot:
+                self._on_home(msg)
             elif t == "ATTITUDE" and all(math.isfinite(v) for v in (msg.roll, msg.pitch,
                                                                     msg.yaw)):
                 self._att = msg
@@ -110,6 +124,18 @@ class FollowCamera:
             return []
         assert self.camera is not None
         return [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]
+
+    def _on_home(self, msg: Msg) -> None:
+        g = self._gpi
+        if self.home_known and g is not None and g.relative_alt > 1000:
+            return  # airborne: keep the home the flight started from
+        lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+        try:
+            self.world.rehome(lat, lon, alt)
+        except ValueError:
+            return
+        self.home_known = True
+        self.home_updates += 1
 
     async def start(self) -> dict[str, object]:
         loop = asyncio.get_running_loop()
@@ -149,6 +175,7 @@ class FollowCamera:
             self.links.append(await open_link(loop, gcs_factory, gcs_cfg.bind))
         ready = {"event": "ready", "mode": "camera-follow", "follow": "{}:{}".format(
             *self.follow_addr), "sysid": self.sysid,
+            "home": "autopilot" if self.home_from_autopilot else list(self.world.home),
             "bind": ["{}:{}".format(*link.bind) for link in self.links],
             "out": ["{}:{}".format(*o) for o in self.link_config.outs],
             "camera_url": f"{self.http.base_url}{self.sysid}/"}
@@ -169,13 +196,18 @@ class FollowCamera:
                 last_beat = now
                 for link in self.links:
                     link.send(COMPID_CAMERA, self.camera.heartbeat())
-            if self._gpi is None and self.autopilot_addr is not None and \
-                    now - last_req >= _STREAM_REQUEST_S:
+            if (self._gpi is None or not self.home_known) and self.autopilot_addr is not None \
+                    and now - last_req >= _STREAM_REQUEST_S:
                 last_req = now
                 for msg_id in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE):
                     req = M.MAVLink_command_long_message(
                         self.sysid, COMPID_AUTOPILOT, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                         float(msg_id), 100_000.0, 0, 0, 0, 0, 0)
+                    self.links[0].send(COMPID_CAMERA, req, self.autopilot_addr)
+                if not self.home_known:
+                    req = M.MAVLink_command_long_message(
+                        self.sysid, COMPID_AUTOPILOT, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                        float(M.MAVLINK_MSG_ID_HOME_POSITION), 0, 0, 0, 0, 0, 0)
                     self.links[0].send(COMPID_CAMERA, req, self.autopilot_addr)
             for m in self.camera.outbox:
                 for link in self.links:
@@ -200,4 +232,6 @@ class FollowCamera:
         finally:
             await self.close()
         return {"event": "stopped", "images": self.camera.image_count if self.camera else 0,
-                "has_pose": self._gpi is not None}
+                "has_pose": self._gpi is not None, "home": list(self.world.home),
+                "home_from_autopilot": self.home_from_autopilot,
+                "home_updates": self.home_updates}

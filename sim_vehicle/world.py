@@ -163,6 +163,14 @@ class World:
 
     # --- coordinates -------------------------------------------------------------------------
 
+    def rehome(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
+        """Anchor the map centre at another geodetic home (the follower camera takes it from
+        the autopilot's HOME_POSITION)."""
+        if not (_finite(lat_deg, lon_deg, alt_amsl_m) and abs(lat_deg) <= 85.0
+                and abs(lon_deg) <= 180.0 and -500.0 <= alt_amsl_m <= 9000.0):
+            raise WorldError(f"unusable home {lat_deg}, {lon_deg}, {alt_amsl_m}")
+        self.home = (lat_deg, lon_deg, alt_amsl_m)
+
     def ned_to_px(self, north_m: float, east_m: float) -> tuple[float, float]:
         cx, cy = self.center_px
         return cx + east_m / self.res_m_px, cy - north_m / self.res_m_px

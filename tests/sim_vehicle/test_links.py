@@ -153,3 +153,42 @@ def test_heartbeats_keep_wall_time_when_sim_time_is_slow(gcs: Gcs, gcs_port: int
         for _ in range(4):
             assert gcs.recv("HEARTBEAT", 1.5, src_comp=1) is not None
         assert time.monotonic() - t0 < 4 * 1.5
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_follower_takes_home_from_the_autopilot_unless_told(autopilot: str) -> None:
+    # The SITL's home is not the follower's default (as SIH's 489.4 m is not 488 m).
+    follow_port, gcs_port = free_udp_port(), free_udp_port()
+    sitl_world = small_world(home_lat_deg=47.3977432, home_lon_deg=8.5455939, home_alt_m=489.4)
+    base = sim_config(speedup=5.0, autopilot=autopilot, ekf_ready_s=0.5, world=sitl_world)
+    cfg = replace(base, vehicle=replace(base.vehicle, camera=False),
+                  link=replace(base.link, outs=(("127.0.0.1", follow_port),)))
+    photographer = Gcs(gcs_port)
+    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
+                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
+                                                outs=(("127.0.0.1", gcs_port),)),
+                       out=open("/dev/null", "w"),  # noqa: SIM115 - closed with the process
+                       home_from_autopilot=True)
+    assert cam.pose() is None
+    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
+    try:
+        with SimThread(cfg) as st:
+            t.start()
+            assert wait_until(lambda: cam.home_known and cam.pose() is not None, 15.0)
+            assert cam.world.home == pytest.approx(sitl_world_home(st), abs=1e-6)
+            pose = cam.pose()
+            assert pose is not None and abs(pose.height_m) < 0.05
+            assert abs(pose.north_m) < 0.05 and abs(pose.east_m) < 0.05
+    finally:
+        cam.request_stop()
+        t.join(timeout=5)
+        photographer.close()
+    fixed = FollowCamera(world_config=small_world(), follow="udpin:127.0.0.1:0", sysid=1,
+                         link=LinkConfig(bind=("127.0.0.1", 0), outs=()),
+                         out=open("/dev/null", "w"))  # noqa: SIM115
+    assert fixed.home_known and fixed.world.home[2] == 488.0
+
+
+def sitl_world_home(st: SimThread) -> tuple[float, float, float]:
+    lat, lon, alt = st.sim.world.home
+    return (round(lat * 1e7) / 1e7, round(lon * 1e7) / 1e7, round(alt * 1000) / 1000)
