@@ -169,6 +169,5 @@ class SimConfig:
 
         def shift(a: tuple[str, int]) -> tuple[str, int]:
             return (a[0], a[1] + i) if a[1] else a
-        gcs = tuple(g for g in self.link.gcs if g not in self.link.outs)
-        return replace(self.link, bind=shift(self.link.bind),
-                       outs=tuple(shift(o) for o in self.link.outs) + gcs)
+        outs = tuple(shift(o) for o in self.link.outs) + self.link.gcs
+        return replace(self.link, bind=shift(self.link.bind), outs=tuple(dict.fromkeys(outs)))

@@ -73,7 +73,8 @@ class SimProcess:
 
     def __init__(self, mission: Mission, *, out_port: int, seed: int, speedup: float,
                  autopilot: str = "px4", loss: float = 0.0, log_dir: Path | None = None,
-                 extra_args: tuple[str, ...] = (), ready_timeout_s: float = 30.0) -> None:
+                 extra_args: tuple[str, ...] = (), ready_timeout_s: float = 30.0,
+                 gcs: tuple[str, ...] = ()) -> None:
         self.mission = mission
         self.out_port = out_port
         self.seed = seed
@@ -82,6 +83,7 @@ class SimProcess:
         self.loss = loss
         self.log_dir = log_dir
         self.extra_args = extra_args
+        self.gcs = gcs  # ground stations the simulator also talks to (sim-vehicle --gcs)
         self.ready_timeout_s = ready_timeout_s
         self.proc: asyncio.subprocess.Process | None = None
         self.ready: dict[str, Any] = {}
@@ -108,6 +110,8 @@ class SimProcess:
             args += ["--loss", repr(self.loss)]
         if self.log_dir is not None:
             args += ["--log", str(self.log_dir / "sim.tlog")]
+        for url in self.gcs:
+            args += ["--gcs", url]
         return args + list(self.extra_args)
 
     @property

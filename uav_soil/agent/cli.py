@@ -66,6 +66,9 @@ def register(sub: Any) -> None:
                    help="simulation speed-up (default: the mission's [sim] speedup)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="simulator flavour (default px4)")
+    p.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="with --sim: the simulator also talks to this ground station "
+                        "(repeatable; QGroundControl, MAVProxy), which may take over")
     p.add_argument("--loss", type=_float, default=0.0, metavar="P",
                    help="simulated packet loss probability, both ways (default 0)")
     p.add_argument("--command-timeout", type=_float, default=None, metavar="S",
@@ -181,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
                            "lower search.max_steps or raise the endurance")
     if not args.sim and not args.connect:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
+    if args.gcs and not args.sim:
+        raise ConfigError("--gcs is for --sim (a real autopilot has its own ground-station link)")
     if args.connect:
         from uav_soil.agent._link import parse_url
         parse_url(args.connect)  # bad URL -> ConfigError before anything starts
@@ -202,7 +207,8 @@ def run(args: argparse.Namespace) -> int:
 
         def factory(port: int) -> SimProcess:
             return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
-                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir)
+                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir,
+                              gcs=tuple(args.gcs))
     else:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
