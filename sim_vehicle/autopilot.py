@@ -129,7 +129,7 @@ class Autopilot:
         self.quirks: frozenset[str] = frozenset(
             q for q in config.quirks if px4 or q == "duplicate-camera")
         """The opt-in real-PX4 behaviour in force (:mod:`sim_vehicle.px4`)."""
-        self.mode: Mode = Mode.MANUAL if "manual-boot" in self.quirks else self.flavour.boot_mode
+        self.mode: Mode = Mode.MANUAL if "manual-mode" in self.quirks else self.flavour.boot_mode
         self.home = HomeEstimator(origin_lla=world.home, drift="home-drift" in self.quirks,
                                   rng=np.random.default_rng([config.seed, config.sysid, 0x40E]))
         """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin
@@ -631,7 +631,7 @@ class Autopilot:
             return refuse
         if self.mode == Mode.MANUAL and self.flavour.name == "px4":
             # PX4 without RC: a manual mode fails the health checks; Hold/Loiter arms.
-            text = "Arming denied: Resolve system health failures first"
+            text = "Arming denied: Resolve system health failures first\t"  # PX4's own tab
             self._text(M.MAV_SEVERITY_CRITICAL, text)
             self.outbox.append(self.events.event("commander_arm_denied_resolve_failures",
                                                  self.clock.time_boot_ms))
@@ -695,9 +695,9 @@ class Autopilot:
             return M.MAV_RESULT_ACCEPTED
         px4 = self.flavour.name == "px4"
         if mode == Mode.MANUAL:
-            if px4:
+            if px4 and self.armed:
                 self._text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
-                return refuse
+                return refuse  # on the ground PX4 takes Position/Manual (and cannot arm there)
             if self.in_air:
                 # STABILIZE without RC: the RC failsafe lands at once.
                 self._failsafe(Action.LAND, "no_rc")
@@ -784,6 +784,8 @@ class Autopilot:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         if self.mode != Mode.MANUAL:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.flavour.name == "px4":  # Position: stabilised, from the sticks
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL):
             base |= M.MAV_MODE_FLAG_AUTO_ENABLED
         status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY

@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(QUIRKS)}; 'all' or 'none' (default: "
                         f"{','.join(sorted(DEFAULT_QUIRKS)) or 'none'}). home-drift: home "
                         "re-set at arming and its altitude re-estimated after take-off; "
-                        "manual-boot: boots in Position, arming refused until Hold; "
+                        "manual-mode: boots in Position, arming refused until Hold; "
                         "duplicate-camera: camera commands and captures delivered twice")
     v.add_argument("--duplicate-camera", action="store_true",
                    help="the same as adding duplicate-camera to --px4-quirks")

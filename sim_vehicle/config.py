@@ -76,7 +76,7 @@ class VehicleConfig:
     10x is 100 Hz of wall), capped so a fast sim cannot flood a client."""
     quirks: frozenset[str] = DEFAULT_QUIRKS
     """Opt-in real-PX4 behaviour (:data:`sim_vehicle.px4.QUIRKS`): ``home-drift`` and
-    ``manual-boot`` act on the PX4 flavour only, ``duplicate-camera`` on both."""
+    ``manual-mode`` act on the PX4 flavour only, ``duplicate-camera`` on both."""
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):

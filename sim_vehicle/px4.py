@@ -4,7 +4,9 @@ Always on in the PX4 flavour:
 
 * STATUSTEXT in PX4's chunks: every text gets a fresh ``id``; a text longer than 50 characters
   goes out as several messages with ``chunk_seq`` 0, 1, ...; a short last chunk is padded
-  with NULs (PX4's log buffer holds 127 characters, so longer texts are cut there).
+  with NULs (PX4's log buffer holds 127 characters, so longer texts are cut there). A text
+  PX4 also reports as an event ends in a tab, which is sent too (the arming refusal arrives
+  as "...failures firs" + "t\\t").
 * Events: EVENT (410) for what PX4 reports through its event interface (here: the arming
   refusal and mode changes), CURRENT_EVENT_SEQUENCE (411), LINK_NODE_STATUS (8) and
   TIME_ESTIMATE_TO_TARGET (380) as PX4 streams them (:mod:`sim_vehicle.px4_messages`).
@@ -17,9 +19,10 @@ default once the agent copes with them):
   change sent as HOME_POSITION. ``relative_alt`` (GLOBAL_POSITION_INT and the camera's
   CAMERA_IMAGE_CAPTURED) is above the *current* home; LOCAL_POSITION_NED stays in the fixed
   EKF origin frame.
-* ``manual-boot``: boots in Position mode; without RC arming there is refused
-  (TEMPORARILY_REJECTED, "Arming denied: Resolve system health failures first") until the
-  vehicle is switched to Hold.
+* ``manual-mode``: starts in Position, as a PX4 left in a manual mode (by a pilot, a ground
+  station or an earlier session; SIH itself boots in Hold). Without RC, arming there is
+  refused - TEMPORARILY_REJECTED, STATUSTEXT "Arming denied: Resolve system health failures
+  first" and its EVENT - and the pre-arm health bit is clear, until the vehicle is in Hold.
 * ``duplicate-camera``: as PX4 SITL's link forwarding does, every command to the camera
   reaches it twice and every CAMERA_IMAGE_CAPTURED goes out twice.
 """
@@ -44,25 +47,28 @@ __all__ = ["DEFAULT_QUIRKS", "QUIRKS", "EventLog", "HomeDriftConfig", "HomeEstim
 
 M = mavlink
 
-QUIRKS = ("home-drift", "manual-boot", "duplicate-camera")
+QUIRKS = ("home-drift", "manual-mode", "duplicate-camera")
 """PX4 behaviour a simulator run may switch on (``--px4-quirks``)."""
+REALISTIC_QUIRKS: frozenset[str] = frozenset({"home-drift"})
+"""What PX4 SIH does on every flight (``manual-mode`` and ``duplicate-camera`` are scenarios:
+a vehicle left in Position, PX4's SITL camera forwarding)."""
 DEFAULT_QUIRKS: frozenset[str] = frozenset()
-"""On unless told otherwise. Empty while the agent cannot yet cope with them (issue 12 items
-1-4); the realistic setting is ``frozenset({"home-drift", "manual-boot"})``."""
+"""On unless told otherwise: empty while the agent cannot yet fly against home drift (issue
+12 item 1); flip to :data:`REALISTIC_QUIRKS` when it can."""
 
 STATUSTEXT_CHUNK = 50
 """Characters per STATUSTEXT."""
 PX4_LOG_TEXT_MAX = 127
 """PX4's mavlink_log buffer (128 bytes with the terminator)."""
 
-EXTRA_STREAMS_HZ: dict[int, float] = {8: 1.0, 380: 1.0, 411: 1.0 / 3.0}
-"""LINK_NODE_STATUS and TIME_ESTIMATE_TO_TARGET at 1 Hz (PX4's normal and onboard modes),
-CURRENT_EVENT_SEQUENCE every 3 s."""
+EXTRA_STREAMS_HZ: dict[int, float] = {8: 1.0, 380: 0.5, 411: 1.0 / 3.0}
+"""As measured on PX4 SIH's onboard link (14540): LINK_NODE_STATUS 1 Hz,
+TIME_ESTIMATE_TO_TARGET 0.5 Hz, CURRENT_EVENT_SEQUENCE every 3 s."""
 
 
 def statustext_chunks(severity: int, text: str, text_id: int) -> list[Msg]:
     """One text as PX4 sends it: 50-character chunks sharing ``id``, the last NUL-padded."""
-    raw = text.rstrip("\t").encode("ascii", "replace")[:PX4_LOG_TEXT_MAX]
+    raw = text.encode("ascii", "replace")[:PX4_LOG_TEXT_MAX]
     out: list[Msg] = []
     seq = 0
     while raw:
@@ -113,32 +119,32 @@ def extra_message(msg_id: int, events: EventLog, time_s: float, sent: int) -> Ms
 
 @dataclass(frozen=True, kw_only=True)
 class HomeDriftConfig:
-    """How PX4's home moves (defaults from a real SIH flight: 50 altitude changes between
-    488.6 and 491.0 m in ~120 s after take-off, SIH ground at 489.4 m; 0.36 m sideways at
-    arming)."""
+    """How PX4's home moves. Measured on PX4 SIH (main of 2026-03, sihsim_quadx): at arming
+    home jumped 0.35 m sideways to the vehicle's estimate; from ~5 s after take-off its
+    altitude was re-estimated every ~2 s for two minutes (45-50 changes), each value about the
+    EKF origin's altitude with a standard deviation of 0.51 m (range -0.96 ... +1.29 m), while
+    GLOBAL_POSITION_INT.alt and LOCAL_POSITION_NED stayed steady."""
 
     arm_offset_m: float = 0.36
     """Horizontal distance of the home set at arming from the EKF origin, metres."""
-    arm_alt_sigma_m: float = 0.15
+    arm_alt_sigma_m: float = 0.05
     """Standard deviation of the altitude error of the home set at arming, metres."""
     drift_s: float = 120.0
     """Sim seconds after take-off during which the home altitude is re-estimated."""
     updates: int = 50
-    """HOME_POSITION changes in that window."""
-    low_m: float = -0.8
-    """Lowest home altitude relative to the ground truth, metres."""
-    high_m: float = 1.6
-    """Highest, metres."""
-    step_sigma_m: float = 0.35
-    """Standard deviation of one re-estimation step, metres."""
+    """HOME_POSITION altitude changes in that window."""
+    sigma_m: float = 0.5
+    """Standard deviation of each re-estimate about the origin's altitude, metres."""
+    limit_m: float = 1.3
+    """Re-estimates are clipped to +- this, metres."""
 
     def __post_init__(self) -> None:
-        vals = (self.arm_offset_m, self.arm_alt_sigma_m, self.drift_s, self.low_m, self.high_m,
-                self.step_sigma_m)
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError("home drift parameters must be finite")
-        if self.drift_s <= 0 or self.updates < 1 or not self.low_m < 0.0 < self.high_m:
-            raise ValueError("home drift needs drift_s > 0, updates >= 1, low < 0 < high")
+        vals = (self.arm_offset_m, self.arm_alt_sigma_m, self.drift_s, self.sigma_m,
+                self.limit_m)
+        if not all(math.isfinite(v) and v >= 0 for v in vals):
+            raise ValueError("home drift parameters must be finite and >= 0")
+        if self.drift_s <= 0 or self.updates < 1 or self.limit_m <= 0:
+            raise ValueError("home drift needs drift_s > 0, updates >= 1, limit_m > 0")
 
 
 class HomeEstimator:
@@ -146,8 +152,8 @@ class HomeEstimator:
 
     Without drift it is the EKF origin for ever. With drift: re-set at arming to the origin
     plus a seeded offset; after take-off its altitude takes ``updates`` seeded steps over
-    ``drift_s`` sim seconds (a bounded random walk), each one a change the caller announces
-    with HOME_POSITION.
+    ``drift_s`` sim seconds (independent clipped normal re-estimates about the origin), each
+    one a change the caller announces with HOME_POSITION.
     """
 
     def __init__(self, *, origin_lla: tuple[float, float, float], drift: bool,
@@ -174,7 +180,7 @@ class HomeEstimator:
             return False
         c = self.config
         angle = float(self._rng.uniform(0.0, 2 * math.pi))
-        dz = float(np.clip(self._rng.normal(0.0, c.arm_alt_sigma_m), c.low_m, c.high_m))
+        dz = float(np.clip(self._rng.normal(0.0, c.arm_alt_sigma_m), -c.limit_m, c.limit_m))
         self.home_ned_m = (c.arm_offset_m * math.cos(angle), c.arm_offset_m * math.sin(angle),
                            -dz)
         self._window = None
@@ -198,8 +204,10 @@ class HomeEstimator:
         n, e, d = self.home_ned_m
         alt = -d
         new = alt
-        while abs(new - alt) < 0.01:  # every re-estimate is a change, as observed
-            new = float(np.clip(alt + self._rng.normal(0.0, c.step_sigma_m), c.low_m, c.high_m))
+        for _ in range(100):  # every re-estimate announced is a change
+            new = float(np.clip(self._rng.normal(0.0, c.sigma_m), -c.limit_m, c.limit_m))
+            if abs(new - alt) >= 0.01:
+                break
         self.home_ned_m = (n, e, -new)
         self._done += 1
         self.changes += 1

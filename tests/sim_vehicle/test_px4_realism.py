@@ -22,7 +22,7 @@ from tests.sim_vehicle.helpers import Gcs, free_udp_port, sim_thread, small_worl
 
 NAN = float("nan")
 WORLD = World(small_world())
-HEALTH_TEXT = "Arming denied: Resolve system health failures first"
+HEALTH_TEXT = "Arming denied: Resolve system health failures first\t"  # PX4 sends the tab
 
 
 def make(quirks: frozenset[str] = frozenset(), autopilot: str = "px4"
@@ -80,10 +80,10 @@ def test_px4_reports_prearm_in_health_only_ardupilot_in_present_too() -> None:
 
 
 def test_arming_in_a_manual_mode_is_refused_as_px4_does_then_hold_arms() -> None:
-    ap, wall = make(frozenset({"manual-boot"}))
+    ap, wall = make(frozenset({"manual-mode"}))
     assert ap.mode == Mode.MANUAL
     hb = ap.heartbeat()
-    assert (hb.custom_mode >> 16) & 0xFF == 3  # Position, as PX4 boots without RC
+    assert (hb.custom_mode >> 16) & 0xFF == 3 and hb.base_mode == 81  # Position, as real PX4
     run(ap, wall, 1.2)
     assert not ap.message(M.MAVLINK_MSG_ID_SYS_STATUS).onboard_control_sensors_health \
         & M.MAV_SYS_STATUS_PREARM_CHECK
@@ -92,7 +92,10 @@ def test_arming_in_a_manual_mode_is_refused_as_px4_does_then_hold_arms() -> None
     assert not ap.armed
     assert HEALTH_TEXT in joined_texts(ap.outbox)
     events = [m for m in ap.outbox if m.get_msgId() == 410]
-    assert [e.id for e in events] == [event_id("commander_arm_denied_resolve_failures")]
+    # the id real PX4 SIH sent (FNV-1a of the event name, autopilot component)
+    assert [e.id for e in events] == [event_id("commander_arm_denied_resolve_failures")] \
+        == [16910493]
+    assert events[0].log_levels == 0x62  # critical to the user, info to the log, as PX4
     assert set_mode(ap, 4, 3) == M.MAV_RESULT_ACCEPTED  # Hold (AUTO_LOITER)
     assert cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
 
@@ -106,7 +109,7 @@ def test_long_statustext_goes_out_in_px4_chunks_with_one_id_and_padding() -> Non
     assert [len(x.rstrip(b"\0")) for x in texts] == [50, 50, 27]  # the wire pads the last
     assert joined_texts(chunks) == [text[:127]]
     # In the autopilot: the 51-character refusal is two chunks of one text, ids advance.
-    ap, wall = make(frozenset({"manual-boot"}))
+    ap, wall = make(frozenset({"manual-mode"}))
     run(ap, wall, 1.2)
     ap.outbox.clear()
     cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -149,7 +152,7 @@ def test_home_is_reset_at_arming_and_its_altitude_reestimated_after_takeoff() ->
         assert -lp.z == pytest.approx(ap.state.height_m, abs=1e-6)
         mismatch = max(mismatch, abs(g.relative_alt / 1000 - (-lp.z)))
     assert len(seen_alt) >= 49 and len(set(seen_alt)) >= 40
-    assert min(seen_alt) >= origin[2] - 0.8 - 1e-3 and max(seen_alt) <= origin[2] + 1.6 + 1e-3
+    assert min(seen_alt) >= origin[2] - 1.3 - 1e-3 and max(seen_alt) <= origin[2] + 1.3 + 1e-3
     assert mismatch > 0.3  # the two height references really differ
     run(ap, wall, 30.0)
     assert not [m for m in ap.outbox if m.get_type() == "HOME_POSITION"]  # settled
@@ -220,3 +223,17 @@ def test_px4_streams_link_node_status_time_estimate_and_event_sequence_over_udp(
         bad = [m for m in [gcs.conn.recv_match(blocking=True, timeout=0.2) for _ in range(50)]
                if m is not None and m.get_type() == "BAD_DATA"]
         assert not bad
+
+
+def test_px4_takes_position_on_the_ground_but_cannot_arm_there() -> None:
+    ap, wall = make()  # boots in Hold, as PX4 SIH
+    run(ap, wall, 1.2)
+    assert ap.mode == Mode.HOLD
+    assert set_mode(ap, 3, 0) == M.MAV_RESULT_ACCEPTED  # Position, disarmed: PX4 accepts
+    assert ap.mode == Mode.MANUAL
+    assert cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert set_mode(ap, 4, 3) == M.MAV_RESULT_ACCEPTED
+    _fly(ap, wall)
+    run(ap, wall, 5.0)
+    assert set_mode(ap, 3, 0) == M.MAV_RESULT_DENIED  # in the air without RC: no
+    assert ap.mode != Mode.MANUAL
