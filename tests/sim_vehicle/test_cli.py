@@ -89,4 +89,5 @@ def test_camera_follower_cli_starts_and_heartbeats(gcs: Gcs, gcs_port: int) -> N
     finally:
         assert sim.stop(2) == 0
     stopped = json.loads(sim.next_line(5.0) or "{}")
-    assert stopped == {"event": "stopped", "images": 0, "has_pose": False}
+    assert stopped == {"event": "stopped", "images": 0, "has_pose": False, "home": [
+        47.397742, 8.545594, 488.0], "home_from_autopilot": True, "home_updates": 0}

@@ -75,8 +75,11 @@ def test_ground_station_session(gcs: Gcs, gcs_port: int) -> None:
             mc = gcs.recv("MISSION_COUNT", 3.0, cond=lambda m, t=mtype: m.mission_type == t)
             assert mc.count == 0
 
-        # Manual modes need RC: denied. Hold is fine on the ground.
-        assert gcs.command(M.MAV_CMD_DO_SET_MODE, 129, 3, 0).result == M.MAV_RESULT_DENIED
+        # On the ground PX4 takes Position (as real PX4 SIH does) but cannot arm there
+        # without RC; from Hold it arms.
+        assert gcs.command(M.MAV_CMD_DO_SET_MODE, 129, 3, 0).result == 0
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == \
+            M.MAV_RESULT_TEMPORARILY_REJECTED
         assert gcs.command(M.MAV_CMD_DO_SET_MODE, 129, 4, 3).result == 0
 
         # Arm, take off (NaN -> MIS_TAKEOFF_ALT = 3 m), land, auto-disarm.
