@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker clean
+.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker clean sitl-test
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -54,6 +54,12 @@ fidelity: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py
+
+# Real PX4 SIH in the loop (not part of `test`): PX4_SIH_BUILD=/path/to/build/px4_sitl_default
+# (docs/flying.md, "Real PX4 SITL"). Needs UDP 14540/14550 free; PX4 runs in real time.
+sitl-test: $(STAMP)
+	@test -n "$$PX4_SIH_BUILD" || echo "PX4_SIH_BUILD is not set: the SITL tests will be skipped"
+	$(VENV)/bin/pytest -q -m sitl tests/sitl
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache
