@@ -23,8 +23,11 @@ default once the agent copes with them):
   station or an earlier session; SIH itself boots in Hold). Without RC, arming there is
   refused - TEMPORARILY_REJECTED, STATUSTEXT "Arming denied: Resolve system health failures
   first" and its EVENT - and the pre-arm health bit is clear, until the vehicle is in Hold.
-* ``duplicate-camera``: as PX4 SITL's link forwarding does, every command to the camera
-  reaches it twice and every CAMERA_IMAGE_CAPTURED goes out twice.
+* ``duplicate-camera``: camera traffic twice, as PX4 SITL's link forwarding delivers it. With
+  the built-in camera every command to it reaches it twice and every CAMERA_IMAGE_CAPTURED
+  goes out twice; without one (``--no-camera``, a follower camera beside it) the vehicle
+  forwards what is not addressed to its autopilot between its peers as PX4 does, so a
+  follower that also talks to the agent directly is heard, and hears, twice.
 """
 
 from __future__ import annotations

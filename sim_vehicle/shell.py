@@ -112,6 +112,11 @@ class Link(asyncio.DatagramProtocol):
                 replies = []
             for compid, msg in replies:
                 self.send(compid, msg, addr)
+            if self.vehicle is not None and self.vehicle.forwards(ev.msg):
+                raw = bytes(ev.msg.get_msgbuf())
+                for dest in self.destinations():
+                    if dest != addr:
+                        self._sendto(raw, dest)
 
     def _remember(self, addr: Addr) -> None:
         if addr in self.peers:

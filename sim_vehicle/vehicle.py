@@ -104,6 +104,22 @@ class Vehicle:
         self._beat_cam = _Beat()
         self.bad_packets = 0
         self._duplicate_camera = "duplicate-camera" in config.quirks
+        self._forward = self._duplicate_camera and self.camera is None
+
+    def forwards(self, msg: Msg) -> bool:
+        """With ``duplicate-camera`` and no camera of its own (a follower camera beside it):
+        PX4's link forwarding - a message not addressed to the autopilot itself is passed on
+        to every other peer, so a follower that also talks to the agent directly is heard
+        twice, and hears the agent twice."""
+        if not self._forward:
+            return False
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == (self.sysid, COMPID_AUTOPILOT):
+            return False
+        tgt_sys = getattr(msg, "target_system", None)
+        if tgt_sys is None:
+            return True  # broadcast: heartbeats, captures
+        return not (tgt_sys == self.sysid
+                    and getattr(msg, "target_component", 0) == COMPID_AUTOPILOT)
 
     def _doubled(self, msgs: list[Msg]) -> list[Msg]:
         """With ``duplicate-camera``, every CAMERA_IMAGE_CAPTURED goes out twice."""

@@ -192,3 +192,66 @@ def test_follower_takes_home_from_the_autopilot_unless_told(autopilot: str) -> N
 def sitl_world_home(st: SimThread) -> tuple[float, float, float]:
     lat, lon, alt = st.sim.world.home
     return (round(lat * 1e7) / 1e7, round(lon * 1e7) / 1e7, round(alt * 1000) / 1000)
+
+
+def _send(gcs: Gcs, msg: object, port: int) -> None:
+    gcs.conn.port.sendto(msg.pack(gcs.conn.mav), ("127.0.0.1", port))  # type: ignore[attr-defined]
+
+
+def _captures(gcs: Gcs, seconds: float) -> list[int]:
+    out: list[int] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = gcs.recv("CAMERA_IMAGE_CAPTURED", 0.2)
+        if m is not None:
+            out.append(int(m.image_index))
+    return out
+
+
+def test_duplicate_camera_forwards_a_follower_s_traffic_as_px4_sitl_does() -> None:
+    """PX4's forwarding beside a follower camera: what the agent sends the camera reaches it
+    through the autopilot and directly, and each capture comes back both ways."""
+    follow_port, agent_port = free_udp_port(), free_udp_port()
+    base = sim_config(speedup=5.0, ekf_ready_s=0.5)
+    cfg = replace(base, vehicle=replace(base.vehicle, camera=False,
+                                        quirks=frozenset({"duplicate-camera"})),
+                  link=replace(base.link, outs=(("127.0.0.1", follow_port),
+                                                ("127.0.0.1", agent_port))))
+    agent = Gcs(agent_port)
+    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
+                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
+                                                outs=(("127.0.0.1", agent_port),)),
+                       out=open("/dev/null", "w"))  # noqa: SIM115 - closed with the process
+    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
+    try:
+        with SimThread(cfg) as st:
+            t.start()
+            sim_port = st.port()
+            assert wait_until(lambda: st.vehicle.autopilot.ekf_ready, 10.0)
+            mav = agent.conn.mav
+            _send(agent, mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0), sim_port)
+            _send(agent, mav.command_long_encode(1, 1, 22, 0, *[NAN] * 6, 488.0 + 4.0),
+                  sim_port)
+            assert wait_until(lambda: cam.pose() is not None and cam.pose().height_m > 3.5,
+                              20.0)
+            cam_port = cam.links[1].bind[1]  # the follower's --out socket, as the agent hears it
+            def shoot(seq: float) -> object:
+                return mav.command_long_encode(1, 100, M.MAV_CMD_IMAGE_START_CAPTURE, 0,
+                                               0, 0, 1, seq, 0, 0, 0)
+            agent.drain()
+            _send(agent, shoot(0), sim_port)  # only to the autopilot: it forwards it
+            assert _captures(agent, 2.0) == [0]
+            # As the agent answers every peer it hears: through the autopilot and directly.
+            agent.drain()
+            _send(agent, shoot(0), sim_port)
+            _send(agent, shoot(0), cam_port)
+            assert sorted(_captures(agent, 2.0)) == [1, 2]  # no sequence: shot twice
+            agent.drain()
+            _send(agent, shoot(7), sim_port)
+            _send(agent, shoot(7), cam_port)
+            assert _captures(agent, 2.0) == [3, 3]  # one shot, heard twice
+            assert cam.camera is not None and cam.camera.image_count == 4
+    finally:
+        cam.request_stop()
+        t.join(timeout=5)
+        agent.close()
