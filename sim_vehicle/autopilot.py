@@ -15,20 +15,21 @@ without the force magic number, manual modes without RC.
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sim_vehicle import dynamics, protocol, telemetry
+from sim_vehicle import dynamics, failsafes, protocol, setpoints, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
+from sim_vehicle.failsafes import Action
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
 from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
 from sim_vehicle.params import ParamStore
 from sim_vehicle.px4 import EventLog, HomeEstimator, statustext_chunks
+from sim_vehicle.setpoints import Setpoint
 from sim_vehicle.world import World
 
 __all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
@@ -43,17 +44,6 @@ _CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CA
                           M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
                           M.MAV_CMD_VIDEO_STOP_CAPTURE})
 _FORCE_DISARM = 21196
-
-
-class Action(enum.Enum):
-    """What a failsafe does."""
-
-    NONE = "none"
-    WARN = "warn"
-    HOLD = "hold"
-    RTL = "rtl"
-    LAND = "land"
-    TERMINATE = "terminate"
 
 
 @dataclass
@@ -85,20 +75,6 @@ class Counters:
 
     def as_dict(self) -> dict[str, object]:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items()}
-
-
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    """An accepted offboard/guided target in local NED."""
-
-    pos_ned_m: tuple[float, float, float] | None
-    """Position target, or None (velocity only)."""
-    vel_ned_m_s: tuple[float, float, float] | None
-    """Velocity target / feed-forward, or None."""
-    yaw_deg: float | None
-    """Heading target, or None."""
-    wall_s: float
-    """Wall time it arrived (inf for internal targets that never time out)."""
 
 
 def _finite(*v: float) -> bool:
@@ -237,40 +213,11 @@ class Autopilot:
         if mode == Mode.OFFBOARD and self.flavour.name == "ardupilot":
             self.setpoint = None  # GUIDED starts by holding where it is
 
-    def _failsafe(self, action: Action, reason: str) -> None:
-        self.counters.failsafes.append(reason)
-        self._text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: {reason}, {action.value}")
-        if action in (Action.NONE, Action.WARN):
-            return
-        if action == Action.TERMINATE:
-            self.armed = False
-        elif action == Action.HOLD:
-            self._set_mode(Mode.HOLD)
-        elif action == Action.RTL:
-            self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
-        elif action == Action.LAND:
-            self._set_mode(Mode.LAND)
-        self.outbox.append(self.heartbeat())
-
-    def _px4_action(self, code: float) -> Action:
-        return {0: Action.NONE, 1: Action.WARN, 2: Action.HOLD, 3: Action.RTL,
-                4: Action.TERMINATE, 5: Action.LAND}.get(int(code), Action.RTL)
-
-    def _fence_action(self) -> Action:
-        if self.flavour.name == "px4":
-            return self._px4_action(self.p("gf_action", 3))
-        return {0: Action.WARN, 1: Action.RTL, 2: Action.LAND, 3: Action.RTL, 4: Action.HOLD,
-                5: Action.RTL}.get(int(self.p("apm_fence_action", 1)), Action.RTL)
-
-    def _obl_action(self) -> Action:
-        code = int(self.p("obl_action", 3))
-        return {3: Action.RTL, 4: Action.LAND}.get(code, Action.HOLD)
-
     # --- the tick ------------------------------------------------------------------------------
 
     def step(self) -> None:
         """One physics tick: failsafes -> control -> dynamics -> mode transitions."""
-        self._check_failsafes()
+        failsafes.check(self)
         cmd = self._control()
         before = self.state.vel_ned_m_s
         dt = self.clock.dt_s
@@ -284,46 +231,6 @@ class Autopilot:
             self.home.on_takeoff(self.clock.time_s)
         if self.home.step(self.clock.time_s):
             self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
-
-    def _check_failsafes(self) -> None:
-        if not self.armed:
-            return
-        s = self.state
-        now = self.clock.time_s
-        # Offboard setpoint loss, judged in WALL time (NOTES: at 20x, 20 Hz looks like 1 Hz).
-        if self.mode == Mode.OFFBOARD and self.flavour.name == "px4":
-            sp = self.setpoint
-            if sp is None or self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 1.0):
-                self._failsafe(Action.HOLD, "offboard_loss")
-                self._pending = (self._obl_action(), now + self.p("fail_act_t_s", 2.0),
-                                 "offboard_loss")
-        if self._pending is not None and now >= self._pending[1]:
-            action, _, reason = self._pending
-            self._pending = None
-            if action != Action.HOLD:
-                self._text(M.MAV_SEVERITY_WARNING, f"{reason}: {action.value}")
-                if action == Action.RTL:
-                    self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
-                elif action == Action.LAND:
-                    self._set_mode(Mode.LAND)
-                self.outbox.append(self.heartbeat())
-        # Geofence: the world's box plus margin, and the height limit.
-        enabled = self.p("fence_enable", 1.0) >= 0.5
-        inside = self.world.inside_fence(*s.pos_ned_m, self.fence_alt_m)
-        if inside:
-            self._fence_latched = False
-        elif enabled and not self._fence_latched and self.in_air:
-            self._fence_latched = True
-            self._failsafe(self._fence_action(), "geofence")
-        # Battery: low -> RTL, critical -> land, each once.
-        if self.in_air:
-            if s.battery_frac <= self.p("bat_crit_frac", 0.07) and not self._bat_crit_latched:
-                self._bat_crit_latched = self._bat_low_latched = True
-                self._failsafe(Action.LAND, "battery_critical")
-            elif s.battery_frac <= self.p("bat_low_frac", 0.15) and not self._bat_low_latched:
-                self._bat_low_latched = True
-                if self.mode != Mode.LAND:
-                    self._failsafe(Action.RTL, "battery_low")
 
     def _control(self) -> Command:
         if not self.armed:
@@ -419,9 +326,9 @@ class Autopilot:
                 return []
             return self._on_command(msg, src_sys, src_comp, tgt_comp)
         if t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self._on_local_setpoint(msg)
+            setpoints.on_local_setpoint(self, msg)
         elif t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            self._on_global_setpoint(msg)
+            setpoints.on_global_setpoint(self, msg)
         elif t == M.MAVLINK_MSG_ID_SET_MODE:
             return self._on_set_mode_msg(msg, src_sys, src_comp)
         elif t in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
@@ -442,94 +349,6 @@ class Autopilot:
         return []
 
     # setpoints
-
-    def _reject(self, why: str) -> None:
-        self.counters.setpoints_rejected += 1
-        if why == "nonfinite":
-            self.counters.setpoints_nonfinite += 1
-        elif why == "fence":
-            self.counters.setpoints_out_of_fence += 1
-        else:
-            self.counters.setpoints_unsupported += 1
-
-    def _accept(self, pos: tuple[float, float, float] | None,
-                vel: tuple[float, float, float] | None, yaw_deg: float | None) -> None:
-        if pos is not None and not self.world.inside_fence(*pos, self.fence_alt_m):
-            self._reject("fence")
-            return
-        if self.flavour.name == "ardupilot" and (self.mode != Mode.OFFBOARD or not self.in_air):
-            # ArduPilot follows targets only in GUIDED and only once flying (takeoff first).
-            self._reject("unsupported")
-            return
-        if pos is not None and pos[2] > 0.0:
-            pos = (pos[0], pos[1], 0.0)  # below ground means on the ground
-        self.counters.setpoints_accepted += 1
-        self.setpoint = Setpoint(pos, vel, yaw_deg, self.wall.now())
-
-    def _on_local_setpoint(self, m: Msg) -> None:
-        mask = int(m.type_mask)
-        pos_bits, vel_bits = mask & 0x7, mask & 0x38
-        if pos_bits not in (0, 0x7) or vel_bits not in (0, 0x38) or (pos_bits and vel_bits):
-            self._reject("unsupported")  # partial axes, or acceleration/force only
-            return
-        use_pos, use_vel, use_yaw = pos_bits == 0, vel_bits == 0, not mask & 0x400
-        used: list[float] = []
-        if use_pos:
-            used += [m.x, m.y, m.z]
-        if use_vel:
-            used += [m.vx, m.vy, m.vz]
-        if use_yaw:
-            used.append(m.yaw)
-        if not _finite(*used):
-            self._reject("nonfinite")
-            return
-        frame = int(m.coordinate_frame)
-        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
-                         M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            self._reject("unsupported")
-            return
-        x, y, z = float(m.x), float(m.y), float(m.z)
-        vx, vy, vz = float(m.vx), float(m.vy), float(m.vz)
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            psi = math.radians(self.state.yaw_deg)
-            c, sn = math.cos(psi), math.sin(psi)
-            x, y = c * x - sn * y, sn * x + c * y
-            vx, vy = c * vx - sn * vy, sn * vx + c * vy
-        if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED,
-                     M.MAV_FRAME_BODY_NED):
-            n0, e0, d0 = self.state.pos_ned_m
-            x, y, z = x + n0, y + e0, z + d0
-        pos = (x, y, z) if use_pos else None
-        vel = (vx, vy, vz) if use_vel else None
-        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
-        self._accept(pos, vel, yaw)
-
-    def _on_global_setpoint(self, m: Msg) -> None:
-        mask = int(m.type_mask)
-        pos_bits, vel_bits = mask & 0x7, mask & 0x38
-        if pos_bits != 0 or vel_bits not in (0, 0x38):
-            self._reject("unsupported")
-            return
-        use_vel, use_yaw = vel_bits == 0, not mask & 0x400
-        used = [float(m.alt)] + ([m.vx, m.vy, m.vz] if use_vel else []) + (
-            [m.yaw] if use_yaw else [])
-        if not _finite(*used) or abs(m.lat_int) > 900_000_000 or abs(m.lon_int) > 1_800_000_000:
-            self._reject("nonfinite")
-            return
-        frame = int(m.coordinate_frame)
-        if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
-            alt_amsl = float(m.alt)
-        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt_amsl = self.home_lla[2] + float(m.alt)
-        elif frame in (M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
-            alt_amsl = self.world.home[2] + float(m.alt)  # a flat field at the origin
-        else:
-            self._reject("unsupported")
-            return
-        pos = self.world.geodetic_to_ned(m.lat_int / 1e7, m.lon_int / 1e7, alt_amsl)
-        vel = (float(m.vx), float(m.vy), float(m.vz)) if use_vel else None
-        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
-        self._accept(pos, vel, yaw)
 
     # commands
 
@@ -700,7 +519,7 @@ class Autopilot:
                 return refuse  # on the ground PX4 takes Position/Manual (and cannot arm there)
             if self.in_air:
                 # STABILIZE without RC: the RC failsafe lands at once.
-                self._failsafe(Action.LAND, "no_rc")
+                failsafes.fire(self, Action.LAND, "no_rc")
                 return M.MAV_RESULT_ACCEPTED
         if mode == Mode.OFFBOARD:
             if px4:
@@ -745,11 +564,11 @@ class Autopilot:
         else:
             alt = z
         if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
-            self._reject("nonfinite")
+            setpoints.reject(self, "nonfinite")
             return M.MAV_RESULT_DENIED
         target = self.world.geodetic_to_ned(lat, lon, alt)
         if not self.world.inside_fence(*target, self.fence_alt_m):
-            self._reject("fence")
+            setpoints.reject(self, "fence")
             return M.MAV_RESULT_DENIED
         speed = p[0]
         self._speed_limit = speed if math.isfinite(speed) and speed > 0 else self._speed_limit
