@@ -51,6 +51,10 @@ def test_agent_finds_soil_on_px4_sih(px4: Px4, tmp_path: Path, seed: int) -> Non
     found = summary["found"]
     world = _world(seed)
     assert world.is_soil_ne(found["north_m"], found["east_m"])  # type: ignore[attr-defined]
+    # found at the lowest level of the band, not below its floor (issue 12: one reference)
+    from uav_soil.agent._mission import load_mission
+    h_min = load_mission(MISSION).altitude.h_min_m
+    assert abs(found["height_m"] - h_min) <= 0.3, found
     assert summary["steps"] <= 300
 
 
