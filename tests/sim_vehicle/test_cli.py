@@ -57,6 +57,21 @@ def test_bad_values_fail_with_one_json_error_line() -> None:
     assert r.returncode == 2 and "32 bytes" in r.stderr
 
 
+def test_px4_quirks_flag() -> None:
+    def quirks(*argv: str) -> frozenset[str]:
+        return sim_config_from_args(build_parser().parse_args(list(argv))).vehicle.quirks
+    assert quirks() == frozenset()  # px4.DEFAULT_QUIRKS
+    assert quirks("--px4-quirks", "all") == {"home-drift", "manual-mode", "duplicate-camera"}
+    assert quirks("--px4-quirks", "home-drift", "--duplicate-camera") == {
+        "home-drift", "duplicate-camera"}
+    assert quirks("--px4-quirks", "none") == frozenset()
+    r = subprocess.run([PYTHON, "-m", "sim_vehicle", "--px4-quirks", "home-drift,bogus"],
+                       capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "bogus" in json.loads(err[0])["error"]
+
+
 def test_ready_line_lists_every_vehicle_and_stops_on_sigterm() -> None:
     sim = SimProcess(["--count", "2", "--bind", "127.0.0.1:0", "--out", "udp:127.0.0.1:9",
                       "--speedup", "5", "--map-size", "300", "--autopilot", "ardupilot"])
