@@ -58,6 +58,16 @@ def test_gcs_flag_rejects_a_listening_url_with_one_line() -> None:
     assert "Traceback" not in r.stderr
 
 
+def test_fly_rejects_a_bad_gcs_url_before_starting_anything(tmp_path: Path) -> None:
+    for url in ("udpin:127.0.0.1:14550", "udp:127.0.0.1", "tcp:127.0.0.1:5760"):
+        r = subprocess.run([sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--gcs", url,
+                            "--out", str(tmp_path / "run")], capture_output=True, text=True,
+                           timeout=60, cwd=REPO, stdin=subprocess.DEVNULL)
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert "--gcs" in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_a_ground_station_takes_over_a_simulated_flight(tmp_path: Path) -> None:
     port = free_udp_port()
     gcs = Gcs(port)

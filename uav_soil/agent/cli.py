@@ -186,6 +186,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
     if args.gcs and not args.sim:
         raise ConfigError("--gcs is for --sim (a real autopilot has its own ground-station link)")
+    for url in args.gcs:
+        host, _, port = url.partition(":")[2].rpartition(":")
+        if url.split(":", 1)[0] not in ("udp", "udpout") or not host or not port.isdigit():
+            raise ConfigError(f"--gcs {url!r}: expected udp:HOST:PORT, where the station listens")
     if args.connect:
         from uav_soil.agent._link import parse_url
         parse_url(args.connect)  # bad URL -> ConfigError before anything starts
