@@ -28,7 +28,8 @@ from shapely.ops import nearest_points
 
 from uav_soil.errors import ConfigError
 
-__all__ = ["QUAD_SEGS", "FieldShape", "RingNE", "bounds_ne", "polygon_parts", "trace_path"]
+__all__ = ["QUAD_SEGS", "FenceRings", "FieldShape", "RingNE", "bounds_ne", "fence_rings",
+           "polygon_parts", "trace_path"]
 
 RingNE = tuple[tuple[float, float], ...]
 """A ring as (north_m, east_m) vertices, not repeated at the end."""
@@ -306,3 +307,109 @@ def trace_path(nxt: np.ndarray, nodes_xy: np.ndarray, i: int, j: int
             raise ConfigError("no path between these points")
         out.append((float(nodes_xy[i, 1]), float(nodes_xy[i, 0])))
     return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class FenceRings:
+    """A field as an autopilot's polygon fence: one inclusion ring and the exclusion rings."""
+
+    inclusion_ne: RingNE
+    """The inclusion polygon, (north_m, east_m), counter-clockwise, not closed."""
+    exclusions_ne: tuple[RingNE, ...]
+    """One exclusion polygon per hole, (north_m, east_m), not closed."""
+    tolerance_m: float
+    """The simplification tolerance that was needed (0 when the field fitted as it is)."""
+    outside_field_m: float
+    """How far the inclusion polygon reaches beyond the field's exterior, metres (at most
+    about the tolerance; 0 when unsimplified)."""
+
+    def __post_init__(self) -> None:
+        if len(self.inclusion_ne) < 3 or any(len(r) < 3 for r in self.exclusions_ne):
+            raise ConfigError("a fence polygon needs at least 3 vertices")
+        if not (math.isfinite(self.tolerance_m) and self.tolerance_m >= 0):
+            raise ConfigError(f"tolerance must be a finite number >= 0 m, got "
+                              f"{self.tolerance_m}")
+
+    @property
+    def vertex_count(self) -> int:
+        """Vertices of all polygons: one fence item each."""
+        return len(self.inclusion_ne) + sum(len(r) for r in self.exclusions_ne)
+
+
+def _simple_ring(ring: Polygon, grow_m: float, tol_m: float) -> Polygon:
+    """``ring`` grown by ``grow_m`` (round joins, few segments) then Douglas-Peucker
+    simplified by ``tol_m``, topology kept; the largest part if it splits."""
+    g = ring.buffer(grow_m, quad_segs=2) if grow_m > 0 else ring
+    g = g.simplify(tol_m, preserve_topology=True) if tol_m > 0 else g
+    parts = polygon_parts(g)
+    if not parts:
+        return Polygon()
+    best = max(parts, key=lambda q: q.area)
+    return shapely.orient_polygons(Polygon(best.exterior))
+
+
+def fence_rings(shape: FieldShape, *, margin_m: float, max_vertices: int) -> FenceRings:
+    """The field as at most ``max_vertices`` fence vertices, never smaller than the field
+    inset by ``margin_m``.
+
+    The exterior becomes the inclusion polygon and each hole an exclusion polygon. When the
+    rings have too many vertices, each is grown by a tolerance t and simplified by t
+    (Douglas-Peucker); the smallest t that fits is searched. Whatever t, the result is
+    *checked* exactly (not trusted to the algorithm): the region the fence allows (inclusion
+    minus exclusions) covers every point ``margin_m`` inside the field, and every exclusion
+    covers its hole. A field that cannot be so simplified is one ConfigError saying what to
+    change (a larger margin allows a coarser fence)."""
+    if not (math.isfinite(margin_m) and margin_m >= 0):
+        raise ConfigError(f"margin must be a finite number >= 0 m, got {margin_m}")
+    if max_vertices < 3:
+        raise ConfigError(f"a fence needs at least 3 vertices, the limit is {max_vertices}")
+    shell = shapely.orient_polygons(Polygon(shape.polygon.exterior))
+    holes = [shapely.orient_polygons(Polygon(r)) for r in shape.polygon.interiors]
+    if 3 * (1 + len(holes)) > max_vertices:
+        raise ConfigError(f"the field has {len(holes)} holes: {1 + len(holes)} polygons of "
+                          f"3 vertices or more cannot fit in {max_vertices} fence vertices")
+    inset = shape.inset(margin_m)
+
+    def attempt(t: float) -> FenceRings | None:
+        incl = _simple_ring(shell, t, t)
+        excl = [_simple_ring(h, t, t) for h in holes]
+        if incl.is_empty or not incl.is_valid or any(x.is_empty or not x.is_valid
+                                                     for x in excl):
+            return None
+        n = len(incl.exterior.coords) - 1 + sum(len(x.exterior.coords) - 1 for x in excl)
+        if n > max_vertices:
+            return None
+        allowed = incl.difference(shapely.union_all(excl)) if excl else incl
+        if not inset.is_empty and not allowed.covers(inset):
+            return None
+        if not all(x.covers(h) for x, h in zip(excl, holes, strict=True)):
+            return None
+        beyond = float(incl.hausdorff_distance(shell)) if t > 0 else 0.0
+        return FenceRings(inclusion_ne=_ring_ne(incl.exterior.coords),
+                          exclusions_ne=tuple(_ring_ne(x.exterior.coords) for x in excl),
+                          tolerance_m=t, outside_field_m=beyond)
+
+    exact = attempt(0.0)
+    if exact is not None:
+        return exact
+    # the smallest tolerance that fits: grow geometrically, then bisect (each try checked)
+    x0, y0, x1, y1 = shell.bounds
+    diag = math.hypot(x1 - x0, y1 - y0)
+    lo, hi, best = 0.0, diag * 1e-4, None
+    while hi <= max(margin_m, diag * 1e-4) * 4 + 1e-9 and best is None:
+        best = attempt(hi)
+        if best is None:
+            lo, hi = hi, hi * 1.5
+    if best is None:
+        raise ConfigError(
+            f"the field ({shape.vertex_count} vertices, {len(holes)} holes) does not fit in "
+            f"{max_vertices} fence vertices without the fence cutting into the field's "
+            f"{margin_m:g} m inset: raise [area] geofence_margin_m or simplify the boundary")
+    for _ in range(12):
+        mid = (lo + hi) / 2.0
+        got = attempt(mid)
+        if got is None:
+            lo = mid
+        else:
+            hi, best = mid, got
+    return best
