@@ -25,6 +25,7 @@ from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
 from sim_vehicle.failsafes import Action
+from sim_vehicle.fence import FENCE_LIMITS, GeoFence
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
 from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
 from sim_vehicle.params import ParamStore
@@ -44,6 +45,10 @@ _CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CA
                           M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
                           M.MAV_CMD_VIDEO_STOP_CAPTURE})
 _FORCE_DISARM = 21196
+_MISSION_MSGS = frozenset({M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
+                           M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                           M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+                           M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ACK})
 
 
 @dataclass
@@ -100,6 +105,8 @@ class Autopilot:
                 from sim_vehicle.errors import ConfigError
                 raise ConfigError(f"parameter override {name}={value} is unknown or invalid")
         self.counters = Counters()
+        self.fence = GeoFence(world, max_items=FENCE_LIMITS[self.flavour.name])
+        """The geofence: uploaded polygons (mission protocol, FENCE) or the world's box."""
         self.state = State()
         px4 = self.flavour.name == "px4"
         self.quirks: frozenset[str] = frozenset(
@@ -336,6 +343,11 @@ class Autopilot:
             if tgt_comp not in (0, COMPID_AUTOPILOT):
                 return []
             return protocol.on_param(self, msg)
+        elif (t in _MISSION_MSGS
+              and int(getattr(msg, "mission_type", 0)) == M.MAV_MISSION_TYPE_FENCE):
+            if tgt_comp not in (0, COMPID_AUTOPILOT):
+                return []
+            return self.fence.on_message(msg, src_sys, src_comp)
         elif t in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
                    M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
                    M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
@@ -445,7 +457,7 @@ class Autopilot:
         if self.state.battery_frac <= self.p("bat_low_frac", 0.15):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
             return refuse
-        if not self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m):
+        if not self.fence.inside(*self.state.pos_ned_m, self.fence_alt_m):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
             return refuse
         if self.mode == Mode.MANUAL and self.flavour.name == "px4":
@@ -567,7 +579,7 @@ class Autopilot:
             setpoints.reject(self, "nonfinite")
             return M.MAV_RESULT_DENIED
         target = self.world.geodetic_to_ned(lat, lon, alt)
-        if not self.world.inside_fence(*target, self.fence_alt_m):
+        if not self.fence.inside(*target, self.fence_alt_m):
             setpoints.reject(self, "fence")
             return M.MAV_RESULT_DENIED
         speed = p[0]
@@ -617,7 +629,7 @@ class Autopilot:
         if self.flavour.name == "px4" and self.mode == Mode.MANUAL:
             return False  # no RC: a manual mode fails PX4's health and arming checks
         return (self.ekf_ready and self.state.battery_frac > self.p("bat_low_frac", 0.15)
-                and self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m))
+                and self.fence.inside(*self.state.pos_ned_m, self.fence_alt_m))
 
     def message(self, msg_id: int) -> Msg | None:
         """Build telemetry message ``msg_id`` from the current state, or None if unknown."""

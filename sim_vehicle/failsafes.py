@@ -83,9 +83,9 @@ def check(ap: Autopilot) -> None:
             elif action == Action.LAND:
                 ap._set_mode(Mode.LAND)
             ap.outbox.append(ap.heartbeat())
-    # Geofence: the world's box plus margin, and the height limit.
+    # Geofence: the uploaded polygons (else the world's box plus margin), and the height limit.
     enabled = ap.p("fence_enable", 1.0) >= 0.5
-    inside = ap.world.inside_fence(*s.pos_ned_m, ap.fence_alt_m)
+    inside = ap.fence.inside(*s.pos_ned_m, ap.fence_alt_m)
     if inside:
         ap._fence_latched = False
     elif enabled and not ap._fence_latched and ap.in_air:

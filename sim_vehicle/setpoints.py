@@ -51,7 +51,7 @@ def reject(ap: Autopilot, why: str) -> None:
 
 def accept(ap: Autopilot, pos: tuple[float, float, float] | None,
             vel: tuple[float, float, float] | None, yaw_deg: float | None) -> None:
-    if pos is not None and not ap.world.inside_fence(*pos, ap.fence_alt_m):
+    if pos is not None and not ap.fence.inside(*pos, ap.fence_alt_m):
         reject(ap, "fence")
         return
     if ap.flavour.name == "ardupilot" and (ap.mode != Mode.OFFBOARD or not ap.in_air):
