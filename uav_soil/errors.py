@@ -10,7 +10,8 @@ Every error this package raises on purpose is a :class:`UavSoilError`; third-par
     ├── MapError             a soil map that cannot be read or is not a usable mask
     ├── VehicleError         the vehicle or its link failed (exit code 3)
     │   ├── LinkLostError    no heartbeat within the configured time
-    │   └── CommandError     a command was refused or not acknowledged in time
+    │   ├── CommandError     a command was refused or not acknowledged in time
+    │   └── FenceError       a fence upload was refused, timed out or read back different
     ├── PilotOverrideError   someone else took control of the vehicle (exit code 4)
     └── TelemetryError       the MQTT side failed (never fatal to a flight)
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 __all__ = [
     "CommandError",
     "ConfigError",
+    "FenceError",
     "LinkLostError",
     "MapError",
     "MissionError",
@@ -61,6 +63,10 @@ class LinkLostError(VehicleError):
 
 class CommandError(VehicleError):
     """A vehicle command was refused or not acknowledged in time."""
+
+
+class FenceError(VehicleError):
+    """A fence upload was refused, timed out, or the fence read back is not the one sent."""
 
 
 class PilotOverrideError(UavSoilError):
