@@ -85,6 +85,8 @@ class _Flight:
         self.stats = _Stats()
         self.phase = "connecting"
         self.landed: bool | None = None
+        self.upload_fence = False
+        self.fence: dict[str, Any] | None = None
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -171,6 +173,12 @@ class _Flight:
         await v.connect()
         self.phase = "preflight"
         await v.wait_ready()
+        if self.upload_fence:  # before arming: a fence that fails refuses the take-off
+            from uav_soil.agent._fence import upload_mission_fence
+            self.phase = "fence"
+            self.fence = await upload_mission_fence(v, m.area.shape, m.area.geofence_margin_m,
+                                                    m.home)
+            self.events.emit("fence_uploaded", **self.fence)
         await self.cam.wait_present(m.safety.connect_timeout_s)
         start = self.pl.start_setpoint()
         self.phase = "takeoff"
@@ -238,7 +246,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                       allow_arm: bool = False, camera_source: str | None = None,
                       mqtt_url: str | None = None, live: bool = False,
                       control: Control | None = None,
-                      sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
+                      sim_factory: Callable[[int], SimProcess] | None = None,
+                      upload_fence: bool = False) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port."""
@@ -288,6 +297,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 else:
                     camera = MavlinkCamera(vehicle)
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+                flight.upload_fence = upload_fence
                 if bridge is not None:
                     bridge.vehicle = vehicle
                 async with asyncio.TaskGroup() as tg:
@@ -403,6 +413,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
     }
     if flight is not None and flight.landed is not None:
         out["landed"] = flight.landed
+    if flight is not None and flight.fence is not None:
+        out["fence"] = flight.fence
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction

@@ -35,13 +35,13 @@ from typing import TYPE_CHECKING, Any
 from uav_soil.agent._link import MavLink, Msg, mavlink
 from uav_soil.errors import ConfigError, FenceError
 from uav_soil.field.geometry import FenceRings, FieldShape, fence_rings
-from uav_soil.frames import LocalFrame
+from uav_soil.frames import GeoPoint, LocalFrame
 
 if TYPE_CHECKING:
     from uav_soil.agent._vehicle import Vehicle
 
 __all__ = ["FENCE_VERTEX_LIMITS", "FenceDownload", "FenceItem", "FenceUpload", "compare_items",
-           "fence_items", "run_transfer", "upload_fence"]
+           "fence_items", "run_transfer", "upload_fence", "upload_mission_fence"]
 
 M = mavlink
 FENCE = M.MAV_MISSION_TYPE_FENCE
@@ -384,3 +384,24 @@ async def upload_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
             "field_vertices": shape.vertex_count, "margin_m": margin_m,
             "fence_enable_set": enabled, "resends": up.resends + down.resends,
             "rerequests": up.rerequests, "wall_s": time.monotonic() - t0}
+
+
+async def upload_mission_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
+                               mission_home: GeoPoint | None, *, timeout_s: float = 1.5,
+                               retries: int = 5) -> dict[str, Any]:
+    """``fly --upload-fence``: the mission's area as the vehicle's fence, placed about the
+    mission's home (the field's own place on the Earth), else the vehicle's. A vehicle whose
+    home is farther than the margin from the mission's would fly a field the fence does not
+    match: refused."""
+    if vehicle.home is None:
+        raise FenceError("fence upload needs the vehicle's home position")
+    frame = vehicle.home
+    if mission_home is not None:
+        n, e, _ = vehicle.home.to_ned(mission_home)
+        off = math.hypot(n, e)
+        if off > max(margin_m, 0.5):
+            raise FenceError(f"the vehicle's home is {off:.1f} m from the mission's home: the "
+                             f"fence would not match the area flown (margin {margin_m:g} m)")
+        frame = LocalFrame(mission_home)
+    return await upload_fence(vehicle, shape, margin_m, frame, timeout_s=timeout_s,
+                              retries=retries)

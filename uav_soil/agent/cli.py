@@ -59,6 +59,9 @@ def register(sub: Any) -> None:
                        help="MAVSDK-style URL: udpin://HOST:PORT, udpout://HOST:PORT, "
                             "tcpout://HOST:PORT, serial:///dev/ttyUSB0:57600")
     p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
+    p.add_argument("--upload-fence", action="store_true",
+                   help="upload the area (holes as exclusions) as the vehicle's geofence and "
+                        "verify it before arming; a failure refuses to take off (exit 3)")
     p.add_argument("--allow-arm", action="store_true",
                    help="allow arming a vehicle this agent did not start (--connect)")
     p.add_argument("--seed", type=int, default=1, help="simulator world seed (default 1)")
@@ -217,7 +220,8 @@ def run(args: argparse.Namespace) -> int:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
                                      allow_arm=args.allow_arm, camera_source=args.camera,
-                                     mqtt_url=args.mqtt, live=live, sim_factory=factory))
+                                     mqtt_url=args.mqtt, live=live, sim_factory=factory,
+                                     upload_fence=args.upload_fence))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))
