@@ -1,0 +1,64 @@
+"""``uav-soil fly --sim --upload-fence`` on the shipped grid-sampling field: the fence goes up
+and is verified after ready and before arming, then the flight takes off inside it; a fence
+that cannot be made refuses the take-off (exit 3, the reason in the summary)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from tests.agent.conftest import REPO, run_fly
+from uav_soil.frames import GeoPoint, LocalFrame
+
+MISSIONS = REPO / "uav_soil" / "missions"
+GRID = MISSIONS / "grid-sampling.toml"
+
+
+def _events(out: Path) -> list[str]:
+    return [json.loads(ln)["event"] for ln in (out / "events.jsonl").read_text().splitlines()]
+
+
+def test_fly_sim_uploads_the_field_fence_then_takes_off(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--upload-fence", "--mission", str(GRID), "--seed", "2",
+                "--speedup", "40", "--out", str(out), timeout=150.0)
+    assert r.returncode in (0, 1), r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    f = s["fence"]
+    # the demo farm: an 8-vertex L (exterior) and a 10-vertex pond, under PX4's 64
+    assert f["vertices"] == f["field_vertices"] == 18 and f["polygons"] == 2
+    assert f["limit"] == 64 and f["tolerance_m"] == 0.0 and f["fence_enable_set"] is False
+    ev = _events(out)
+    assert ev.index("ready") < ev.index("fence_uploaded") < ev.index("armed") < ev.index(
+        "takeoff")
+    final = s["sim"]["final"]["counters"]
+    assert final["setpoints_accepted"] > 0 and final["setpoints_out_of_fence"] == 0
+    assert final["failsafes"] == []
+
+
+def test_a_fence_that_does_not_fit_refuses_the_take_off(tmp_path: Path) -> None:
+    home = LocalFrame(GeoPoint(47.397742, 8.545594, 488.0))
+    ring = []
+    for i in range(100):  # a wavy round field of 100 vertices, and no margin to simplify in
+        a = 2 * math.pi * i / 100
+        r = 150.0 + 12.0 * math.sin(9 * a)
+        g = home.to_geodetic(r * math.cos(a), r * math.sin(a))
+        ring.append([round(g.lon_deg, 8), round(g.lat_deg, 8)])
+    field = tmp_path / "wavy.geojson"
+    field.write_text(json.dumps({"type": "Polygon", "coordinates": [[*ring, ring[0]]]}))
+    text = GRID.read_text()
+    text = text.replace('boundary = "fields/demo-farm.geojson"', f'boundary = "{field}"')
+    text = text.replace("geofence_margin_m = 5.0", "geofence_margin_m = 0.0")
+    mission = tmp_path / "wavy.toml"
+    mission.write_text(text)
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--upload-fence", "--mission", str(mission), "--speedup", "40",
+                "--out", str(out), timeout=150.0)
+    assert r.returncode == 3, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "vehicle_error"
+    assert "does not fit in 64 fence vertices" in s["error"]
+    assert "geofence_margin_m" in s["error"] and "does not fit" in r.stdout
+    assert "armed" not in _events(out) and s["steps"] == 0
