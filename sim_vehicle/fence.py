@@ -7,9 +7,10 @@ question the failsafes, the setpoint checks and the arming checks ask.
 Upload (the vehicle pulls): MISSION_COUNT → MISSION_REQUEST_INT(0) … each MISSION_ITEM_INT
 answered with the next request, and the last with MISSION_ACK. A repeated or early item is
 answered by re-requesting the one expected (so a lost request or item costs one retry of the
-client). More items than the flavour holds are refused at once with MAV_MISSION_NO_SPACE
-(PX4 keeps 64 fence points; ArduCopter 4.7 SITL took 60 and refused 70 and more). The polygons
-are checked when the last item arrives (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION/_EXCLUSION
+client), and the last item repeated after the upload by the same ACK again (a lost ACK).
+More items than the flavour holds are refused at once with MAV_MISSION_NO_SPACE (PX4 keeps
+64 fence points; ArduCopter 4.7 SITL took 60 and refused 70 and more). The polygons are
+checked when the last item arrives (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION/_EXCLUSION
 only, param1 = the polygon's vertex count on each of its items, >= 3 vertices, lat/lon in
 range, a simple polygon); a refused upload keeps the previous fence, as both autopilots do.
 
@@ -105,6 +106,7 @@ class GeoFence:
         self.uploads_refused = 0
         """Fence uploads refused (the previous fence kept)."""
         self._incoming: list[FenceItem] | None = None
+        self._finished: tuple[int, int] | None = None  # (last seq, result) of the last upload
         self._expected = 0
         self._count = 0
 
@@ -173,11 +175,16 @@ class GeoFence:
             return [M.MAVLink_mission_ack_message(src_sys, src_comp, M.MAV_MISSION_ACCEPTED,
                                                   fence)]
         self._incoming, self._expected, self._count = [], 0, count
+        self._finished = None
         return [M.MAVLink_mission_request_int_message(src_sys, src_comp, 0, fence)]
 
     def _on_item(self, m: Msg, is_int: bool, src_sys: int, src_comp: int) -> list[Msg]:
         fence = M.MAV_MISSION_TYPE_FENCE
         if self._incoming is None:
+            if self._finished is not None and int(m.seq) == self._finished[0]:
+                # our ACK was lost and the client sent its last item again: ACK again
+                return [M.MAVLink_mission_ack_message(src_sys, src_comp, self._finished[1],
+                                                      fence)]
             return [M.MAVLink_mission_ack_message(src_sys, src_comp,
                                                   M.MAV_MISSION_INVALID_SEQUENCE, fence)]
         seq = int(m.seq)
@@ -201,7 +208,9 @@ class GeoFence:
             return [M.MAVLink_mission_request_int_message(src_sys, src_comp, self._expected,
                                                           fence)]
         items, self._incoming = self._incoming, None
-        return [M.MAVLink_mission_ack_message(src_sys, src_comp, self._accept(items), fence)]
+        result = self._accept(items)
+        self._finished = (seq, result)
+        return [M.MAVLink_mission_ack_message(src_sys, src_comp, result, fence)]
 
     def _refuse(self, result: int, src_sys: int, src_comp: int) -> list[Msg]:
         self._incoming = None

@@ -173,3 +173,52 @@ def test_bad_timing_is_refused() -> None:
         FenceDownload(target_system=1, own_system=255, timeout_s=0.0)
     with pytest.raises(ValueError, match="retries"):
         FenceDownload(target_system=1, own_system=255, retries=-1)
+
+
+def _pump(transfer: FenceUpload | FenceDownload, ap: object, drop: set[int]) -> int:
+    """Run a transfer against the simulator's autopilot in memory, dropping the messages
+    (both ways, counted in order) whose numbers are in ``drop``; returns the steps used."""
+    agent_enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    to_vehicle = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    now, n = 0.0, 0
+    outbox = list(transfer.start(now))
+    for step in range(2000):
+        replies = []
+        for msg in outbox:
+            n += 1
+            if n in drop:
+                continue
+            [got] = to_vehicle.parse_buffer(msg.pack(agent_enc))
+            for r in ap.handle(got, 255, 190):  # type: ignore[attr-defined]
+                n += 1
+                if n not in drop:
+                    replies.append(from_vehicle(r))
+        outbox = []
+        for r in replies:
+            outbox += transfer.receive(r, now)
+        now += 0.25
+        outbox += transfer.tick(now)
+        if transfer.finished:
+            return step
+    raise AssertionError("transfer did not finish")
+
+
+@pytest.mark.parametrize("drop", [set(), {2, 5, 6, 11, 17, 18, 19}, set(range(3, 60, 4))])
+def test_upload_and_read_back_against_the_simulator_through_a_lossy_link(drop: set[int]) -> None:
+    from sim_vehicle.autopilot import Autopilot
+    from sim_vehicle.clock import FakeWallClock, SimClock
+    from sim_vehicle.config import VehicleConfig
+    from sim_vehicle.world import World
+    from tests.sim_vehicle.helpers import small_world
+
+    ap = Autopilot(config=VehicleConfig(), world=World(small_world(map_size_px=64)),
+                   clock=SimClock(), wall=FakeWallClock(0.0))
+    its = items()
+    up = FenceUpload(its, target_system=1, own_system=255, timeout_s=1.0, retries=5)
+    _pump(up, ap, drop)
+    assert up.done and up.error is None, up.error
+    assert (up.resends + up.rerequests > 0) == bool(drop)
+    down = FenceDownload(target_system=1, own_system=255, timeout_s=1.0, retries=3)
+    _pump(down, ap, {d - 40 for d in drop if d > 40})
+    assert down.done and compare_items(its, down.items) is None
+    assert ap.fence.uploaded and len(ap.fence.exclusions) == 1
