@@ -8,6 +8,8 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from tests.agent.conftest import REPO, run_fly
 from uav_soil.frames import GeoPoint, LocalFrame
 
@@ -19,16 +21,19 @@ def _events(out: Path) -> list[str]:
     return [json.loads(ln)["event"] for ln in (out / "events.jsonl").read_text().splitlines()]
 
 
-def test_fly_sim_uploads_the_field_fence_then_takes_off(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("autopilot", "limit"), [("px4", 64), ("ardupilot", 60)])
+def test_fly_sim_uploads_the_field_fence_then_takes_off(tmp_path: Path, autopilot: str,
+                                                        limit: int) -> None:
     out = tmp_path / "run"
     r = run_fly("--sim", "--upload-fence", "--mission", str(GRID), "--seed", "2",
-                "--speedup", "40", "--out", str(out), timeout=150.0)
+                "--autopilot", autopilot, "--speedup", "40", "--out", str(out), timeout=150.0)
     assert r.returncode in (0, 1), r.stdout + r.stderr
     s = json.loads((out / "summary.json").read_text())
     f = s["fence"]
-    # the demo farm: an 8-vertex L (exterior) and a 10-vertex pond, under PX4's 64
+    # the demo farm: an 8-vertex L (exterior) and a 10-vertex pond, under either limit
     assert f["vertices"] == f["field_vertices"] == 18 and f["polygons"] == 2
-    assert f["limit"] == 64 and f["tolerance_m"] == 0.0 and f["fence_enable_set"] is False
+    assert f["limit"] == limit and f["tolerance_m"] == 0.0
+    assert f["fence_enable_set"] is (autopilot == "ardupilot")  # ArduPilot: FENCE_ENABLE = 1
     ev = _events(out)
     assert ev.index("ready") < ev.index("fence_uploaded") < ev.index("armed") < ev.index(
         "takeoff")
