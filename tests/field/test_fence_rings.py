@@ -45,11 +45,10 @@ def test_simplified_fence_keeps_the_inset_field_and_covers_the_hole(limit: int,
     # every point margin_m inside the field is allowed by the fence ...
     assert allowed.covers(field.inset(margin))
     # ... and checked independently on a dense sample of points of the inset field
-    inset = field.inset(margin)
-    x0, y0, x1, y1 = inset.bounds
+    x0, y0, x1, y1 = field.polygon.bounds
     pts = [Point(x0 + (x1 - x0) * i / 60, y0 + (y1 - y0) * j / 60)
            for i in range(61) for j in range(61)]
-    inside = [p for p in pts if inset.covers(p)]
+    inside = [p for p in pts if field.contains(p.y, p.x, margin)]  # by distance to the edges
     assert len(inside) > 1000
     assert all(allowed.covers(p) for p in inside)
     # the pond stays excluded: the exclusion polygon covers the whole hole

@@ -320,8 +320,8 @@ class FenceRings:
     tolerance_m: float
     """The simplification tolerance that was needed (0 when the field fitted as it is)."""
     outside_field_m: float
-    """How far the inclusion polygon reaches beyond the field's exterior, metres (at most
-    about the tolerance; 0 when unsimplified)."""
+    """An upper bound of how far the inclusion polygon reaches beyond the field's exterior:
+    their Hausdorff distance, metres (a few tolerances at most; 0 when unsimplified)."""
 
     def __post_init__(self) -> None:
         if len(self.inclusion_ne) < 3 or any(len(r) < 3 for r in self.exclusions_ne):
@@ -368,7 +368,9 @@ def fence_rings(shape: FieldShape, *, margin_m: float, max_vertices: int) -> Fen
     if 3 * (1 + len(holes)) > max_vertices:
         raise ConfigError(f"the field has {len(holes)} holes: {1 + len(holes)} polygons of "
                           f"3 vertices or more cannot fit in {max_vertices} fence vertices")
-    inset = shape.inset(margin_m)
+    # the exact inset's arcs are chords inside the true arcs: it holds every point margin_m
+    # inside (and a hair more), so covering it covers all of them
+    inset = shape.inset(margin_m, exact=True)
 
     def attempt(t: float) -> FenceRings | None:
         incl = _simple_ring(shell, t, t)
