@@ -176,8 +176,9 @@ class _Flight:
         if self.upload_fence:  # before arming: a fence that fails refuses the take-off
             from uav_soil.agent._fence import upload_mission_fence
             self.phase = "fence"
-            self.fence = await upload_mission_fence(v, m.area.shape, m.area.geofence_margin_m,
-                                                    m.home)
+            self.fence = await upload_mission_fence(
+                v, m.area.shape, m.area.geofence_margin_m, m.home,
+                timeout_s=m.safety.command_timeout_s, retries=m.safety.command_retries)
             self.events.emit("fence_uploaded", **self.fence)
         await self.cam.wait_present(m.safety.connect_timeout_s)
         start = self.pl.start_setpoint()
