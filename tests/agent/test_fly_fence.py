@@ -42,10 +42,27 @@ def test_fly_sim_uploads_the_field_fence_then_takes_off(tmp_path: Path, autopilo
     assert final["failsafes"] == []
 
 
-def test_a_fence_that_does_not_fit_refuses_the_take_off(tmp_path: Path) -> None:
+def test_dry_run_shows_the_fence_each_autopilot_would_get(tmp_path: Path) -> None:
+    r = run_fly("--dry-run", "--upload-fence", "--mission", str(GRID))
+    assert r.returncode == 0, r.stderr
+    assert ("fence        PX4: 18 vertices as they are; ArduPilot: 18 vertices as they are"
+            in r.stdout)
+    r = run_fly("--dry-run", "--upload-fence", "--json", "--mission", str(_wavy(tmp_path)))
+    assert r.returncode == 0, r.stderr
+    f = json.loads(r.stdout)["fence"]
+    assert f["px4"]["limit"] == 64 and "does not fit in 64" in f["px4"]["error"]
+    assert "does not fit in 60" in f["ardupilot"]["error"]
+    r = run_fly("--dry-run", "--upload-fence", "--mission",
+                str(_wavy(tmp_path, margin="geofence_margin_m = 8.0")))
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("fence"))
+    assert "PX4: " in line and "of 100 vertices (tolerance" in line and "CANNOT" not in line
+
+
+def _wavy(tmp_path: Path, margin: str = "geofence_margin_m = 0.0") -> Path:
+    """The grid mission over a wavy round field of 100 vertices (no holes)."""
     home = LocalFrame(GeoPoint(47.397742, 8.545594, 488.0))
     ring = []
-    for i in range(100):  # a wavy round field of 100 vertices, and no margin to simplify in
+    for i in range(100):
         a = 2 * math.pi * i / 100
         r = 150.0 + 12.0 * math.sin(9 * a)
         g = home.to_geodetic(r * math.cos(a), r * math.sin(a))
@@ -54,9 +71,14 @@ def test_a_fence_that_does_not_fit_refuses_the_take_off(tmp_path: Path) -> None:
     field.write_text(json.dumps({"type": "Polygon", "coordinates": [[*ring, ring[0]]]}))
     text = GRID.read_text()
     text = text.replace('boundary = "fields/demo-farm.geojson"', f'boundary = "{field}"')
-    text = text.replace("geofence_margin_m = 5.0", "geofence_margin_m = 0.0")
+    text = text.replace("geofence_margin_m = 5.0", margin)
     mission = tmp_path / "wavy.toml"
     mission.write_text(text)
+    return mission
+
+
+def test_a_fence_that_does_not_fit_refuses_the_take_off(tmp_path: Path) -> None:
+    mission = _wavy(tmp_path)
     out = tmp_path / "run"
     r = run_fly("--sim", "--upload-fence", "--mission", str(mission), "--speedup", "40",
                 "--out", str(out), timeout=150.0)

@@ -41,7 +41,8 @@ if TYPE_CHECKING:
     from uav_soil.agent._vehicle import Vehicle
 
 __all__ = ["FENCE_VERTEX_LIMITS", "FenceDownload", "FenceItem", "FenceUpload", "compare_items",
-           "fence_items", "run_transfer", "upload_fence", "upload_mission_fence"]
+           "describe_preview", "fence_items", "fence_preview", "run_transfer", "upload_fence",
+           "upload_mission_fence"]
 
 M = mavlink
 FENCE = M.MAV_MISSION_TYPE_FENCE
@@ -405,3 +406,34 @@ async def upload_mission_fence(vehicle: Vehicle, shape: FieldShape, margin_m: fl
         frame = LocalFrame(mission_home)
     return await upload_fence(vehicle, shape, margin_m, frame, timeout_s=timeout_s,
                               retries=retries)
+
+
+def fence_preview(shape: FieldShape, margin_m: float) -> dict[str, dict[str, Any]]:
+    """What ``--upload-fence`` would upload on each autopilot (``fly --dry-run``): vertices,
+    tolerance and reach outside the field, or why it cannot be made."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, limit in FENCE_VERTEX_LIMITS.items():
+        try:
+            r = fence_rings(shape, margin_m=margin_m, max_vertices=limit)
+        except ConfigError as exc:
+            out[name] = {"limit": limit, "error": str(exc)}
+            continue
+        out[name] = {"limit": limit, "vertices": r.vertex_count, "tolerance_m": r.tolerance_m,
+                     "outside_field_m": r.outside_field_m}
+    return out
+
+
+def describe_preview(preview: dict[str, dict[str, Any]], field_vertices: int) -> str:
+    """One line of :func:`fence_preview` for the dry-run plan."""
+    parts = []
+    for name, p in preview.items():
+        label = {"px4": "PX4", "ardupilot": "ArduPilot"}.get(name, name)
+        if "error" in p:
+            parts.append(f"{label} (limit {p['limit']}): CANNOT: {p['error']}")
+        elif p["tolerance_m"] == 0:
+            parts.append(f"{label}: {p['vertices']} vertices as they are")
+        else:
+            parts.append(f"{label}: {p['vertices']} of {field_vertices} vertices (tolerance "
+                         f"{p['tolerance_m']:.1f} m, up to {p['outside_field_m']:.1f} m "
+                         "outside the field)")
+    return "; ".join(parts)

@@ -118,6 +118,10 @@ def _print_plan(plan: dict[str, Any]) -> None:
         "reserve -> "
         + ("fits" if plan["fits_endurance"] else "DOES NOT FIT"),
     ]
+    if "fence" in plan:  # --upload-fence
+        from uav_soil.agent._fence import describe_preview
+        fence = describe_preview(plan["fence"], plan["fence_field_vertices"])
+        lines.append(f"fence        {fence}")
     print("\n".join(lines))
 
 
@@ -172,6 +176,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     plan = plan_summary(mission)
+    if args.upload_fence:  # the fence each autopilot would get, shown by --dry-run
+        from uav_soil.agent._fence import fence_preview
+        plan["fence"] = fence_preview(mission.area.shape, mission.area.geofence_margin_m)
+        plan["fence_field_vertices"] = mission.area.shape.vertex_count
     if args.dry_run:
         if args.json:
             print(json.dumps(plan, indent=2))
