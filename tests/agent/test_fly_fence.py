@@ -27,6 +27,8 @@ def test_fly_sim_uploads_the_field_fence_then_takes_off(tmp_path: Path, autopilo
     out = tmp_path / "run"
     r = run_fly("--sim", "--upload-fence", "--mission", str(GRID), "--seed", "2",
                 "--autopilot", autopilot, "--speedup", "40", "--out", str(out), timeout=150.0)
+    enable = "; FENCE_ENABLE set to 1" if autopilot == "ardupilot" else ""
+    assert f"fence        18 vertices uploaded and read back{enable}\n" in r.stdout
     assert r.returncode in (0, 1), r.stdout + r.stderr
     s = json.loads((out / "summary.json").read_text())
     f = s["fence"]

@@ -140,6 +140,10 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
               + f", soil {100 * summary.get('soil_fraction_end', 0):.0f} % of the image")
     if "landed" in summary:
         print(f"landed       {'yes' if summary['landed'] else 'NO (timed out)'}")
+    fence = summary.get("fence")
+    if fence:  # --upload-fence
+        print(f"fence        {fence['vertices']} vertices uploaded and read back"
+              + ("; FENCE_ENABLE set to 1" if fence.get("fence_enable_set") else ""))
     sim = summary.get("sim")
     if sim and "found_in_soil" in sim:
         print(f"simulator    found point {'IS' if sim['found_in_soil'] else 'is NOT'} in soil "
