@@ -15,18 +15,22 @@ without the force magic number, manual modes without RC.
 
 from __future__ import annotations
 
-import enum
 import math
-import time
 from dataclasses import dataclass, field, replace
 
-from sim_vehicle import dynamics
+import numpy as np
+
+from sim_vehicle import dynamics, failsafes, protocol, setpoints, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
+from sim_vehicle.failsafes import Action
+from sim_vehicle.fence import FENCE_LIMITS, GeoFence
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
-from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
 from sim_vehicle.params import ParamStore
+from sim_vehicle.px4 import EventLog, HomeEstimator, statustext_chunks
+from sim_vehicle.setpoints import Setpoint
 from sim_vehicle.world import World
 
 __all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
@@ -41,27 +45,10 @@ _CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CA
                           M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
                           M.MAV_CMD_VIDEO_STOP_CAPTURE})
 _FORCE_DISARM = 21196
-_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
-            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK)
-_GEOFENCE_BIT = M.MAV_SYS_STATUS_GEOFENCE
-_CELLS = 4
-
-
-class Action(enum.Enum):
-    """What a failsafe does."""
-
-    NONE = "none"
-    WARN = "warn"
-    HOLD = "hold"
-    RTL = "rtl"
-    LAND = "land"
-    TERMINATE = "terminate"
+_MISSION_MSGS = frozenset({M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
+                           M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                           M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+                           M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ACK})
 
 
 @dataclass
@@ -95,30 +82,8 @@ class Counters:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items()}
 
 
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    """An accepted offboard/guided target in local NED."""
-
-    pos_ned_m: tuple[float, float, float] | None
-    """Position target, or None (velocity only)."""
-    vel_ned_m_s: tuple[float, float, float] | None
-    """Velocity target / feed-forward, or None."""
-    yaw_deg: float | None
-    """Heading target, or None."""
-    wall_s: float
-    """Wall time it arrived (inf for internal targets that never time out)."""
-
-
 def _finite(*v: float) -> bool:
     return all(math.isfinite(x) for x in v)
-
-
-def _i32(v: float) -> int:
-    return int(max(-2**31, min(2**31 - 1, round(v))))
-
-
-def _i16(v: float) -> int:
-    return int(max(-32768, min(32767, round(v))))
 
 
 class Autopilot:
@@ -140,8 +105,20 @@ class Autopilot:
                 from sim_vehicle.errors import ConfigError
                 raise ConfigError(f"parameter override {name}={value} is unknown or invalid")
         self.counters = Counters()
+        self.fence = GeoFence(world, max_items=FENCE_LIMITS[self.flavour.name])
+        """The geofence: uploaded polygons (mission protocol, FENCE) or the world's box."""
         self.state = State()
-        self.mode: Mode = self.flavour.boot_mode
+        px4 = self.flavour.name == "px4"
+        self.quirks: frozenset[str] = frozenset(
+            q for q in config.quirks if px4 or q == "duplicate-camera")
+        """The opt-in real-PX4 behaviour in force (:mod:`sim_vehicle.px4`)."""
+        self.mode: Mode = Mode.MANUAL if "manual-mode" in self.quirks else self.flavour.boot_mode
+        self.home = HomeEstimator(origin_lla=world.home, drift="home-drift" in self.quirks,
+                                  rng=np.random.default_rng([config.seed, config.sysid, 0x40E]))
+        """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin
+        (the world's home)."""
+        self.events = EventLog()
+        self._text_id = 0
         self.armed = False
         self.ekf_ready_s = (config.ekf_ready_s if config.ekf_ready_s is not None
                             else self.flavour.ekf_ready_s)
@@ -204,8 +181,21 @@ class Autopilot:
                 "battery_frac": self.state.battery_frac, "sim_time_s": self.clock.time_s,
                 "counters": self.counters.as_dict()}
 
+    @property
+    def home_lla(self) -> tuple[float, float, float]:
+        """The current home (lat, lon, alt AMSL): what HOME_POSITION and relative_alt use."""
+        return self.world.ned_to_geodetic(*self.home.home_ned_m)
+
+    def height_above_home_m(self) -> float:
+        """Height above the current home: GLOBAL_POSITION_INT and the camera's relative_alt."""
+        return -self.state.pos_ned_m[2] - self.home.alt_offset_m
+
     def _text(self, severity: int, text: str) -> None:
-        self.outbox.append(M.MAVLink_statustext_message(severity, text.encode()[:50]))
+        if self.flavour.name == "px4":
+            self.outbox.extend(statustext_chunks(severity, text, self._text_id))
+            self._text_id += 1
+        else:
+            self.outbox.append(M.MAVLink_statustext_message(severity, text.encode()[:50]))
 
     # --- mode changes --------------------------------------------------------------------------
 
@@ -230,40 +220,11 @@ class Autopilot:
         if mode == Mode.OFFBOARD and self.flavour.name == "ardupilot":
             self.setpoint = None  # GUIDED starts by holding where it is
 
-    def _failsafe(self, action: Action, reason: str) -> None:
-        self.counters.failsafes.append(reason)
-        self._text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: {reason}, {action.value}")
-        if action in (Action.NONE, Action.WARN):
-            return
-        if action == Action.TERMINATE:
-            self.armed = False
-        elif action == Action.HOLD:
-            self._set_mode(Mode.HOLD)
-        elif action == Action.RTL:
-            self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
-        elif action == Action.LAND:
-            self._set_mode(Mode.LAND)
-        self.outbox.append(self.heartbeat())
-
-    def _px4_action(self, code: float) -> Action:
-        return {0: Action.NONE, 1: Action.WARN, 2: Action.HOLD, 3: Action.RTL,
-                4: Action.TERMINATE, 5: Action.LAND}.get(int(code), Action.RTL)
-
-    def _fence_action(self) -> Action:
-        if self.flavour.name == "px4":
-            return self._px4_action(self.p("gf_action", 3))
-        return {0: Action.WARN, 1: Action.RTL, 2: Action.LAND, 3: Action.RTL, 4: Action.HOLD,
-                5: Action.RTL}.get(int(self.p("apm_fence_action", 1)), Action.RTL)
-
-    def _obl_action(self) -> Action:
-        code = int(self.p("obl_action", 3))
-        return {3: Action.RTL, 4: Action.LAND}.get(code, Action.HOLD)
-
     # --- the tick ------------------------------------------------------------------------------
 
     def step(self) -> None:
         """One physics tick: failsafes -> control -> dynamics -> mode transitions."""
-        self._check_failsafes()
+        failsafes.check(self)
         cmd = self._control()
         before = self.state.vel_ned_m_s
         dt = self.clock.dt_s
@@ -273,46 +234,10 @@ class Autopilot:
                            (after[2] - before[2]) / dt)
         self.clock.tick()
         self._transitions()
-
-    def _check_failsafes(self) -> None:
-        if not self.armed:
-            return
-        s = self.state
-        now = self.clock.time_s
-        # Offboard setpoint loss, judged in WALL time (NOTES: at 20x, 20 Hz looks like 1 Hz).
-        if self.mode == Mode.OFFBOARD and self.flavour.name == "px4":
-            sp = self.setpoint
-            if sp is None or self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 1.0):
-                self._failsafe(Action.HOLD, "offboard_loss")
-                self._pending = (self._obl_action(), now + self.p("fail_act_t_s", 2.0),
-                                 "offboard_loss")
-        if self._pending is not None and now >= self._pending[1]:
-            action, _, reason = self._pending
-            self._pending = None
-            if action != Action.HOLD:
-                self._text(M.MAV_SEVERITY_WARNING, f"{reason}: {action.value}")
-                if action == Action.RTL:
-                    self._set_mode(Mode.RTL if self.in_air else Mode.LAND)
-                elif action == Action.LAND:
-                    self._set_mode(Mode.LAND)
-                self.outbox.append(self.heartbeat())
-        # Geofence: the world's box plus margin, and the height limit.
-        enabled = self.p("fence_enable", 1.0) >= 0.5
-        inside = self.world.inside_fence(*s.pos_ned_m, self.fence_alt_m)
-        if inside:
-            self._fence_latched = False
-        elif enabled and not self._fence_latched and self.in_air:
-            self._fence_latched = True
-            self._failsafe(self._fence_action(), "geofence")
-        # Battery: low -> RTL, critical -> land, each once.
-        if self.in_air:
-            if s.battery_frac <= self.p("bat_crit_frac", 0.07) and not self._bat_crit_latched:
-                self._bat_crit_latched = self._bat_low_latched = True
-                self._failsafe(Action.LAND, "battery_critical")
-            elif s.battery_frac <= self.p("bat_low_frac", 0.15) and not self._bat_low_latched:
-                self._bat_low_latched = True
-                if self.mode != Mode.LAND:
-                    self._failsafe(Action.RTL, "battery_low")
+        if self.armed and self.in_air:
+            self.home.on_takeoff(self.clock.time_s)
+        if self.home.step(self.clock.time_s):
+            self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
 
     def _control(self) -> Command:
         if not self.armed:
@@ -334,9 +259,10 @@ class Autopilot:
             if self._rtl_phase == "climb":
                 return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._rtl_down_m)
             if self._rtl_phase == "return":
-                return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=self._rtl_down_m,
+                return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2],
+                               down_m=self._rtl_down_m,
                                max_speed_h_m_s=lim)
-            return Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=None,
+            return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2], down_m=None,
                            vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)))
         # OFFBOARD / GUIDED
         sp = self.setpoint
@@ -366,7 +292,9 @@ class Autopilot:
         if self.mode == Mode.RTL:
             if self._rtl_phase == "climb" and abs(s.pos_ned_m[2] - self._rtl_down_m) < 0.3:
                 self._rtl_phase = "return"
-            elif self._rtl_phase == "return" and math.hypot(*s.pos_ned_m[:2]) < max(
+            elif self._rtl_phase == "return" and math.hypot(
+                    s.pos_ned_m[0] - self.home.home_ned_m[0],
+                    s.pos_ned_m[1] - self.home.home_ned_m[1]) < max(
                     self.p("acc_rad_m", 1.0), 0.3) and s.speed_h_m_s < 0.5:
                 self._rtl_phase = "land"
         if not self.armed:
@@ -405,116 +333,34 @@ class Autopilot:
                 return []
             return self._on_command(msg, src_sys, src_comp, tgt_comp)
         if t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self._on_local_setpoint(msg)
+            setpoints.on_local_setpoint(self, msg)
         elif t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            self._on_global_setpoint(msg)
+            setpoints.on_global_setpoint(self, msg)
         elif t == M.MAVLINK_MSG_ID_SET_MODE:
             return self._on_set_mode_msg(msg, src_sys, src_comp)
         elif t in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
                    M.MAVLINK_MSG_ID_PARAM_SET):
             if tgt_comp not in (0, COMPID_AUTOPILOT):
                 return []
-            return self._on_param(msg)
+            return protocol.on_param(self, msg)
+        elif (t in _MISSION_MSGS
+              and int(getattr(msg, "mission_type", 0)) == M.MAV_MISSION_TYPE_FENCE):
+            if tgt_comp not in (0, COMPID_AUTOPILOT):
+                return []
+            return self.fence.on_message(msg, src_sys, src_comp)
         elif t in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
                    M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
                    M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
             if tgt_comp not in (0, COMPID_AUTOPILOT):
                 return []
-            return self._on_mission(msg, src_sys, src_comp)
+            return protocol.on_mission(msg, src_sys, src_comp)
         elif t == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
-            self._on_request_data_stream(msg)
+            protocol.on_request_data_stream(self, msg)
         elif t == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL and tgt_comp in (0, COMPID_AUTOPILOT):
-            return [_ftp_nak(msg, src_sys, src_comp)]
+            return [protocol.ftp_nak(msg, src_sys, src_comp)]
         return []
 
     # setpoints
-
-    def _reject(self, why: str) -> None:
-        self.counters.setpoints_rejected += 1
-        if why == "nonfinite":
-            self.counters.setpoints_nonfinite += 1
-        elif why == "fence":
-            self.counters.setpoints_out_of_fence += 1
-        else:
-            self.counters.setpoints_unsupported += 1
-
-    def _accept(self, pos: tuple[float, float, float] | None,
-                vel: tuple[float, float, float] | None, yaw_deg: float | None) -> None:
-        if pos is not None and not self.world.inside_fence(*pos, self.fence_alt_m):
-            self._reject("fence")
-            return
-        if self.flavour.name == "ardupilot" and (self.mode != Mode.OFFBOARD or not self.in_air):
-            # ArduPilot follows targets only in GUIDED and only once flying (takeoff first).
-            self._reject("unsupported")
-            return
-        if pos is not None and pos[2] > 0.0:
-            pos = (pos[0], pos[1], 0.0)  # below ground means on the ground
-        self.counters.setpoints_accepted += 1
-        self.setpoint = Setpoint(pos, vel, yaw_deg, self.wall.now())
-
-    def _on_local_setpoint(self, m: Msg) -> None:
-        mask = int(m.type_mask)
-        pos_bits, vel_bits = mask & 0x7, mask & 0x38
-        if pos_bits not in (0, 0x7) or vel_bits not in (0, 0x38) or (pos_bits and vel_bits):
-            self._reject("unsupported")  # partial axes, or acceleration/force only
-            return
-        use_pos, use_vel, use_yaw = pos_bits == 0, vel_bits == 0, not mask & 0x400
-        used: list[float] = []
-        if use_pos:
-            used += [m.x, m.y, m.z]
-        if use_vel:
-            used += [m.vx, m.vy, m.vz]
-        if use_yaw:
-            used.append(m.yaw)
-        if not _finite(*used):
-            self._reject("nonfinite")
-            return
-        frame = int(m.coordinate_frame)
-        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
-                         M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            self._reject("unsupported")
-            return
-        x, y, z = float(m.x), float(m.y), float(m.z)
-        vx, vy, vz = float(m.vx), float(m.vy), float(m.vz)
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            psi = math.radians(self.state.yaw_deg)
-            c, sn = math.cos(psi), math.sin(psi)
-            x, y = c * x - sn * y, sn * x + c * y
-            vx, vy = c * vx - sn * vy, sn * vx + c * vy
-        if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED,
-                     M.MAV_FRAME_BODY_NED):
-            n0, e0, d0 = self.state.pos_ned_m
-            x, y, z = x + n0, y + e0, z + d0
-        pos = (x, y, z) if use_pos else None
-        vel = (vx, vy, vz) if use_vel else None
-        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
-        self._accept(pos, vel, yaw)
-
-    def _on_global_setpoint(self, m: Msg) -> None:
-        mask = int(m.type_mask)
-        pos_bits, vel_bits = mask & 0x7, mask & 0x38
-        if pos_bits != 0 or vel_bits not in (0, 0x38):
-            self._reject("unsupported")
-            return
-        use_vel, use_yaw = vel_bits == 0, not mask & 0x400
-        used = [float(m.alt)] + ([m.vx, m.vy, m.vz] if use_vel else []) + (
-            [m.yaw] if use_yaw else [])
-        if not _finite(*used) or abs(m.lat_int) > 900_000_000 or abs(m.lon_int) > 1_800_000_000:
-            self._reject("nonfinite")
-            return
-        frame = int(m.coordinate_frame)
-        if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
-            alt_amsl = float(m.alt)
-        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                       M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
-            alt_amsl = self.world.home[2] + float(m.alt)  # flat field: terrain = home
-        else:
-            self._reject("unsupported")
-            return
-        pos = self.world.geodetic_to_ned(m.lat_int / 1e7, m.lon_int / 1e7, alt_amsl)
-        vel = (float(m.vx), float(m.vy), float(m.vz)) if use_vel else None
-        yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None
-        self._accept(pos, vel, yaw)
 
     # commands
 
@@ -611,14 +457,22 @@ class Autopilot:
         if self.state.battery_frac <= self.p("bat_low_frac", 0.15):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
             return refuse
-        if not self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m):
+        if not self.fence.inside(*self.state.pos_ned_m, self.fence_alt_m):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
             return refuse
-        if self.mode in (Mode.LAND, Mode.RTL) or (
-                self.mode == Mode.MANUAL and self.flavour.name == "px4"):
+        if self.mode == Mode.MANUAL and self.flavour.name == "px4":
+            # PX4 without RC: a manual mode fails the health checks; Hold/Loiter arms.
+            text = "Arming denied: Resolve system health failures first\t"  # PX4's own tab
+            self._text(M.MAV_SEVERITY_CRITICAL, text)
+            self.outbox.append(self.events.event("commander_arm_denied_resolve_failures",
+                                                 self.clock.time_boot_ms))
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode in (Mode.LAND, Mode.RTL):
             self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
             return refuse
         self.armed = True
+        if self.home.on_arm():
+            self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
         self._ground_since = self.clock.time_s
         self._bat_low_latched = self._bat_crit_latched = False
         s = self.state
@@ -672,12 +526,12 @@ class Autopilot:
             return M.MAV_RESULT_ACCEPTED
         px4 = self.flavour.name == "px4"
         if mode == Mode.MANUAL:
-            if px4:
+            if px4 and self.armed:
                 self._text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
-                return refuse
+                return refuse  # on the ground PX4 takes Position/Manual (and cannot arm there)
             if self.in_air:
                 # STABILIZE without RC: the RC failsafe lands at once.
-                self._failsafe(Action.LAND, "no_rc")
+                failsafes.fire(self, Action.LAND, "no_rc")
                 return M.MAV_RESULT_ACCEPTED
         if mode == Mode.OFFBOARD:
             if px4:
@@ -718,15 +572,15 @@ class Autopilot:
         if not math.isfinite(z):
             alt = alt0
         elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt = self.world.home[2] + z
+            alt = self.home_lla[2] + z
         else:
             alt = z
         if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
-            self._reject("nonfinite")
+            setpoints.reject(self, "nonfinite")
             return M.MAV_RESULT_DENIED
         target = self.world.geodetic_to_ned(lat, lon, alt)
-        if not self.world.inside_fence(*target, self.fence_alt_m):
-            self._reject("fence")
+        if not self.fence.inside(*target, self.fence_alt_m):
+            setpoints.reject(self, "fence")
             return M.MAV_RESULT_DENIED
         speed = p[0]
         self._speed_limit = speed if math.isfinite(speed) and speed > 0 else self._speed_limit
@@ -754,66 +608,6 @@ class Autopilot:
 
     # parameters, missions, streams
 
-    def _on_param(self, m: Msg) -> list[Msg]:
-        t = m.get_msgId()
-        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            return [self.params.param_value_msg(s.name) for s in self.params.specs]
-        if t == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            name: str | None = _param_name(m.param_id)
-            if int(m.param_index) >= 0:
-                name = self.params.name_at(int(m.param_index))
-            if name is None or self.params.index_of(name) is None:
-                return []  # PX4 and ArduPilot stay silent about unknown parameters
-            return [self.params.param_value_msg(name)]
-        name = _param_name(m.param_id)
-        if self.params.index_of(name) is None:
-            self.counters.params_rejected += 1
-            return []
-        value = self.params.decode_value(name, float(m.param_value), int(m.param_type))
-        if not self.params.set(name, value):
-            self.counters.params_rejected += 1
-        self._dyn = self._dynamics_config()
-        return [self.params.param_value_msg(name)]  # echo the value now in force
-
-    def _on_mission(self, m: Msg, src_sys: int, src_comp: int) -> list[Msg]:
-        t = m.get_msgId()
-        mtype = int(getattr(m, "mission_type", 0))
-        if mtype not in (0, 1, 2):
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp,
-                                                  M.MAV_MISSION_UNSUPPORTED, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            return [M.MAVLink_mission_count_message(src_sys, src_comp, 0, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_COUNT:
-            result = M.MAV_MISSION_ACCEPTED if int(m.count) == 0 else M.MAV_MISSION_UNSUPPORTED
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp, result, mtype)]
-        if t == M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL:
-            return [M.MAVLink_mission_ack_message(src_sys, src_comp, M.MAV_MISSION_ACCEPTED,
-                                                  mtype)]
-        return [M.MAVLink_mission_ack_message(src_sys, src_comp,
-                                              M.MAV_MISSION_INVALID_SEQUENCE, mtype)]
-
-    def _on_request_data_stream(self, m: Msg) -> None:
-        groups = {
-            M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS,
-                                                M.MAVLINK_MSG_ID_GPS_RAW_INT),
-            M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
-            M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
-            M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
-            M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
-                                       M.MAVLINK_MSG_ID_BATTERY_STATUS,
-                                       M.MAVLINK_MSG_ID_SYSTEM_TIME),
-        }
-        sid, rate, start = int(m.req_stream_id), int(m.req_message_rate), int(m.start_stop)
-        ids: tuple[int, ...] = ()
-        if sid == M.MAV_DATA_STREAM_ALL:
-            ids = tuple(i for g in groups.values() for i in g)
-        else:
-            ids = groups.get(sid, ())
-        for i in ids:
-            self.requested_intervals[i] = (1e6 / rate) if (start and rate > 0) else -1.0
-
-    # --- telemetry -----------------------------------------------------------------------------
 
     def heartbeat(self) -> Msg:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -821,6 +615,8 @@ class Autopilot:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         if self.mode != Mode.MANUAL:
             base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.flavour.name == "px4":  # Position: stabilised, from the sticks
+            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL):
             base |= M.MAV_MODE_FLAG_AUTO_ENABLED
         status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
@@ -829,100 +625,15 @@ class Autopilot:
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self.flavour.mav_autopilot,
                                            base, self.flavour.custom_mode(self.mode), status, 3)
 
-    def _prearm_ok(self) -> bool:
+    def prearm_ok(self) -> bool:
+        if self.flavour.name == "px4" and self.mode == Mode.MANUAL:
+            return False  # no RC: a manual mode fails PX4's health and arming checks
         return (self.ekf_ready and self.state.battery_frac > self.p("bat_low_frac", 0.15)
-                and self.world.inside_fence(*self.state.pos_ned_m, self.fence_alt_m))
+                and self.fence.inside(*self.state.pos_ned_m, self.fence_alt_m))
 
     def message(self, msg_id: int) -> Msg | None:
         """Build telemetry message ``msg_id`` from the current state, or None if unknown."""
-        s = self.state
-        n, e, d = s.pos_ned_m
-        vn, ve, vd = s.vel_ned_m_s
-        tb = self.clock.time_boot_ms
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return self.heartbeat()
-        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            return M.MAVLink_global_position_int_message(
-                tb, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), _i32(-d * 1000),
-                _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(s.yaw_deg * 100) % 36000)
-        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return M.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
-        if msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
-            roll, pitch, yaw = self.attitude_rad()
-            yr = math.radians(s.yaw_rate_deg_s)
-            if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-                return M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0.0, 0.0, yr)
-            q = euler_to_quaternion(roll, pitch, yaw)
-            return M.MAVLink_attitude_quaternion_message(tb, *q, 0.0, 0.0, yr, [0.0] * 4)
-        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            if s.on_ground:
-                landed = M.MAV_LANDED_STATE_ON_GROUND
-            elif self.mode == Mode.TAKEOFF or self._taking_off:
-                landed = M.MAV_LANDED_STATE_TAKEOFF
-            elif self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land"):
-                landed = M.MAV_LANDED_STATE_LANDING
-            else:
-                landed = M.MAV_LANDED_STATE_IN_AIR
-            return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
-        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
-            health = _SENSORS
-            if not self.ekf_ready:
-                health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
-            if not self._prearm_ok():
-                health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-            present = _SENSORS | _GEOFENCE_BIT
-            if self.world.inside_fence(n, e, d, self.fence_alt_m):
-                health |= _GEOFENCE_BIT
-            return M.MAVLink_sys_status_message(
-                present, present, health, 200, self._voltage_mv(), self._current_ca(),
-                int(round(s.battery_frac * 100)), 0, 0, 0, 0, 0, 0)
-        if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
-            frac = s.battery_frac
-            charge = (M.MAV_BATTERY_CHARGE_STATE_CRITICAL if frac <= self.p("bat_crit_frac", .07)
-                      else M.MAV_BATTERY_CHARGE_STATE_LOW if frac <= self.p("bat_low_frac", .15)
-                      else M.MAV_BATTERY_CHARGE_STATE_OK)
-            return M.MAVLink_battery_status_message(
-                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
-                [self._voltage_mv()] + [65535] * 9, self._current_ca(),
-                int((1.0 - frac) * 5000), -1, int(round(frac * 100)), 0, charge)
-        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            lat, lon, alt = self.world.home
-            return M.MAVLink_home_position_message(
-                _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), 0.0, 0.0, 0.0,
-                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.clock.time_s * 1e6))
-        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            fix = 3 if self.ekf_ready else 1
-            return M.MAVLink_gps_raw_int_message(
-                int(self.clock.time_s * 1e6), fix, _i32(lat * 1e7), _i32(lon * 1e7),
-                _i32(alt * 1000), 80, 120, int(min(s.speed_h_m_s * 100, 65534)),
-                int(s.yaw_deg * 100) % 36000, 12 if self.ekf_ready else 3)
-        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
-            lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
-            return M.MAVLink_vfr_hud_message(s.speed_h_m_s, s.speed_h_m_s, int(s.yaw_deg) % 360,
-                                             50 if self.armed and self.in_air else 0, alt, -vd)
-        if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return M.MAVLink_system_time_message(int(time.time() * 1e6), tb)
-        if msg_id == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
-            flags = (0x37F & ~M.EKF_CONST_POS_MODE) | M.EKF_PRED_POS_HORIZ_ABS \
-                if self.ekf_ready else (M.EKF_ATTITUDE | M.EKF_CONST_POS_MODE)
-            return M.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE)
-            if self.config.autopilot == "px4":
-                sw = (1 << 24) | (15 << 16) | (0 << 8) | 255
-            else:
-                sw = (4 << 24) | (6 << 16) | (0 << 8) | 255
-            return M.MAVLink_autopilot_version_message(
-                caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5EED0000 + self.sysid,
-                [0] * 18)
-        return None
+        return telemetry.build_message(self, msg_id)
 
     def attitude_rad(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) of a multicopter tilting into its acceleration."""
@@ -935,36 +646,3 @@ class Autopilot:
         roll = math.atan2(right, g) if self.armed and self.in_air else 0.0
         yaw = psi if psi <= math.pi else psi - 2 * math.pi
         return roll, pitch, yaw
-
-    def _voltage_mv(self) -> int:
-        return int((3.5 + 0.7 * self.state.battery_frac) * 1000 * _CELLS)
-
-    def _current_ca(self) -> int:
-        return 1500 if self.armed else 50
-
-
-def _param_name(raw: object) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0].strip()
-
-
-_FTP_NAK = 129
-_FTP_ERR_UNKNOWN_COMMAND = 7
-
-
-def _ftp_nak(m: Msg, src_sys: int, src_comp: int) -> Msg:
-    """No MAVLink FTP here: NAK every request at once, so ground stations (MAVProxy, QGC) fall
-    back to the PARAM protocol without waiting for their FTP timeouts."""
-    req = bytes(m.payload)
-    seq = int.from_bytes(req[0:2], "little") if len(req) >= 2 else 0
-    session = req[2] if len(req) > 2 else 0
-    req_opcode = req[3] if len(req) > 3 else 0
-    payload = bytearray(251)
-    payload[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    payload[2] = session
-    payload[3] = _FTP_NAK
-    payload[4] = 1  # size of the data: one error byte
-    payload[5] = req_opcode
-    payload[12] = _FTP_ERR_UNKNOWN_COMMAND
-    return M.MAVLink_file_transfer_protocol_message(0, src_sys, src_comp, list(payload))

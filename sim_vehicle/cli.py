@@ -20,6 +20,7 @@ from typing import Any, NoReturn
 
 from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
 from sim_vehicle.errors import ConfigError, SimVehicleError
+from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
 from sim_vehicle.world import WorldConfig
 from uav_soil._args import (
     DEFAULT_SEED,
@@ -103,7 +104,8 @@ def _add_world_flags(p: argparse.ArgumentParser, *, fence: bool = True) -> None:
     g.add_argument("--hfov", type=_float, default=None, metavar="DEG",
                    help="camera field of view in degrees (default 60)")
     g.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
-                   help="geodetic home at the map centre (default 47.397742,8.545594,488)")
+                   help="geodetic home at the map centre (default 47.397742,8.545594,488; "
+                        "`camera --follow`: the followed autopilot's HOME_POSITION)")
     if fence:  # the vehicle's geofence; the camera follower has none
         g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
                        help="geofence = map extent plus this margin (default 10 m)")
@@ -120,6 +122,10 @@ def _add_link_flags(p: argparse.ArgumentParser, *, default_bind: str) -> None:
                    help="send to this address unprompted (repeatable; default "
                         "udp:127.0.0.1:14540 and udp:127.0.0.1:14550); whoever speaks to the "
                         "vehicle is answered too")
+    g.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also talk to this ground station (repeatable), e.g. QGroundControl "
+                        "or MAVProxy --master=udpin:127.0.0.1:PORT: it sees every vehicle "
+                        "(ports not shifted by --instance/--count) and may command them")
     g.add_argument("--bind", default=default_bind, metavar="HOST:PORT",
                    help=f"local UDP address (port 0 = a free port; default {default_bind})")
     g.add_argument("--http-port", type=int_in(0, 65535), default=0,
@@ -167,6 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "they grow with --speedup up to this (default 100)")
     v.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
                    help="set a parameter at boot (repeatable), e.g. COM_OF_LOSS_T=0.5")
+    v.add_argument("--px4-quirks", default=None, metavar="LIST",
+                   help="real-PX4 behaviour to switch on, comma-separated: "
+                        f"{', '.join(QUIRKS)}; 'all' or 'none' (default: "
+                        f"{','.join(sorted(DEFAULT_QUIRKS)) or 'none'}). home-drift: home "
+                        "re-set at arming and its altitude re-estimated after take-off; "
+                        "manual-mode: boots in Position, arming refused until Hold; "
+                        "duplicate-camera: camera commands and captures delivered twice")
+    v.add_argument("--duplicate-camera", action="store_true",
+                   help="the same as adding duplicate-camera to --px4-quirks")
     _add_world_flags(p)
     _add_link_flags(p, default_bind="127.0.0.1:18570")
     return p
@@ -243,6 +258,40 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
     return world
 
 
+def _quirks(args: argparse.Namespace) -> frozenset[str]:
+    text = args.px4_quirks
+    if text is None:
+        chosen = set(DEFAULT_QUIRKS)
+    else:
+        names = {t.strip() for t in text.split(",") if t.strip()}
+        if names == {"all"}:
+            chosen = set(QUIRKS)
+        elif names <= {"none"}:
+            chosen = set()
+        else:
+            unknown = sorted(names - set(QUIRKS))
+            if unknown:
+                raise ConfigError(f"--px4-quirks: unknown {', '.join(unknown)}; choose from "
+                                  f"{', '.join(QUIRKS)}, all or none")
+            chosen = names
+    if args.duplicate_camera:
+        chosen.add("duplicate-camera")
+    return frozenset(chosen)
+
+
+def _gcs(texts: list[str]) -> tuple[tuple[str, int], ...]:
+    out = []
+    for t in texts:
+        if t.strip().startswith("udpin"):
+            raise ConfigError(f"--gcs {t!r}: give the address the ground station listens on, "
+                              "udp:HOST:PORT (the simulator sends there)")
+        host, port = parse_host_port(t)
+        if port == 0:
+            raise ConfigError(f"--gcs {t!r}: needs a port")
+        out.append((host, port))
+    return tuple(dict.fromkeys(out))
+
+
 def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
     outs_text = args.out if args.out is not None else list(_DEFAULT_OUTS)
     outs = []
@@ -257,7 +306,8 @@ def _link_config(args: argparse.Namespace, *, instance: int) -> LinkConfig:
         except ValueError as exc:
             raise ConfigError("--signing-key must be hex") from exc
     return LinkConfig(bind=(host, port + instance if port else port), outs=tuple(outs),
-                      loss=args.loss, latency_ms=args.latency_ms, signing_key=key)
+                      loss=args.loss, latency_ms=args.latency_ms, signing_key=key,
+                      gcs=_gcs(args.gcs))
 
 
 def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
@@ -267,7 +317,8 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
     vehicle = VehicleConfig(autopilot=args.autopilot, sysid=args.sysid + args.instance,
                             camera=not args.no_camera, physics_hz=args.physics_hz,
                             ekf_ready_s=args.ekf_ready_s, seed=world.seed + args.instance,
-                            params=tuple(args.param), max_stream_hz=args.max_stream_hz)
+                            params=tuple(args.param), max_stream_hz=args.max_stream_hz,
+                            quirks=_quirks(args))
     link = _link_config(args, instance=args.instance)
     return SimConfig(world=world, vehicle=vehicle, link=link, count=args.count,
                      speedup=args.speedup, http_host=args.http_host, http_port=args.http_port,
@@ -315,9 +366,12 @@ def _camera_main(argv: list[str]) -> int:
         link = _link_config(args, instance=0) if args.out is not None else replace(
             _link_config(args, instance=0), outs=())
         from sim_vehicle.follow import FollowCamera
+        explicit_home = args.home is not None or (
+            args.world_json is not None and "home" in json.loads(Path(args.world_json)
+                                                                 .read_text()))
         cam = FollowCamera(world_config=world, follow=args.follow, sysid=args.sysid, link=link,
                            http_host=args.http_host, http_port=args.http_port, seed=world.seed,
-                           log_path=args.log)
+                           log_path=args.log, home_from_autopilot=not explicit_home)
         result = asyncio.run(cam.main())
     except (SimVehicleError, ValueError) as exc:
         return _fail(exc)

@@ -13,7 +13,8 @@ Every error this package raises on purpose is a :class:`UavSoilError`; third-par
     │   ├── CommandError     a command was refused or not acknowledged in time
     │   ├── VehicleFailsafeError  the autopilot's own failsafe took over
     │   ├── StallError       the agent's decision loop stalled; its stream stopped
-    │   └── UnknownStateError  a position or height needed for a move is not known
+    │   ├── UnknownStateError  a position or height needed for a move is not known
+    │   └── FenceError       a fence upload was refused, timed out or read back different
     ├── PilotOverrideError   someone else took control of the vehicle (exit code 4)
     └── TelemetryError       the MQTT side failed (never fatal to a flight)
 
@@ -27,6 +28,7 @@ __all__ = [
     "EXIT_INTERNAL",
     "CommandError",
     "ConfigError",
+    "FenceError",
     "LinkLostError",
     "MapError",
     "MissionError",
@@ -74,6 +76,10 @@ class LinkLostError(VehicleError):
 
 class CommandError(VehicleError):
     """A vehicle command was refused or not acknowledged in time."""
+
+
+class FenceError(VehicleError):
+    """A fence upload was refused, timed out, or the fence read back is not the one sent."""
 
 
 class PilotOverrideError(UavSoilError):

@@ -99,6 +99,8 @@ class _Flight:
         """Why the search ended without soil (summary ``not_found_reason``)."""
         self.mqtt: Any = None
         """The MQTT bridge, for the status line (None without --mqtt)."""
+        self.upload_fence = False
+        self.fence: dict[str, Any] | None = None
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -189,6 +191,13 @@ class _Flight:
         await v.connect()
         self.phase = "preflight"
         await v.wait_ready()
+        if self.upload_fence:  # before arming: a fence that fails refuses the take-off
+            from uav_soil.agent._fence import upload_mission_fence
+            self.phase = "fence"
+            self.fence = await upload_mission_fence(
+                v, m.area.shape, m.area.geofence_margin_m, m.home,
+                timeout_s=m.safety.command_timeout_s, retries=m.safety.command_retries)
+            self.events.emit("fence_uploaded", **self.fence)
         await self.cam.wait_present(m.safety.connect_timeout_s)
         start = self.pl.start_setpoint()
         self.phase = "takeoff"
@@ -278,7 +287,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                       allow_arm: bool = False, camera_source: str | None = None,
                       mqtt_url: str | None = None, live: bool = False,
                       control: Control | None = None, sysid: int = 0, web: str | None = None,
-                      sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
+                      sim_factory: Callable[[int], SimProcess] | None = None,
+                      upload_fence: bool = False) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
@@ -338,6 +348,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 else:
                     camera = MavlinkCamera(vehicle)
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+                flight.upload_fence = upload_fence
                 if bridge is not None:
                     bridge.vehicle = vehicle
                     flight.mqtt = bridge
@@ -487,6 +498,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         out["landed"] = flight.landed
     if flight is not None and flight.not_found_reason is not None and status == "not_found":
         out["not_found_reason"] = flight.not_found_reason
+    if flight is not None and flight.fence is not None:
+        out["fence"] = flight.fence
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction
