@@ -16,6 +16,10 @@ without meeting the found criterion marks that blob exhausted (remembered in wor
 coordinates, sightings of it are ignored afterwards) and the pattern resumes; with nothing in
 view at the lowest level it explores instead of a dive that cannot go lower; a centroid that
 falls outside its blob (a C-shaped blob) steps to the blob's deepest pixel instead.
+
+``seek`` (:mod:`uav_soil.search.seek`) descends at once to where the believed visibility
+shows soil, aims at the fullest found window in view instead of the centroid, and remembers
+the ground it has seen and the spots it has exhausted.
 """
 
 from __future__ import annotations
@@ -30,11 +34,20 @@ import numpy as np
 from uav_soil.errors import ConfigError
 from uav_soil.search.heuristic import Sighting, largest_blob
 from uav_soil.search.patterns import PATTERNS, PatternConfig, PatternName, make_pattern
+from uav_soil.search.seek import (
+    SEEK_CAPACITY,
+    SEEK_REASONS,
+    SeekConfig,
+    SeekState,
+    seek_step,
+    seek_tables,
+)
 from uav_soil.world.camera import LEVELS, Footprint, level_to_zh
 from uav_soil.world.view import image_to_map_offset
 from uav_soil.world.visibility import sigmoid
 
 __all__ = [
+    "ALL_KINDS",
     "DEFAULT_METHODS",
     "PAPER_METHODS",
     "Action",
@@ -45,8 +58,10 @@ __all__ = [
     "SearchPolicy",
 ]
 
-PolicyKind = Literal["naive", "heuristic", "ours"]
-_KINDS: tuple[PolicyKind, ...] = ("naive", "heuristic", "ours")
+PolicyKind = Literal["naive", "heuristic", "ours", "seek"]
+ALL_KINDS: tuple[PolicyKind, ...] = ("naive", "heuristic", "ours", "seek")
+"""Every decision rule: the paper's naive and heuristic, ours and seek."""
+_KINDS = ALL_KINDS
 
 PAPER_METHODS = (
     "expanding_square",
@@ -65,7 +80,7 @@ class MethodSpec:
 
     kind: PolicyKind
     """``naive`` follows the pattern at the lowest height; ``heuristic`` is the paper's;
-    ``ours`` the improved heuristic."""
+    ``ours`` the improved heuristic; ``seek`` the coverage-aware search."""
     pattern: PatternName
     """The pattern explored when nothing is in view."""
 
@@ -168,7 +183,8 @@ class SearchPolicy:
                  bounds: tuple[float, float, float, float],
                  footprint: Footprint | None = None, patterns: PatternConfig | None = None,
                  heuristic: HeuristicConfig | None = None,
-                 waypoints: np.ndarray | None = None) -> None:
+                 waypoints: np.ndarray | None = None, seek: SeekConfig | None = None,
+                 max_step_px: float | None = None) -> None:
         self.spec = spec
         self.footprint = footprint or Footprint()
         self.heuristic = heuristic or HeuristicConfig()
@@ -180,10 +196,25 @@ class SearchPolicy:
             raise ConfigError("a pattern needs at least one (x, y) waypoint")
         self._image_center = (self.footprint.image_px - 1) / 2.0
         self._mem = _Memory()
+        self.seek = seek or SeekConfig()
+        self._seek_prm: np.ndarray | None = None
+        self._seek_state: SeekState | None = None
+        if spec.kind == "seek":
+            step = (float(self.footprint.crop_px(LEVELS)) if max_step_px is None
+                    else float(max_step_px))
+            self._seek_prm = seek_tables(self.seek, theta=self.heuristic.theta,
+                                         footprint=self.footprint, bounds=bounds,
+                                         max_step_px=step)
+            self.waypoints = np.ascontiguousarray(self.waypoints, np.float64)
+            self._seek_state = SeekState.new(self._seek_prm, self.footprint.image_px,
+                                             SEEK_CAPACITY)
 
     def reset(self) -> None:
         """Forget pattern progress and memory (a new episode)."""
         self._mem = _Memory()
+        if self._seek_prm is not None:
+            self._seek_state = SeekState.new(self._seek_prm, self.footprint.image_px,
+                                             SEEK_CAPACITY)
 
     @property
     def waypoint_index(self) -> int:
@@ -197,6 +228,8 @@ class SearchPolicy:
         """The next action for an observation; ``rng`` draws the dive/explore decision."""
         if self.spec.kind == "naive":
             return self._naive(obs)
+        if self.spec.kind == "seek":
+            return self._seek(obs)
         sighting = largest_blob(obs.binary)
         if self.spec.kind == "ours":
             return self._ours(obs, sighting, rng)
@@ -205,6 +238,15 @@ class SearchPolicy:
         return self._no_sighting(obs, rng)
 
     # -- the pieces -----------------------------------------------------------------------
+
+    def _seek(self, obs: Observation) -> Action:
+        st, prm = self._seek_state, self._seek_prm
+        assert st is not None and prm is not None
+        psi = math.radians(obs.yaw_deg)
+        code = seek_step(np.asarray(obs.binary), float(obs.x), float(obs.y), int(obs.level),
+                         math.cos(psi), math.sin(psi), prm, self.waypoints, st.ist, st.exx,
+                         st.exy, st.seen, st.soil, st.out)
+        return Action(float(st.out[0]), float(st.out[1]), int(st.out[2]), SEEK_REASONS[code])
 
     def _next_waypoint(self) -> tuple[float, float]:
         i = self._mem.waypoint_index % len(self.waypoints)

@@ -1,0 +1,371 @@
+"""``seek``: a search that looks where it can see, aims where a find is, and remembers.
+
+The method uses only what the camera gives (the binary image, the position and level of the
+capture, the camera yaw) and its own history. Each step:
+
+1. **Blind.** Above the highest level at which the believed visibility shows soil
+   (``sigmoid(zh / theta) <= max_noise_weight``) it descends on the spot: nothing it could
+   see there is worth a move.
+2. **Aim.** In a trusted view it scores every image point by the soil count of the found
+   window (the level-0 footprint, scaled into this image) centred there, ignoring ground it
+   has marked exhausted. If the best window is at least ``go_fill`` full it flies straight
+   to it and descends one level: a true find needs level 0 over a window > 95 % soil, so
+   the window's fill is the direct estimate of a find, where the paper's centroid is not.
+   A best window that leaves the image is a blob cut by the frame: it moves to it at the
+   same level to see the rest. A best window inside the image that is not full enough is a
+   blob too small or thin for a find: it is marked exhausted.
+3. **Settle.** At level 0 the view is the found window itself; it steps to the fullest
+   (partial) window, and after ``settle_steps`` level-0 steps without a find it marks the
+   spot exhausted and leaves (the paper's looping cannot last).
+4. **Explore.** Otherwise it follows the pattern at its operating level (the highest
+   trusted level, at most ``max_explore_level``), at most one footprint a step, skipping the
+   waypoints whose cell it has already seen from a trusted level (a coverage grid of
+   ``cell_px`` cells). After ``blind_views`` trusted views in a row with no soil at all it
+   doubts its belief and lowers the operating level by one, forgetting the coverage it
+   trusted (a wrong, too optimistic theta costs steps, not the search).
+
+Every action stays inside the env's action box (|dx|, |dy| <= 88 px, one level). The same
+source runs two ways: interpreted by :class:`~uav_soil.search.policy.SearchPolicy` (the
+plain path) and compiled by numba inside the campaign's loop (``_fast``); the tests check
+the two agree bit for bit. Only +, -, *, / and sqrt touch floats, so they can.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from uav_soil.errors import ConfigError
+from uav_soil.world.camera import LEVELS, Footprint
+
+__all__ = ["SEEK_CAPACITY", "SEEK_REASONS", "SeekConfig", "SeekState", "seek_step",
+           "seek_tables"]
+
+# reason codes, and the Action.reason of each
+R_EXPLORE, R_AIM, R_DESCEND, R_EXHAUSTED = 0, 1, 2, 3
+SEEK_REASONS: tuple[Literal["explore", "centroid", "dive", "exhausted"], ...] = (
+    "explore", "centroid", "dive", "exhausted")
+"""Action.reason of each reason code (aiming reuses ``centroid``, descending ``dive``)."""
+SEEK_CAPACITY = 512
+"""Exhausted spots remembered (further ones are not recorded)."""
+
+# prm layout: per-level tables, then scalars
+_NL = LEVELS + 1
+P_GAMMA, P_SIDE, P_WIN = 0, _NL, 2 * _NL
+_S = 3 * _NL
+P_SEE, P_OP0, P_GO, P_EXH_R2, P_SETTLE, P_BLIND = _S, _S + 1, _S + 2, _S + 3, _S + 4, _S + 5
+P_CELL, P_XMIN, P_YMIN, P_XMAX, P_YMAX, P_MAXSTEP = (_S + 6, _S + 7, _S + 8, _S + 9, _S + 10,
+                                                      _S + 11)
+P_MIN = _S + 12
+N_PRM = _S + 13
+# ist layout
+I_WP, I_OP, I_EMPTY, I_STAY, I_NEXH = 0, 1, 2, 3, 4
+N_IST = 5
+
+
+@dataclass(frozen=True, kw_only=True)
+class SeekConfig:
+    """Parameters of the ``seek`` method (defaults tuned on seeds other than the report's)."""
+
+    max_noise_weight: float = 0.8
+    """A level is trusted when the believed noise weight sigmoid(zh / theta) is at most this
+    (with the calibrated camera, soil stays above the threshold up to about 0.84)."""
+    max_explore_level: int = 4
+    """Highest operating level: a higher view sees more per step but costs one descent step
+    a level once soil is seen."""
+    go_fill: float = 0.7
+    """Least fill of the best found window that makes it fly there and descend."""
+    min_fill: float = 0.2
+    """Least fill of the best window that counts as soil at all (isolated pixels, the
+    camera's false positives, are never counted)."""
+    exhausted_radius: float = 25.0
+    """World px around an exhausted spot whose soil is ignored afterwards."""
+    settle_steps: int = 3
+    """Level-0 steps without a find before the spot is marked exhausted."""
+    blind_views: int = 8
+    """Trusted views in a row with no soil before the operating level is lowered."""
+    cell_px: float = 12.5
+    """Side of a coverage cell, world px."""
+
+    def __post_init__(self) -> None:
+        if not 0.5 < self.max_noise_weight < 1.0:
+            raise ConfigError(f"max_noise_weight must be in (0.5, 1), got "
+                              f"{self.max_noise_weight}")
+        if not 0 <= self.max_explore_level <= LEVELS:
+            raise ConfigError(f"max_explore_level must be in 0..{LEVELS}")
+        if not 0.0 < self.go_fill <= 1.0:
+            raise ConfigError(f"go_fill must be in (0, 1], got {self.go_fill}")
+        if not 0.0 < self.min_fill <= self.go_fill:
+            raise ConfigError(f"min_fill must be in (0, go_fill], got {self.min_fill}")
+        if not (math.isfinite(self.exhausted_radius) and self.exhausted_radius >= 0):
+            raise ConfigError(f"exhausted_radius must be >= 0, got {self.exhausted_radius}")
+        if self.settle_steps < 1:
+            raise ConfigError(f"settle_steps must be >= 1, got {self.settle_steps}")
+        if self.blind_views < 1:
+            raise ConfigError(f"blind_views must be >= 1, got {self.blind_views}")
+        if not (math.isfinite(self.cell_px) and self.cell_px > 0):
+            raise ConfigError(f"cell_px must be > 0, got {self.cell_px}")
+
+
+def _sigmoid(v: float) -> float:
+    return 1.0 / (1.0 + math.exp(-v))
+
+
+def seek_tables(cfg: SeekConfig, *, theta: float, footprint: Footprint,
+                bounds: tuple[float, float, float, float], max_step_px: float
+                ) -> np.ndarray:
+    """The kernel's constants (float64, read-only): per-level gamma, footprint side and
+    found-window size in image px, the trusted and operating levels, the rest of the
+    config and the area."""
+    fp = footprint
+    see = max((lv for lv in range(_NL) if _sigmoid(lv / LEVELS / theta) <= cfg.max_noise_weight),
+              default=0)
+    win0 = fp.crop_px(0)
+    wins = [min(fp.image_px, max(1, int(math.floor(win0 / fp.gamma(lv) + 0.5))))
+            for lv in range(_NL)]
+    x_min, y_min, x_max, y_max = bounds
+    prm = np.array([*(fp.gamma(lv) for lv in range(_NL)), *(fp.side_px(lv) for lv in range(_NL)),
+                    *wins, see, min(see, cfg.max_explore_level), cfg.go_fill,
+                    cfg.exhausted_radius ** 2, cfg.settle_steps, cfg.blind_views, cfg.cell_px,
+                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill], np.float64)
+    assert prm.size == N_PRM
+    prm.flags.writeable = False
+    return prm
+
+
+@dataclass(eq=False)
+class SeekState:
+    """The method's history: counters, exhausted spots and the coverage grid."""
+
+    ist: np.ndarray
+    """int64 counters: waypoint index, operating level, empty views, level-0 steps,
+    exhausted spots."""
+    exx: np.ndarray
+    """x of the exhausted spots (world px)."""
+    exy: np.ndarray
+    """y of the exhausted spots."""
+    seen: np.ndarray
+    """uint8 coverage grid (rows = y cells), 1 = seen from a trusted level."""
+    soil: np.ndarray
+    """int64 scratch: the integral image of the usable soil."""
+    out: np.ndarray
+    """float64 (dx, dy, dlevel) of the last decision."""
+
+    @classmethod
+    def new(cls, prm: np.ndarray, image_px: int, capacity: int) -> SeekState:
+        nx = int(math.ceil((prm[P_XMAX] - prm[P_XMIN]) / prm[P_CELL])) + 1
+        ny = int(math.ceil((prm[P_YMAX] - prm[P_YMIN]) / prm[P_CELL])) + 1
+        ist = np.zeros(N_IST, np.int64)
+        ist[I_OP] = int(prm[P_OP0])
+        return cls(ist, np.zeros(capacity), np.zeros(capacity), np.zeros((ny, nx), np.uint8),
+                   np.zeros((image_px + 1, image_px + 1), np.int64), np.zeros(3))
+
+
+def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
+              sin_p: float, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
+              exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray,
+              out: np.ndarray) -> int:
+    """One decision (module docstring): writes (dx, dy, dlevel) to ``out`` and returns the
+    reason code. ``binary`` is the image (nonzero = soil), ``cos_p, sin_p`` the camera yaw.
+
+    One function without helpers, so that numba can compile this very source
+    (:data:`seek_step_compiled`) while the plain path interprets it."""
+    n = binary.shape[0]
+    c = (n - 1) / 2.0
+    g = prm[P_GAMMA + level]
+    cell = prm[P_CELL]
+    ny, nx = seen.shape
+    explore = False
+    code = R_EXPLORE
+    dx = 0.0
+    dy = 0.0
+    dlevel = 0
+    if level > prm[P_SEE]:  # blind: descend on the spot
+        ist[I_STAY] = 0
+        dlevel = -1
+        code = R_DESCEND
+    else:
+        # integral image of the soil, without isolated pixels (the camera's false positives)
+        for v in range(n + 1):
+            soil[v, 0] = 0
+        for u in range(n + 1):
+            soil[0, u] = 0
+        for v in range(n):
+            run = 0
+            for u in range(n):
+                on = binary[v, u] != 0
+                if on:
+                    lone = True
+                    for rr in range(max(v - 1, 0), min(v + 2, n)):
+                        for cc in range(max(u - 1, 0), min(u + 2, n)):
+                            if (rr != v or cc != u) and binary[rr, cc] != 0:
+                                lone = False
+                    on = not lone
+                run += 1 if on else 0
+                soil[v + 1, u + 1] = soil[v, u + 1] + run
+        # The fullest found window: soil over the part of it in view (at least half of it),
+        # not centred near an exhausted spot; ties go to the one nearest the image centre.
+        n_exh = ist[I_NEXH]
+        r2 = prm[P_EXH_R2]
+        w = int(prm[P_WIN + level])
+        h = w // 2
+        fill = -1.0
+        best_d = 0
+        bu = 0
+        bv = 0
+        for v in range(n):
+            v0 = max(v - h, 0)
+            v1 = min(v - h + w, n)
+            for u in range(n):
+                u0 = max(u - h, 0)
+                u1 = min(u - h + w, n)
+                area = (v1 - v0) * (u1 - u0)
+                if 2 * area < w * w:
+                    continue
+                cnt = soil[v1, u1] - soil[v0, u1] - soil[v1, u0] + soil[v0, u0]
+                f = cnt / area
+                d2 = (2 * u - n + 1) * (2 * u - n + 1) + (2 * v - n + 1) * (2 * v - n + 1)
+                if f < fill or (f == fill and d2 >= best_d):
+                    continue
+                if n_exh > 0 and cnt > 0:
+                    du = g * (u - c)
+                    dv = g * (v - c)
+                    mx = x + (du * cos_p - dv * sin_p)
+                    my = y + (du * sin_p + dv * cos_p)
+                    near = False
+                    for k in range(n_exh):
+                        ax = mx - exx[k]
+                        ay = my - exy[k]
+                        if ax * ax + ay * ay <= r2:
+                            near = True
+                            break
+                    if near:
+                        continue
+                fill = f
+                best_d = d2
+                bu = u
+                bv = v
+        du = g * (bu - c)
+        dv = g * (bv - c)
+        tx = du * cos_p - dv * sin_p
+        ty = du * sin_p + dv * cos_p
+        some = fill >= prm[P_MIN]
+        inside = bu - h >= 0 and bv - h >= 0 and bu - h + w <= n and bv - h + w <= n
+        exhaust = False
+        ex_x = x + tx
+        ex_y = y + ty
+        if level > 0:
+            # coverage: the cells wholly inside this view
+            half = 0.5 * prm[P_SIDE + level] / (abs(cos_p) + abs(sin_p))
+            c0 = int(math.ceil((x - half - prm[P_XMIN]) / cell))
+            c1 = int(math.floor((x + half - prm[P_XMIN]) / cell)) - 1
+            r0 = int(math.ceil((y - half - prm[P_YMIN]) / cell))
+            r1 = int(math.floor((y + half - prm[P_YMIN]) / cell)) - 1
+            for r in range(max(r0, 0), min(r1, ny - 1) + 1):
+                for cc in range(max(c0, 0), min(c1, nx - 1) + 1):
+                    seen[r, cc] = 1
+        if level > 0 and inside and fill >= prm[P_GO]:  # a find is there: go and descend
+            ist[I_EMPTY] = 0
+            ist[I_STAY] = 0
+            dx = tx
+            dy = ty
+            dlevel = -1
+            code = R_AIM
+        elif some and (level == 0 or not inside):
+            # at level 0: settle on the fullest window; above: a blob cut by the frame, look
+            # at the rest of it. Both at most settle_steps times in a row.
+            ist[I_EMPTY] = 0
+            ist[I_STAY] += 1
+            if ist[I_STAY] <= prm[P_SETTLE]:
+                dx = tx
+                dy = ty
+                code = R_AIM
+            else:
+                exhaust = True
+                if level == 0:
+                    ex_x = x
+                    ex_y = y
+        elif some:  # a blob too small or thin for a find
+            ist[I_EMPTY] = 0
+            exhaust = True
+        else:
+            ist[I_EMPTY] += 1
+            if level > 0 and ist[I_EMPTY] >= prm[P_BLIND] and ist[I_OP] > 1:
+                ist[I_OP] -= 1  # doubt the belief
+                ist[I_EMPTY] = 0
+                seen[:, :] = 0
+        if code != R_AIM:
+            ist[I_STAY] = 0
+            explore = True
+        if exhaust:
+            e = ist[I_NEXH]
+            if e < exx.shape[0]:
+                exx[e] = ex_x
+                exy[e] = ex_y
+                ist[I_NEXH] = e + 1
+            code = R_EXHAUSTED
+    if explore:
+        # toward the next unseen waypoint at the operating level, at most one footprint
+        op = ist[I_OP]
+        dlevel = 1 if level < op else (-1 if level > op else 0)
+        n_wp = wps.shape[0]
+        skipped = 0
+        while skipped < n_wp:
+            i = ist[I_WP] % n_wp
+            ci = int(math.floor((wps[i, 0] - prm[P_XMIN]) / cell))
+            ri = int(math.floor((wps[i, 1] - prm[P_YMIN]) / cell))
+            if 0 <= ri < ny and 0 <= ci < nx and seen[ri, ci] == 0:
+                break
+            ist[I_WP] += 1
+            skipped += 1
+        if skipped == n_wp:  # everything seen: look again
+            seen[:, :] = 0
+        # as far along the pattern as one footprint reaches
+        reach = min(prm[P_SIDE + level], prm[P_SIDE + level + dlevel])
+        i = ist[I_WP] % n_wp
+        dx = wps[i, 0] - x
+        dy = wps[i, 1] - y
+        dist = math.sqrt(dx * dx + dy * dy)
+        if dist <= reach:
+            for _ in range(n_wp):
+                j = (ist[I_WP] + 1) % n_wp
+                ex = wps[j, 0] - x
+                ey = wps[j, 1] - y
+                if math.sqrt(ex * ex + ey * ey) > reach:
+                    break
+                ist[I_WP] += 1
+                dx = ex
+                dy = ey
+            ist[I_WP] += 1
+        else:
+            dx = dx * reach / dist
+            dy = dy * reach / dist
+    # stay in the action box and in the area
+    lim = prm[P_MAXSTEP]
+    dx = min(lim, max(-lim, dx))
+    dy = min(lim, max(-lim, dy))
+    if x + dx < prm[P_XMIN]:
+        dx = prm[P_XMIN] - x
+    elif x + dx > prm[P_XMAX]:
+        dx = prm[P_XMAX] - x
+    if y + dy < prm[P_YMIN]:
+        dy = prm[P_YMIN] - y
+    elif y + dy > prm[P_YMAX]:
+        dy = prm[P_YMAX] - y
+    out[0] = dx
+    out[1] = dy
+    out[2] = dlevel
+    return code
+
+
+seek_step_compiled: Any = None
+"""The same source compiled by numba, for the campaign's loop (None without numba)."""
+try:
+    import numba as _numba
+
+    seek_step_compiled = _numba.njit(cache=True, nogil=True)(seek_step)
+except ImportError:  # pragma: no cover - exercised when numba is not installed
+    pass
