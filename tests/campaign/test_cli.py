@@ -19,16 +19,37 @@ def test_experiment_writes_everything(small_run: Path) -> None:
     with (small_run / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == COLUMNS
-    assert len(rows) == 16 * 5 * 2
+    assert len(rows) == 16 * 6 * 2
     meta = json.loads((small_run / "config.json").read_text())
     assert meta["config"]["seed"] == 3 and meta["config"]["trials"] == 16
-    assert meta["config"]["methods"][-1] == "ours+lissajous"
+    assert meta["config"]["methods"][-2:] == ["ours+lissajous", "seek+lissajous"]
     assert {"numpy", "opencv", "uav_soil"} <= set(meta["versions"])
     summary = json.loads((small_run / "summary.json").read_text())
-    assert summary["episodes"] == 160
-    assert len(summary["cells"]) == 5 * 2 * 4
+    assert summary["episodes"] == 192
+    assert len(summary["cells"]) == 6 * 2 * 4
+    assert all(r["bound_steps"] for r in rows)  # every map of the run has a true find
     md = (small_run / "summary.md").read_text()
     assert "95 %" in md and "heuristic+lissajous" in md
+    assert "seek+lissajous" in md and "## The full-knowledge limit" in md
+    assert "Wrong belief" not in md  # no belief thetas
+
+
+def test_experiment_with_belief_thetas(tmp_path: Path) -> None:
+    out = tmp_path / "grid"
+    assert main(["experiment", "--trials", "3", "--seed", "4", "--workers", "1", "--quiet",
+                 "--no-figures", "--methods", "lissajous", "seek+lissajous",
+                 "--thetas", "0.2", "0.7", "--belief-thetas", "0.7", "0.2", "0.45",
+                 "--out", str(out)]) == 0
+    with (out / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 2 * 3 * 2
+    assert {(r["theta"], r["belief_theta"]) for r in rows} == {
+        (t, b) for t in ("0.2", "0.7") for b in ("0.7", "0.2", "0.45")}
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["mismatch"]) == 2 * 3 * 2 * 2
+    assert "Wrong belief" in (out / "summary.md").read_text()
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["config"]["belief_thetas"] == [0.7, 0.2, 0.45]
 
 
 def test_figures_are_pngs(small_run: Path) -> None:

@@ -55,8 +55,20 @@ def test_largest_blob_matches_opencv() -> None:
                                               "heuristic+lawnmower")},
     {"methods": ("ours+lissajous", "ours+expanding_square", "ours+lawnmower"),
      "thetas": (0.7, 0.2)},
+    {"methods": ("seek+lissajous", "seek+expanding_square", "seek+lawnmower"),
+     "thetas": (0.7, 0.2), "belief_thetas": (0.2, 0.45, 0.7)},
+    {"methods": ("seek+lissajous",), "visibility": "paper", "thetas": (0.45,),
+     "lissajous_ratio": "golden", "max_steps": 80},
 ])
 def test_fast_campaign_equals_run_episode(kw: dict) -> None:
     cfg = CampaignConfig(trials=40, seed=17, **kw)
     for t in range(0, 40, 3):
         assert run_trial(cfg, t) == run_trial(cfg, t, use_fast=False)
+
+
+def test_the_compiled_loop_runs_seek_compiled() -> None:
+    """seek's rule in the campaign loop is numba's compilation of the plain source."""
+    from uav_soil.search import seek
+
+    assert seek.seek_step_compiled is not None
+    assert seek.seek_step_compiled.py_func is seek.seek_step

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from uav_soil.campaign import CampaignConfig, run_campaign, run_trial, trial_streams
-from uav_soil.campaign.runner import batches
+from uav_soil.campaign.runner import batches, sort_rows
 from uav_soil.campaign.summary import read_rows, write_rows
 from uav_soil.errors import ConfigError
 from uav_soil.search import EpisodeConfig, HeuristicConfig, MethodSpec, run_episode
+from uav_soil.search.bound import search_bound
 from uav_soil.world import MapConfig, VisibilityModel, generate_map
+from uav_soil.world.camera import Footprint
 
 CFG = CampaignConfig(trials=6, seed=11)
 
@@ -34,7 +36,7 @@ def test_same_seed_same_csv_across_worker_counts(tmp_path: Path) -> None:
 def test_rows_shape_and_order() -> None:
     rows = run_campaign(CFG, workers=1)
     assert len(rows) == 6 * len(CFG.methods) * len(CFG.thetas)
-    assert [r["method"] for r in rows[:5]] == list(CFG.method_names)
+    assert [r["method"] for r in rows[:6]] == list(CFG.method_names)
     assert {r["status"] for r in rows} <= {"found", "truncated", "out_of_bounds"}
     assert all(r["seed"] == f"11/{r['trial']}" for r in rows)
     for r in rows:
@@ -86,6 +88,50 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     rows = run_trial(CFG, 0)
     write_rows(tmp_path / "r.csv", rows)
     assert read_rows(tmp_path / "r.csv") == rows
+    unreachable = [dict(r, bound_steps=None, bound_distance=None) for r in rows]
+    write_rows(tmp_path / "u.csv", unreachable)
+    assert read_rows(tmp_path / "u.csv") == unreachable
+
+
+def test_an_older_csv_without_belief_and_bound_still_reads(tmp_path: Path) -> None:
+    rows = run_trial(CFG, 1)
+    old = [{k: v for k, v in r.items()
+            if k not in ("belief_theta", "bound_steps", "bound_distance")} for r in rows]
+    path = tmp_path / "old.csv"
+    path.write_text(",".join(old[0]) + "\n" + "".join(
+        ",".join(str(v) for v in r.values()) + "\n" for r in old))
+    back = read_rows(path)
+    assert [r["belief_theta"] for r in back] == [r["theta"] for r in rows]
+    assert all(r["bound_steps"] is None for r in back)
+
+
+def test_every_row_carries_the_maps_bound() -> None:
+    rows = run_trial(CFG, 3)
+    s = trial_streams(11, 3)
+    world = generate_map(np.random.default_rng(s.map), config=MapConfig())
+    b = search_bound(world.mask, world.center_px, footprint=Footprint(), found_min_soil=594,
+                     start_level=5)
+    assert {(r["bound_steps"], r["bound_distance"]) for r in rows} == {
+        (b.steps, b.distance_px)}
+    found = [r for r in rows if r["status"] == "found"]
+    assert found and all(r["steps"] >= 5 for r in found)
+
+
+def test_belief_grid_runs_every_belief_in_every_world() -> None:
+    cfg = CampaignConfig(trials=2, seed=5, methods=("seek+lissajous", "heuristic+lissajous"),
+                         thetas=(0.7, 0.2), belief_thetas=(0.2, 0.7))
+    rows = run_trial(cfg, 0)
+    keys = [(r["theta"], r["belief_theta"], r["method"]) for r in rows]
+    assert keys == [(t, b, m) for t in (0.7, 0.2) for b in (0.2, 0.7)
+                    for m in ("seek+lissajous", "heuristic+lissajous")]
+    # the belief is the policy's: the same world theta with the matched belief gives the
+    # matched campaign's episode exactly
+    matched = run_trial(CampaignConfig(trials=2, seed=5, methods=cfg.methods,
+                                       thetas=(0.7, 0.2)), 0)
+    diag = [r for r in rows if r["theta"] == r["belief_theta"]]
+    assert [(r["status"], r["steps"], r["distance"]) for r in diag] == [
+        (r["status"], r["steps"], r["distance"]) for r in matched]
+    assert sort_rows(list(reversed(rows)), cfg) == rows
 
 
 def test_batches_cover_every_trial_once() -> None:
@@ -100,7 +146,7 @@ def test_batches_cover_every_trial_once() -> None:
 @pytest.mark.parametrize("kw", [
     {"trials": 0}, {"thetas": (0.0,)}, {"thetas": (-0.2,)}, {"methods": ("zigzag",)},
     {"methods": ()}, {"max_steps": 0}, {"seed": -1}, {"trials": 5, "only_trials": (9,)},
-    {"generator": "slow"},
+    {"generator": "slow"}, {"belief_thetas": (0.0,)}, {"belief_thetas": (0.2, 0.2)},
 ])
 def test_config_rejects_bad_values(kw: dict) -> None:
     with pytest.raises(ConfigError):

@@ -7,7 +7,15 @@ import math
 import pytest
 
 from uav_soil.campaign import CampaignConfig, summarize, wilson
-from uav_soil.campaign.summary import abundance_bin, find_cell
+from uav_soil.campaign.summary import (
+    Z95,
+    abundance_bin,
+    bound_markdown,
+    find_cell,
+    mean_ci,
+    mismatch_markdown,
+    ratio_ci,
+)
 from uav_soil.errors import ConfigError
 
 
@@ -62,3 +70,65 @@ def test_summarize_cells() -> None:
     assert (sparse["n"], sparse["found"], sparse["truncated_share"]) == (2, 1, 0.5)
     mid = find_cell(s, "lissajous", 0.7, "15-30%")
     assert mid["found"] == 0 and math.isnan(mid["mean_steps_found"])
+
+
+def test_mean_and_ratio_intervals() -> None:
+    m, lo, hi = mean_ci([1.0, 2.0, 3.0, 4.0])
+    assert m == 2.5 and hi - m == pytest.approx(Z95 * math.sqrt((5.0 / 3.0) / 4))
+    assert lo == pytest.approx(2 * m - hi)
+    assert all(math.isnan(v) for v in mean_ci([]))
+    r, rlo, rhi = ratio_ci([10.0, 12.0, 8.0], [5.0, 5.0, 5.0])
+    assert r == 2.0  # sum 30 / sum 15
+    # constant denominators: the interval of the mean of num, divided by 5
+    _, nlo, nhi = mean_ci([10.0, 12.0, 8.0])
+    assert (rlo, rhi) == pytest.approx((nlo / 5.0, nhi / 5.0))
+    assert math.isnan(ratio_ci([1.0], [1.0])[0])
+
+
+def _brow(trial: int, method: str, status: str, steps: int, bound: int | None,
+          theta: float = 0.7, belief: float | None = None, a: float = 0.1) -> dict:
+    return {"trial": trial, "method": method, "theta": theta,
+            "belief_theta": theta if belief is None else belief, "abundance": a,
+            "status": status, "steps": steps, "distance": 3.0 * steps,
+            "bound_steps": bound, "bound_distance": None if bound is None else 40.0 + trial}
+
+
+def test_gap_to_the_bound_and_below_bound_counts() -> None:
+    cfg = CampaignConfig(trials=4, methods=("seek+lissajous",), thetas=(0.7,))
+    rows = [_brow(0, "seek+lissajous", "found", 10, 5),
+            _brow(1, "seek+lissajous", "found", 4, 5),  # a noise-assisted find
+            _brow(2, "seek+lissajous", "truncated", 300, 6),
+            _brow(3, "seek+lissajous", "found", 9, None)]  # no true find on this map
+    s = summarize(rows, cfg)
+    c = find_cell(s, "seek+lissajous", 0.7)
+    assert c["gap_ratio"] == pytest.approx(14 / 10)
+    assert c["mean_bound_steps_found"] == 5.0 and c["below_bound"] == 1
+    b = s["bound"][0]
+    assert (b["bin"], b["trials"], b["reachable"]) == ("all", 4, 3)
+    assert b["mean_steps"] == pytest.approx(16 / 3)
+    assert b["mean_distance"] == pytest.approx((40 + 41 + 42) / 3)
+    md = bound_markdown(s)
+    assert "full-knowledge limit" in md and "| seek+lissajous | 0.7 | 7.7 | 5.0 | 1.40 |" in md
+
+
+def test_mismatch_grid_and_matched_cells() -> None:
+    cfg = CampaignConfig(trials=2, methods=("seek+lissajous",), thetas=(0.2, 0.7),
+                         belief_thetas=(0.2, 0.7))
+    rows = []
+    for t in range(2):
+        for theta in (0.2, 0.7):
+            for belief in (0.2, 0.7):
+                ok = not (theta == 0.2 and belief == 0.7 and t == 0)
+                rows.append(_brow(t, "seek+lissajous", "found" if ok else "truncated",
+                                  10 if belief == theta else 20, 5, theta, belief))
+    s = summarize(rows, cfg)
+    # the method x theta cells use belief = truth only
+    assert find_cell(s, "seek+lissajous", 0.2)["n"] == 2
+    assert find_cell(s, "seek+lissajous", 0.2)["mean_steps_found"] == 10.0
+    grid = {(c["belief"], c["theta"]): c for c in s["mismatch"] if c["bin"] == "all"}
+    assert set(grid) == {(0.2, 0.2), (0.2, 0.7), (0.7, 0.2), (0.7, 0.7)}
+    assert grid[(0.7, 0.2)]["success_rate"] == 0.5
+    assert grid[(0.2, 0.7)]["mean_steps_found"] == 20.0
+    md = mismatch_markdown(s)
+    assert "| seek+lissajous | 0.7 | 0.2 | 50.0 |" in md
+    assert mismatch_markdown(summarize(rows, CampaignConfig(trials=2))) == ""

@@ -71,10 +71,13 @@ def register(sub: Any) -> None:
                    help="output directory (default runs/experiment)")
     p.add_argument("--methods", nargs="+", type=_method, default=list(DEFAULT_METHODS),
                    metavar="METHOD",
-                   help="PATTERN or KIND+PATTERN (default: the paper's four and "
-                   "ours+lissajous)")
+                   help="PATTERN or KIND+PATTERN (default: the paper's four, "
+                   "ours+lissajous and seek+lissajous)")
     p.add_argument("--thetas", nargs="+", type=_theta, default=list(PAPER_THETAS),
-                   metavar="THETA", help="visibility factors (default 0.7 0.2)")
+                   metavar="THETA", help="the world's visibility factors (default 0.7 0.2)")
+    p.add_argument("--belief-thetas", nargs="+", type=_theta, default=[], metavar="THETA",
+                   help="the policies' beliefs about theta, each run in every world theta "
+                   "(default: believe the world's theta)")
     p.add_argument("--workers", type=_positive_int("--workers"), default=None,
                    help="processes (default: the usable CPUs)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -135,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = CampaignConfig(
         trials=args.trials, seed=args.seed, methods=tuple(args.methods),
-        thetas=tuple(args.thetas), generator=args.generator, visibility=args.visibility,
+        thetas=tuple(args.thetas), belief_thetas=tuple(args.belief_thetas),
+        generator=args.generator, visibility=args.visibility,
         on_sighting=args.on_sighting, f_means=args.f_means, max_steps=args.max_steps,
         lissajous_ratio=args.lissajous_ratio, only_trials=tuple(args.only_trial))
     workers = args.workers or default_workers()

@@ -36,7 +36,10 @@ class CampaignConfig:
     methods: tuple[str, ...] = DEFAULT_METHODS
     """Method names as :meth:`MethodSpec.parse` reads them."""
     thetas: tuple[float, ...] = PAPER_THETAS
-    """Visibility factors; the agent's belief equals the world's."""
+    """The world's visibility factors."""
+    belief_thetas: tuple[float, ...] = ()
+    """The policies' beliefs about theta; every belief runs in every world theta (the
+    mismatch grid). Empty: each world's theta is believed (belief = truth)."""
     generator: Literal["fast", "literal"] = "fast"
     """Soil map generator (``literal`` is the paper's full-resolution pipeline)."""
     visibility: Literal["calibrated", "paper"] = "calibrated"
@@ -71,6 +74,11 @@ class CampaignConfig:
                 raise ConfigError(f"theta must be a number > 0, got {t}")
         if len(set(self.thetas)) != len(self.thetas):
             raise ConfigError(f"duplicate thetas in {self.thetas}")
+        for t in self.belief_thetas:
+            if not (math.isfinite(t) and t > 0):
+                raise ConfigError(f"belief theta must be a number > 0, got {t}")
+        if len(set(self.belief_thetas)) != len(self.belief_thetas):
+            raise ConfigError(f"duplicate belief thetas in {self.belief_thetas}")
         if self.generator not in ("fast", "literal"):
             raise ConfigError(f"generator must be 'fast' or 'literal', got {self.generator!r}")
         if self.visibility not in ("calibrated", "paper"):
@@ -104,6 +112,7 @@ class CampaignConfig:
         d = asdict(self)
         d["methods"] = list(self.method_names)
         d["thetas"] = list(self.thetas)
+        d["belief_thetas"] = list(self.belief_thetas)
         d["only_trials"] = list(self.only_trials)
         return d
 
@@ -112,6 +121,7 @@ class CampaignConfig:
         kw = dict(d)
         kw["methods"] = tuple(kw["methods"])
         kw["thetas"] = tuple(float(t) for t in kw["thetas"])
+        kw["belief_thetas"] = tuple(float(t) for t in kw.get("belief_thetas", ()))
         kw["only_trials"] = tuple(kw.get("only_trials", ()))
         known = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in kw.items() if k in known})

@@ -25,19 +25,25 @@ from uav_soil.campaign.config import CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search import _fast
 from uav_soil.search._fast import run_fast
-from uav_soil.search.episode import EpisodeConfig, run_episode
+from uav_soil.search.bound import search_bound
+from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
+from uav_soil.search.seek import SeekConfig
 from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map
 from uav_soil.world.visibility import VisibilityModel
 
 __all__ = ["COLUMNS", "TrialStreams", "batches", "run_batch", "run_campaign", "run_trial",
            "trial_streams"]
 
-COLUMNS = ("trial", "seed", "method", "theta", "abundance", "target_abundance", "map_draws",
-           "status", "steps", "distance", "final_x", "final_y", "final_level")
-"""The CSV columns, one row per episode. ``distance`` is in map px (height as footprint
-side); ``seed`` is ``ROOT/TRIAL``: ``SeedSequence(ROOT, spawn_key=(TRIAL,))``."""
+COLUMNS = ("trial", "seed", "method", "theta", "belief_theta", "abundance", "target_abundance",
+           "map_draws", "status", "steps", "distance", "final_x", "final_y", "final_level",
+           "bound_steps", "bound_distance")
+"""The CSV columns, one row per episode. ``theta`` is the world's visibility,
+``belief_theta`` the policy's; ``distance`` is in map px (height as footprint side); ``seed``
+is ``ROOT/TRIAL``: ``SeedSequence(ROOT, spawn_key=(TRIAL,))``. ``bound_steps`` and
+``bound_distance`` are the map's full-knowledge limit (uav_soil.search.bound; empty when no
+true find is within reach)."""
 
 Row = dict[str, Any]
 
@@ -80,8 +86,9 @@ class _Setup:
         }
         self.heuristics = {
             t: HeuristicConfig(theta=t, on_sighting=cfg.on_sighting, f_means=cfg.f_means)
-            for t in cfg.thetas
+            for t in {*cfg.thetas, *cfg.belief_thetas}
         }
+        self.seek = SeekConfig()
         self._waypoints: dict[tuple[str, int, int], np.ndarray] = {}
 
     def waypoints(self, spec: MethodSpec, world: SoilMap) -> np.ndarray:
@@ -113,36 +120,48 @@ def fast_available() -> bool:
 
 
 def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list[Row]:
-    """All method × theta episodes of one trial, in config order (theta outer).
+    """All method × theta (× belief) episodes of one trial, in config order (theta outer,
+    then belief, then method), each with the map's full-knowledge bound.
 
     ``use_fast=False`` runs every episode through :func:`run_episode` (same results)."""
     s = _setup(cfg, use_fast)
     streams = trial_streams(cfg.seed, trial)
     world = generate_map(np.random.default_rng(streams.map), config=s.map_config)
+    ep0 = s.episode_configs[cfg.thetas[0]]
+    fp = ep0.footprint
+    bound = search_bound(world.mask, world.center_px, footprint=fp,
+                         found_min_soil=_found_count(ep0.found_soil_fraction,
+                                                     fp.image_px * fp.image_px),
+                         start_level=ep0.start_level, found_max_level=ep0.found_max_level,
+                         max_steps=ep0.max_steps)
     rows: list[Row] = []
     views: dict[tuple[int, int, int], np.ndarray] = {}  # shared by this map's episodes
     for theta in cfg.thetas:
-        for spec in s.specs:
-            obs_rng = np.random.default_rng(streams.observation)
-            policy_rng = np.random.default_rng(streams.policy)
-            wps = s.waypoints(spec, world)
-            # The compiled loop gives run_episode's results bit for bit (tests/campaign);
-            # it covers the naive and paper-heuristic methods when numba is installed.
-            fast = run_fast(world, spec, s.episode_configs[theta], s.heuristics[theta], wps,
-                            obs_rng, policy_rng, views) if s.use_fast else None
-            if fast is None:
-                r = run_episode(world, spec, config=s.episode_configs[theta], obs_rng=obs_rng,
-                                policy_rng=policy_rng, heuristic=s.heuristics[theta],
-                                waypoints=wps)
-                fast = (r.status, r.steps, r.distance_px, r.final_x, r.final_y, r.final_level)
-            status, steps, dist, fx, fy, flevel = fast
-            rows.append({
-                "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
-                "theta": theta, "abundance": world.abundance,
-                "target_abundance": world.target_abundance, "map_draws": world.draws,
-                "status": status, "steps": steps, "distance": dist,
-                "final_x": fx, "final_y": fy, "final_level": flevel,
-            })
+        for belief in cfg.belief_thetas or (theta,):
+            heuristic = s.heuristics[belief]
+            for spec in s.specs:
+                obs_rng = np.random.default_rng(streams.observation)
+                policy_rng = np.random.default_rng(streams.policy)
+                wps = s.waypoints(spec, world)
+                # The compiled loop gives run_episode's results bit for bit (tests/campaign)
+                # for every method when numba is installed.
+                fast = run_fast(world, spec, s.episode_configs[theta], heuristic, wps,
+                                obs_rng, policy_rng, views, seek=s.seek) if s.use_fast else None
+                if fast is None:
+                    r = run_episode(world, spec, config=s.episode_configs[theta],
+                                    obs_rng=obs_rng, policy_rng=policy_rng, heuristic=heuristic,
+                                    waypoints=wps, seek=s.seek)
+                    fast = (r.status, r.steps, r.distance_px, r.final_x, r.final_y,
+                            r.final_level)
+                status, steps, dist, fx, fy, flevel = fast
+                rows.append({
+                    "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
+                    "theta": theta, "belief_theta": belief, "abundance": world.abundance,
+                    "target_abundance": world.target_abundance, "map_draws": world.draws,
+                    "status": status, "steps": steps, "distance": dist,
+                    "final_x": fx, "final_y": fy, "final_level": flevel,
+                    "bound_steps": bound.steps, "bound_distance": bound.distance_px,
+                })
     return rows
 
 
@@ -267,10 +286,18 @@ def run_campaign(cfg: CampaignConfig, *, workers: int = 1, backend: str = "local
     return sort_rows(rows, cfg)
 
 
+def _belief(r: Row) -> float:
+    b = r.get("belief_theta")
+    return float(r["theta"]) if b is None else float(b)
+
+
 def sort_rows(rows: list[Row], cfg: CampaignConfig) -> list[Row]:
     m_order = {m: i for i, m in enumerate(cfg.method_names)}
     t_order = {t: i for i, t in enumerate(cfg.thetas)}
-    return sorted(rows, key=lambda r: (r["trial"], t_order[r["theta"]], m_order[r["method"]]))
+    b_order = {t: i for i, t in enumerate(cfg.belief_thetas)}
+    return sorted(rows, key=lambda r: (r["trial"], t_order[r["theta"]],
+                                       b_order.get(_belief(r), 0),
+                                       m_order[r["method"]]))
 
 
 def default_workers() -> int:

@@ -1,5 +1,9 @@
 """Summaries of a campaign: success rates with Wilson intervals, costs of successes and
-failure-mode shares, per method × theta, overall and per abundance bin."""
+failure-mode shares, per method × theta, overall and per abundance bin; the full-knowledge
+bound and each method's gap to it; and, with belief thetas, the belief × truth grid.
+
+The method × theta cells use the episodes whose belief equals the world's theta (all of
+them when the campaign has no ``belief_thetas``)."""
 
 from __future__ import annotations
 
@@ -14,14 +18,16 @@ from uav_soil.campaign.config import ABUNDANCE_BINS, CampaignConfig
 from uav_soil.campaign.runner import COLUMNS, Row
 from uav_soil.errors import ConfigError
 
-__all__ = ["abundance_bin", "read_rows", "summarize", "wilson", "write_rows",
-           "write_summary"]
+__all__ = ["abundance_bin", "bound_markdown", "mean_ci", "mismatch_markdown", "ratio_ci",
+           "read_rows", "summarize", "wilson", "write_rows", "write_summary"]
 
 Z95 = 1.959963984540054
 """The two-sided 95 % normal quantile."""
 
 _INT_COLS = ("trial", "map_draws", "steps", "final_level")
 _FLOAT_COLS = ("theta", "abundance", "target_abundance", "distance", "final_x", "final_y")
+_OPTIONAL = {"belief_theta": float, "bound_steps": int, "bound_distance": float}
+"""Columns older campaigns lack (belief = theta, no bound); empty = None."""
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -51,7 +57,8 @@ def write_rows(path: Path, rows: Iterable[Row]) -> None:
         w.writeheader()
         for r in rows:
             # repr keeps every float exact, so equal runs give byte-identical files.
-            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+            w.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v)
+                        for k, v in r.items()})
 
 
 def read_rows(path: Path) -> list[Row]:
@@ -64,10 +71,44 @@ def read_rows(path: Path) -> list[Row]:
                     row[k] = int(row[k])
                 for k in _FLOAT_COLS:
                     row[k] = float(row[k])
+                for k, conv in _OPTIONAL.items():
+                    v = row.get(k)
+                    row[k] = conv(v) if v not in (None, "") else None
+                if row["belief_theta"] is None:
+                    row["belief_theta"] = row["theta"]
                 rows.append(row)
     except (OSError, KeyError, ValueError) as exc:
         raise ConfigError(f"cannot read campaign results {path}: {exc}") from exc
     return rows
+
+
+def mean_ci(values: Sequence[float], z: float = Z95) -> tuple[float, float, float]:
+    """(mean, low, high): the normal interval of a mean (NaN when empty)."""
+    n = len(values)
+    if n == 0:
+        return (math.nan, math.nan, math.nan)
+    m = sum(values) / n
+    if n == 1:
+        return (m, math.nan, math.nan)
+    var = sum((v - m) ** 2 for v in values) / (n - 1)
+    half = z * math.sqrt(var / n)
+    return (m, m - half, m + half)
+
+
+def ratio_ci(num: Sequence[float], den: Sequence[float], z: float = Z95
+             ) -> tuple[float, float, float]:
+    """(ratio, low, high) of sum(num) / sum(den) over paired values, by the delta method."""
+    n = len(num)
+    if n != len(den):
+        raise ConfigError("ratio_ci needs paired values")
+    if n < 2 or sum(den) <= 0:
+        return (math.nan, math.nan, math.nan)
+    r = sum(num) / sum(den)
+    dbar = sum(den) / n
+    resid = [a - r * b for a, b in zip(num, den, strict=True)]
+    var = sum(e * e for e in resid) / (n - 1)
+    half = z * math.sqrt(var / n) / dbar
+    return (r, r - half, r + half)
 
 
 def _cell(rows: Sequence[Row]) -> dict[str, Any]:
@@ -75,14 +116,24 @@ def _cell(rows: Sequence[Row]) -> dict[str, Any]:
     found = [r for r in rows if r["status"] == "found"]
     k = len(found)
     lo, hi = wilson(k, n)
+    steps = mean_ci([r["steps"] for r in found])
     out: dict[str, Any] = {
         "n": n,
         "found": k,
         "success_rate": k / n if n else math.nan,
         "success_ci95": [lo, hi],
-        "mean_steps_found": (sum(r["steps"] for r in found) / k) if k else math.nan,
+        "mean_steps_found": steps[0],
+        "mean_steps_ci95": [steps[1], steps[2]],
         "mean_distance_found": (sum(r["distance"] for r in found) / k) if k else math.nan,
     }
+    # The gap to the full-knowledge bound, over the successes that have one.
+    with_b = [r for r in found if r.get("bound_steps") is not None]
+    gap = ratio_ci([r["steps"] for r in with_b], [r["bound_steps"] for r in with_b])
+    out["mean_bound_steps_found"] = (sum(r["bound_steps"] for r in with_b) / len(with_b)
+                                     if with_b else math.nan)
+    out["gap_ratio"] = gap[0]
+    out["gap_ratio_ci95"] = [gap[1], gap[2]]
+    out["below_bound"] = sum(1 for r in with_b if r["steps"] < r["bound_steps"])
     for status in ("truncated", "out_of_bounds"):
         c = sum(1 for r in rows if r["status"] == status)
         out[f"{status}_share"] = c / n if n else math.nan
@@ -90,11 +141,58 @@ def _cell(rows: Sequence[Row]) -> dict[str, Any]:
     return out
 
 
+def _belief(r: Row) -> float:
+    b = r.get("belief_theta")
+    return float(r["theta"]) if b is None else float(b)
+
+
+def _bins() -> tuple[str, ...]:
+    return ("all", *(label for label, _, _ in ABUNDANCE_BINS))
+
+
+def _bound(rows: Sequence[Row]) -> list[dict[str, Any]]:
+    """The bound per abundance bin, one value per trial."""
+    per_trial: dict[int, Row] = {}
+    for r in rows:
+        per_trial.setdefault(r["trial"], r)
+    out = []
+    for b in _bins():
+        sel = [r for r in per_trial.values()
+               if b == "all" or abundance_bin(r["abundance"]) == b]
+        have = [r for r in sel if r.get("bound_steps") is not None]
+        st = mean_ci([r["bound_steps"] for r in have])
+        di = mean_ci([r["bound_distance"] for r in have])
+        out.append({"bin": b, "trials": len(sel), "reachable": len(have),
+                    "mean_steps": st[0], "mean_steps_ci95": [st[1], st[2]],
+                    "mean_distance": di[0], "mean_distance_ci95": [di[1], di[2]]})
+    return out
+
+
+def _mismatch(rows: Sequence[Row], cfg: CampaignConfig) -> list[dict[str, Any]]:
+    groups: dict[tuple[str, float, float, str], list[Row]] = {}
+    for r in rows:
+        for b in ("all", abundance_bin(r["abundance"])):
+            groups.setdefault((r["method"], _belief(r), r["theta"], b), []).append(r)
+    out = []
+    for m in cfg.method_names:
+        for belief in cfg.belief_thetas:
+            for theta in cfg.thetas:
+                for b in ("all", "<15%"):
+                    cell = {"method": m, "belief": belief, "theta": theta, "bin": b}
+                    cell.update(_cell(groups.get((m, belief, theta, b), [])))
+                    out.append(cell)
+    return out
+
+
 def summarize(rows: Sequence[Row], cfg: CampaignConfig) -> dict[str, Any]:
-    """``{"cells": [{method, theta, bin, n, success_rate, ...}]}`` with bin ``all`` and each
-    abundance bin."""
+    """``{"cells": [{method, theta, bin, n, success_rate, ...}], "bound": [...],
+    "mismatch": [...]}``: cells with bin ``all`` and each abundance bin over the episodes
+    whose belief is the world's theta; the bound per bin (one value per trial); and, with
+    belief thetas, every method × belief × truth (bins ``all`` and ``<15%``)."""
     groups: dict[tuple[str, float, str], list[Row]] = {}
     for r in rows:
+        if _belief(r) != r["theta"]:
+            continue
         for b in ("all", abundance_bin(r["abundance"])):
             groups.setdefault((r["method"], r["theta"], b), []).append(r)
     cells = []
@@ -105,7 +203,8 @@ def summarize(rows: Sequence[Row], cfg: CampaignConfig) -> dict[str, Any]:
                 cell.update(_cell(groups.get((m, theta, b), [])))
                 cells.append(cell)
     trials = {r["trial"] for r in rows}
-    return {"trials": len(trials), "episodes": len(rows), "seed": cfg.seed, "cells": cells}
+    return {"trials": len(trials), "episodes": len(rows), "seed": cfg.seed, "cells": cells,
+            "bound": _bound(rows), "mismatch": _mismatch(rows, cfg) if cfg.belief_thetas else []}
 
 
 def find_cell(summary: dict[str, Any], method: str, theta: float, b: str = "all"
@@ -124,33 +223,112 @@ def _num(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{v:.1f}"
 
 
+def _ci_txt(lo: float, hi: float, fmt: Any = _num) -> str:
+    return "n/a" if math.isnan(lo) or math.isnan(hi) else f"{fmt(lo)}–{fmt(hi)}"
+
+
+def _ratio(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{v:.2f}"
+
+
 def summary_markdown(summary: dict[str, Any], cfg: CampaignConfig) -> str:
+    beliefs = (f", belief thetas {', '.join(str(t) for t in cfg.belief_thetas)} (the tables "
+               "by theta use belief = truth)") if cfg.belief_thetas else ""
     lines = [
         f"# Campaign summary: {summary['trials']} trials, {summary['episodes']} episodes, "
         f"seed {cfg.seed}",
         "",
         f"Generator `{cfg.generator}`, visibility `{cfg.visibility}`, on sighting "
         f"`{cfg.on_sighting}`, f means `{cfg.f_means}`, max steps {cfg.max_steps}, "
-        f"Lissajous {cfg.lissajous_ratio}. Success is `found`; the interval is the 95 % Wilson "
-        "score interval; steps and distance (map px, height as footprint side) are means over "
-        "successes; failure shares are of all episodes.",
+        f"Lissajous {cfg.lissajous_ratio}{beliefs}. Success is `found`; its interval is the "
+        "95 % Wilson score interval; steps and distance (map px, height as footprint side) "
+        "are means over successes (normal 95 % interval for steps); failure shares are of all "
+        "episodes. *bound* is the mean full-knowledge limit over the same successes and *gap* "
+        "the ratio of mean steps to it (delta-method 95 % interval).",
         "",
     ]
     for theta in cfg.thetas:
         lines += [f"## theta = {theta}", "",
-                  "| method | abundance | n | success % | 95 % CI | steps | distance | "
-                  "truncated % | out of bounds % |",
-                  "|---|---|---:|---:|---|---:|---:|---:|---:|"]
+                  "| method | abundance | n | success % | 95 % CI | steps | steps CI | "
+                  "distance | truncated % | out of bounds % | bound | gap | gap CI |",
+                  "|---|---|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---|"]
         for c in summary["cells"]:
             if c["theta"] != theta:
                 continue
             lo, hi = c["success_ci95"]
+            slo, shi = c.get("mean_steps_ci95", [math.nan, math.nan])
+            glo, ghi = c.get("gap_ratio_ci95", [math.nan, math.nan])
             lines.append(
                 f"| {c['method']} | {c['bin']} | {c['n']} | {_pct(c['success_rate'])} | "
                 f"{_pct(lo)}–{_pct(hi)} | {_num(c['mean_steps_found'])} | "
+                f"{_ci_txt(slo, shi)} | "
                 f"{_num(c['mean_distance_found'])} | {_pct(c['truncated_share'])} | "
-                f"{_pct(c['out_of_bounds_share'])} |")
+                f"{_pct(c['out_of_bounds_share'])} | "
+                f"{_num(c.get('mean_bound_steps_found', math.nan))} | "
+                f"{_ratio(c.get('gap_ratio', math.nan))} | {_ci_txt(glo, ghi, _ratio)} |")
         lines.append("")
+    lines += [bound_markdown(summary), ""]
+    if summary.get("mismatch"):
+        lines += [mismatch_markdown(summary), ""]
+    return "\n".join(lines)
+
+
+def bound_markdown(summary: dict[str, Any], heading: str = "##") -> str:
+    """The full-knowledge bound section (for the summary and the fidelity report)."""
+    lines = [
+        f"{heading} The full-knowledge limit", "",
+        "The fewest actions, and the shortest 3-D path, that reach a *true find* (the found "
+        "test on the noise-free view) knowing the map, under the action model every method "
+        "obeys: |dx|, |dy| <= 88 px and one level per action (the env's action box). It is "
+        "max(levels to descend, ceil(Chebyshev distance to the nearest true find / 88)): from "
+        "zh = 0.5 at least 5 actions. A lower bound on every true find; the camera's false "
+        "positives can end an episode `found` just short of one, which the *below bound* "
+        "column of the JSON summary counts. One value per map.", "",
+        "| abundance | maps | reachable | bound steps | 95 % CI | bound distance px | 95 % CI |",
+        "|---|---:|---:|---:|---|---:|---|"]
+    for b in summary.get("bound", []):
+        lines.append(
+            f"| {b['bin']} | {b['trials']} | {b['reachable']} | {_num(b['mean_steps'])} | "
+            f"{_ci_txt(b['mean_steps_ci95'][0], b['mean_steps_ci95'][1], _ratio)} | "
+            f"{_num(b['mean_distance'])} | "
+            f"{_ci_txt(b['mean_distance_ci95'][0], b['mean_distance_ci95'][1])} |")
+    lines.append("")
+    lines += ["| method | theta | steps | bound | gap (steps / bound) | 95 % CI | below bound |",
+              "|---|---:|---:|---:|---:|---|---:|"]
+    for c in summary["cells"]:
+        if c["bin"] != "all":
+            continue
+        glo, ghi = c.get("gap_ratio_ci95", [math.nan, math.nan])
+        lines.append(f"| {c['method']} | {c['theta']} | {_num(c['mean_steps_found'])} | "
+                     f"{_num(c.get('mean_bound_steps_found', math.nan))} | "
+                     f"{_ratio(c.get('gap_ratio', math.nan))} | {_ci_txt(glo, ghi, _ratio)} | "
+                     f"{c.get('below_bound', 0)} |")
+    return "\n".join(lines)
+
+
+def mismatch_markdown(summary: dict[str, Any], heading: str = "##") -> str:
+    """The belief × truth table (empty string without belief thetas)."""
+    cells = summary.get("mismatch", [])
+    if not cells:
+        return ""
+    lines = [f"{heading} Wrong belief: the policy's theta against the world's", "",
+             "Success (95 % Wilson interval) and mean steps of successes (normal 95 % "
+             "interval), all maps and maps with < 15 % soil.", "",
+             "| method | belief | world | success % | 95 % CI | steps | steps CI | "
+             "success < 15 % | 95 % CI |",
+             "|---|---:|---:|---:|---|---:|---|---:|---|"]
+    sparse = {(c["method"], c["belief"], c["theta"]): c for c in cells if c["bin"] == "<15%"}
+    for c in cells:
+        if c["bin"] != "all":
+            continue
+        sp = sparse[(c["method"], c["belief"], c["theta"])]
+        lo, hi = c["success_ci95"]
+        slo, shi = c["mean_steps_ci95"]
+        plo, phi = sp["success_ci95"]
+        lines.append(f"| {c['method']} | {c['belief']} | {c['theta']} | "
+                     f"{_pct(c['success_rate'])} | {_pct(lo)}–{_pct(hi)} | "
+                     f"{_num(c['mean_steps_found'])} | {_ci_txt(slo, shi)} | "
+                     f"{_pct(sp['success_rate'])} | {_pct(plo)}–{_pct(phi)} |")
     return "\n".join(lines)
 
 

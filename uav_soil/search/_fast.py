@@ -11,7 +11,7 @@ Python overhead: the blend and threshold, the found test, the largest external c
 its area and centroid (border following on the binary image, exact in integer arithmetic,
 checked against cv2.findContours/contourArea/moments in the tests) and the decision rules
 (naive, heuristic, ours; ours' rare deepest-pixel step is handed back to the policy's own
-OpenCV code).
+OpenCV code; seek's rule is its own source compiled, see ``_fast_seek``).
 
 Without numba, :func:`run_fast` returns None and callers use the plain path.
 """
@@ -250,19 +250,9 @@ def _apply(fs: np.ndarray, ist: np.ndarray, side: np.ndarray, xmax: float, ymax:
 
 
 @_njit
-def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
-                    fl: np.ndarray, it: np.ndarray, wps: np.ndarray, pol: np.ndarray,
-                    work: np.ndarray) -> int:
-    """Threshold the new view, test found/truncated, decide and apply the next action.
-
-    Returns _DONE, _RUNNING (render the next view), _EXPLORE (the caller computes the
-    waypoint distance with math.hypot and calls _explore) or _DEEPEST (the caller finds the
-    blob's deepest pixel and calls _toward). The state is packed into few
-    arrays because numba's call overhead grows with the number of arguments.
-    """
-    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
-    ist, lab, qr, qc = _int_parts(it, work.shape[1])
-    pad, ext = work[0], work[1]
+def _observe_end(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
+                 prm: np.ndarray, ist: np.ndarray, pad: np.ndarray) -> bool:
+    """Threshold the new view into ``pad`` and test found/truncated (not on the first)."""
     h, w = view.shape
     threshold, frac = prm[0], prm[1]
     # np.rint(v) >= t without a ufunc call per pixel: v > t - 0.5, or exactly t - 0.5 when
@@ -284,10 +274,30 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     if not first:
         if level <= prm[3] and count >= prm[2]:
             ist[3] = _ST_FOUND
-            return _DONE
+            return True
         if ist[2] >= prm[4]:
             ist[3] = _ST_TRUNCATED
-            return _DONE
+            return True
+    return False
+
+
+@_njit
+def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
+                    fl: np.ndarray, it: np.ndarray, wps: np.ndarray, pol: np.ndarray,
+                    work: np.ndarray) -> int:
+    """Threshold the new view, test found/truncated, decide and apply the next action.
+
+    Returns _DONE, _RUNNING (render the next view), _EXPLORE (the caller computes the
+    waypoint distance with math.hypot and calls _explore) or _DEEPEST (the caller finds the
+    blob's deepest pixel and calls _toward). The state is packed into few
+    arrays because numba's call overhead grows with the number of arguments.
+    """
+    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
+    ist, lab, qr, qc = _int_parts(it, work.shape[1])
+    pad, ext = work[0], work[1]
+    if _observe_end(view, alpha, uni, first, prm, ist, pad):
+        return _DONE
+    level = ist[0]
     down = -1 if level > 0 else 0
     up = 1 if level < LEVELS else 0
     n_wp = wps.shape[0]
@@ -472,16 +482,22 @@ def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
 
 def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
              obs_rng: np.random.Generator, policy_rng: np.random.Generator,
-             views: dict[tuple[int, int, int], np.ndarray] | None = None
-             ) -> tuple[str, int, float, float, float, int] | None:
+             views: dict[tuple[int, int, int], np.ndarray] | None = None,
+             seek: Any = None) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
     cover the case (numba missing).
 
     ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
-    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map."""
+    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map.
+    ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults)."""
     if not AVAILABLE:
         return None
-    kind = {"naive": 0, "heuristic": 1, "ours": 2}[spec.kind]
+    kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
+    seek_call = None
+    if kind == 3:
+        from uav_soil.search._fast_seek import seek_runner
+
+        seek_call = seek_runner(config, heuristic, seek, world, waypoints)
     template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
                                            world.height_px)
     n_img = config.footprint.image_px
@@ -492,7 +508,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     it[0] = config.start_level
     work = np.zeros((2, side, side), np.uint8)
     # At most one decision draw per step; random(n) yields what n random() calls would.
-    pol = policy_rng.random(config.max_steps + 1) if kind else _NO_DRAWS
+    pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
     mask = world.mask
     nu_sd = config.visibility.nu_sd
     normal, uniform = obs_rng.normal, obs_rng.random
@@ -522,7 +538,10 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         # VisibilityModel.observe's draws: nu, then the noise uniforms.
         alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
         uniform(out=uni)  # fills in place: the same numbers as random(shape)
-        code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
+        if seek_call is None:
+            code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
+        else:
+            code = seek_call(view, alpha, uni, first, fl, it, work)
         first = False
         if code == _EXPLORE:
             code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)

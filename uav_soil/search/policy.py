@@ -70,8 +70,8 @@ PAPER_METHODS = (
     "heuristic+lissajous",
 )
 """The four methods of the paper, in its order."""
-DEFAULT_METHODS = (*PAPER_METHODS, "ours+lissajous")
-"""The paper's four and ours, the campaign's default."""
+DEFAULT_METHODS = (*PAPER_METHODS, "ours+lissajous", "seek+lissajous")
+"""The paper's four, ours and seek: the campaign's default."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -68,15 +68,21 @@ N_IST = 5
 
 @dataclass(frozen=True, kw_only=True)
 class SeekConfig:
-    """Parameters of the ``seek`` method (defaults tuned on seeds other than the report's)."""
+    """Parameters of the ``seek`` method.
 
-    max_noise_weight: float = 0.8
+    The defaults were chosen on 300 maps of seeds 5000-5299 (not the campaign's seed 0):
+    success and steps change little between nearby values (go_fill 0.6-0.9, settle_steps
+    2-4, blind_views 8-12 all within ~0.5 steps)."""
+
+    max_noise_weight: float = 0.83
     """A level is trusted when the believed noise weight sigmoid(zh / theta) is at most this
-    (with the calibrated camera, soil stays above the threshold up to about 0.84)."""
-    max_explore_level: int = 4
+    (with the calibrated camera, soil stays above the threshold up to about 0.84): up to
+    level 3 at theta 0.2, 7 at 0.45, 10 at 0.7."""
+    max_explore_level: int = 3
     """Highest operating level: a higher view sees more per step but costs one descent step
-    a level once soil is seen."""
-    go_fill: float = 0.7
+    a level once soil is seen (3: a 44 px footprint; at theta 0.2 also the highest that
+    shows soil, so a belief of 0.7 in a 0.2 world loses nothing)."""
+    go_fill: float = 0.8
     """Least fill of the best found window that makes it fly there and descend."""
     min_fill: float = 0.2
     """Least fill of the best window that counts as soil at all (isolated pixels, the
