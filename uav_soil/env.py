@@ -8,7 +8,9 @@ Action: ``[dx, dy, dz]`` (float32) in [-1, 1]; dx and dy are scaled by the large
 (88 px) and ``dz`` is rounded to a level change of -1, 0 or +1. With ``action_units="px"`` dx
 and dy are map pixels instead. Actions outside the box are clipped to it.
 :meth:`SoilSearchEnv.encode_action` turns a policy's :class:`~uav_soil.search.Action` into an
-env action.
+env action, and :meth:`SoilSearchEnv.policy` builds any method by name (``"seek+lissajous"``,
+``"heuristic+lissajous"`` ...) for the running episode; :meth:`SoilSearchEnv.observation`
+turns an env observation back into the policy's.
 Reward: ``found_reward`` on success, ``out_of_bounds_reward`` when leaving the map, and
 ``step_reward`` on every step. ``terminated`` on found or out of bounds, ``truncated`` after
 ``max_steps`` actions.
@@ -26,7 +28,7 @@ from gymnasium import spaces
 
 from uav_soil.errors import ConfigError
 from uav_soil.search.episode import Episode, EpisodeConfig
-from uav_soil.search.policy import Action, Observation
+from uav_soil.search.policy import Action, HeuristicConfig, MethodSpec, Observation, SearchPolicy
 from uav_soil.world.camera import LEVELS, level_to_zh
 from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map
 from uav_soil.world.visibility import VisibilityModel
@@ -129,6 +131,25 @@ class SoilSearchEnv(gym.Env[ObsType, np.ndarray]):
         terminated = ep.status in ("found", "out_of_bounds")
         truncated = ep.status == "truncated"
         return self._obs(obs), reward, terminated, truncated, self._info()
+
+    def policy(self, method: str | MethodSpec, *, theta: float | None = None,
+               **policy_kw: Any) -> SearchPolicy:
+        """A search method by name for the running episode: its pattern around the start,
+        the map as its area, the env's footprint, and ``theta`` (default: the env's) as the
+        method's belief. ``policy_kw`` goes to :class:`SearchPolicy` (e.g. ``seek=``)."""
+        ep = self.episode
+        spec = method if isinstance(method, MethodSpec) else MethodSpec.parse(method)
+        belief = self.episode_config.visibility.theta if theta is None else theta
+        policy_kw.setdefault("heuristic", HeuristicConfig(theta=belief))
+        bounds = (0.0, 0.0, float(ep.world.width_px - 1), float(ep.world.height_px - 1))
+        return SearchPolicy(spec, center=(ep.x, ep.y), bounds=bounds,
+                            footprint=self.episode_config.footprint, **policy_kw)
+
+    @staticmethod
+    def observation(obs: ObsType) -> Observation:
+        """The policy's view of an env observation (position, level and binary image)."""
+        x, y, zh = (float(v) for v in obs["position"])
+        return Observation(x, y, int(round(zh * LEVELS)), obs["image"].astype(bool))
 
     def encode_action(self, action: Action) -> np.ndarray:
         """A policy's action as an env action (clipped to the action space)."""
