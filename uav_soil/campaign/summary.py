@@ -283,7 +283,7 @@ def bound_markdown(summary: dict[str, Any], heading: str = "##") -> str:
         "max(levels to descend, ceil(Chebyshev distance to the nearest true find / 88)): from "
         "zh = 0.5 at least 5 actions. A lower bound on every true find; the camera's false "
         "positives can end an episode `found` just short of one, which the *below bound* "
-        "column of the JSON summary counts. One value per map.", "",
+        "column counts (finds in fewer steps than the bound). One value per map.", "",
         "| abundance | maps | reachable | bound steps | 95 % CI | bound distance px | 95 % CI |",
         "|---|---:|---:|---:|---|---:|---|"]
     for b in summary.get("bound", []):
