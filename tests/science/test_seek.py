@@ -78,11 +78,14 @@ def test_it_flies_to_the_fullest_found_window_and_descends() -> None:
     # centre (12, 12) wins: (15, 11)
     assert (a.dx, a.dy) == pytest.approx((g * (15 - 12), g * (11 - 12)))
     # a blob cut by the frame: the fullest window leaves the image, so it looks at the rest
-    # of it at the same level
+    # of it, descending only when the part in view is full enough
     cut = np.zeros((25, 25), bool)
-    cut[5:20, 18:25] = True
+    cut[5:20, 20:25] = True  # 5 columns: half of the best window in view
     b = _policy().act(_obs(3, cut), RNG)
     assert b.reason == "centroid" and b.dlevel == 0 and b.dx > 0
+    cut[5:20, 15:25] = True  # 10 columns: the part in view is full
+    c = _policy().act(_obs(3, cut), RNG)
+    assert c.reason == "centroid" and c.dlevel == -1 and c.dx > 0
 
 
 def test_a_blob_too_small_for_a_find_is_exhausted_and_then_ignored() -> None:
@@ -90,7 +93,7 @@ def test_a_blob_too_small_for_a_find_is_exhausted_and_then_ignored() -> None:
     img[8:17, 8:17] = True  # 9 x 9 image px at level 3: 16 map px, below the 25 of a find
     pol = _policy()
     a = pol.act(_obs(3, img), RNG)
-    assert a.reason == "exhausted" and a.dlevel == 0
+    assert a.reason == "exhausted" and a.dlevel == -1  # on to its operating level, 2
     b = pol.act(_obs(3, img), RNG)
     assert b.reason == "explore"  # the same ground is no longer soil to it
     # the same picture seen from elsewhere is other ground: soil again
@@ -259,8 +262,8 @@ def test_a_mission_flies_seek_by_name() -> None:
     assert mission.search.spec == MethodSpec("seek", "lissajous")
     planner = FlightPlanner(mission)
     assert planner.policy.spec.kind == "seek"
-    # a large soil patch north-east of home, cut by the frame: seek steps towards it (at the
-    # same height, to see the rest of it)
+    # a large soil patch north-east of home, cut by the frame but full where seen: seek
+    # steps towards it and descends
     mask = np.zeros((400, 400), np.uint8)
     mask[130:195, 205:270] = 255
     level = mission.altitude.start_level
@@ -272,5 +275,5 @@ def test_a_mission_flies_seek_by_name() -> None:
                                    height_m=mission.altitude.altitude(level), yaw_deg=yaw))
         assert d.action is not None and d.action.reason == "centroid"
         assert d.setpoint.north_m > 0.5 and d.setpoint.east_m > 0.5, yaw
-        assert -d.setpoint.down_m == pytest.approx(mission.altitude.altitude(level))
+        assert -d.setpoint.down_m == pytest.approx(mission.altitude.altitude(level - 1))
     assert math.isfinite(planner.policy.seek.go_fill)

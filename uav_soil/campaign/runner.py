@@ -24,7 +24,7 @@ import numpy as np
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search import _fast
-from uav_soil.search._fast import run_fast
+from uav_soil.search._fast_run import run_fast
 from uav_soil.search.bound import search_bound
 from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern

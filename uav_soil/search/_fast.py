@@ -13,29 +13,199 @@ checked against cv2.findContours/contourArea/moments in the tests) and the decis
 (naive, heuristic, ours; ours' rare deepest-pixel step is handed back to the policy's own
 OpenCV code; seek's rule is its own source compiled, see ``_fast_seek``).
 
-Without numba, :func:`run_fast` returns None and callers use the plain path.
+Without numba, :func:`uav_soil.search._fast_run.run_fast` returns None and callers use the
+plain path.
+
+Every compiled function that calls another lives in this module: numba's cache checks only
+the file of the cached function, so a compiled caller in another module could go on running
+a stale callee after an edit. The Python driver is in ``_fast_run`` and ``_fast_seek``.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any
 
-import cv2
 import numpy as np
 
-from uav_soil.search._fast_blob import AVAILABLE, _blob, _njit, largest_blob_fast
-from uav_soil.search.heuristic import largest_blob
-from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
-from uav_soil.world.view import render_view
 
-__all__ = ["AVAILABLE", "largest_blob_fast", "run_fast"]
+__all__ = ["AVAILABLE", "largest_blob_fast"]
+
+try:  # numba is optional: the plain path gives the same results, only slower.
+    import numba
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised when numba is not installed
+    numba = None  # type: ignore[assignment]
+    AVAILABLE = False
 
 _RUNNING, _DONE, _EXPLORE, _DEEPEST = 0, 1, 2, 3
 _ST_RUNNING, _ST_FOUND, _ST_TRUNCATED, _ST_OOB = 0, 1, 2, 3
 _STATUS_NAMES = ("running", "found", "truncated", "out_of_bounds")
+
+# Clockwise neighbours in image axes (row down): E, SE, S, SW, W, NW, N, NE.
+_DR = np.array([0, 1, 1, 1, 0, -1, -1, -1], np.int64)
+_DC = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
+
+
+def _njit(f: Any) -> Any:
+    return numba.njit(cache=True, nogil=True)(f) if AVAILABLE else f
+
+
+@_njit
+def _direction(dr: int, dc: int) -> int:
+    for k in range(8):
+        if _DR[k] == dr and _DC[k] == dc:
+            return k
+    return -1
+
+
+@_njit
+def _exterior(pad: np.ndarray, ext: np.ndarray, qr: np.ndarray, qc: np.ndarray) -> None:
+    """Mark the background reachable from the frame through 4-connected background."""
+    hp, wp = pad.shape
+    ext[:, :] = 0
+    ext[0, 0] = 1
+    qr[0], qc[0] = 0, 0
+    n, head = 1, 0
+    while head < n:
+        r, c = qr[head], qc[head]
+        head += 1
+        for k in range(0, 8, 2):
+            rr, cc = r + _DR[k], c + _DC[k]
+            if 0 <= rr < hp and 0 <= cc < wp and pad[rr, cc] == 0 and ext[rr, cc] == 0:
+                ext[rr, cc] = 1
+                qr[n], qc[n] = rr, cc
+                n += 1
+
+
+@_njit
+def _open_ray(pad: np.ndarray, i: int, j: int) -> bool:
+    """Whether background (i, j) sees the frame along its row to the left or its column."""
+    free = True
+    for jj in range(1, j):
+        if pad[i, jj] != 0:
+            free = False
+            break
+    if free:
+        return True
+    free = True
+    for ii in range(1, i):
+        if pad[ii, j] != 0:
+            free = False
+            break
+    if free:
+        return True
+    free = True
+    for ii in range(i + 1, pad.shape[0] - 1):
+        if pad[ii, j] != 0:
+            free = False
+            break
+    return free
+
+
+@_njit
+def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
+          qc: np.ndarray, out: np.ndarray) -> bool:
+    """Largest external contour of the 0/1 image inside ``pad`` (a zero frame of one pixel
+    around it): out = (area, centroid u, centroid v).
+
+    Same choice as heuristic.largest_blob: contours with area 0 are ignored and the first of
+    equal largest areas in OpenCV's order (the last found in raster order) wins.
+    """
+    hp, wp = pad.shape
+    h, w = hp - 2, wp - 2
+    lab[:, :] = 0
+    have_ext = False
+    best_area = 0.0
+    found = False
+    for i in range(1, h + 1):
+        for j in range(1, w + 1):
+            if pad[i, j] == 0 or lab[i, j] != 0:
+                continue
+            # A new 8-connected component; (i, j) is its first pixel in raster order.
+            lab[i, j] = 1
+            qr[0], qc[0] = i, j
+            n, head = 1, 0
+            while head < n:
+                r, c = qr[head], qc[head]
+                head += 1
+                for k in range(8):
+                    rr, cc = r + _DR[k], c + _DC[k]
+                    if pad[rr, cc] != 0 and lab[rr, cc] == 0:
+                        lab[rr, cc] = 1
+                        qr[n], qc[n] = rr, cc
+                        n += 1
+            # External unless the background left of its first pixel is enclosed (a blob in
+            # another blob's hole). A straight run of background from it to the frame (left,
+            # up or down) settles it without the flood fill.
+            if not _open_ray(pad, i, j - 1):
+                if not have_ext:
+                    _exterior(pad, ext, qr, qc)
+                    have_ext = True
+                if ext[i, j - 1] == 0:
+                    continue
+            # Border following (Suzuki & Abe) from (i, j), coming from its left neighbour.
+            d = 4
+            i1 = j1 = -1
+            for t in range(8):
+                k = (d + t) % 8
+                if pad[i + _DR[k], j + _DC[k]] != 0:
+                    i1, j1 = i + _DR[k], j + _DC[k]
+                    break
+            if i1 < 0:
+                continue  # a single pixel: area 0
+            # Shoelace sums in integers (x = column, y = row), as OpenCV's moments.
+            a00 = 0
+            a10 = 0
+            a01 = 0
+            i2, j2 = i1, j1
+            i3, j3 = i, j
+            px, py = j - 1, i - 1
+            x0, y0 = px, py
+            while True:
+                k0 = _direction(i2 - i3, j2 - j3)
+                i4 = j4 = -1
+                for t in range(1, 9):
+                    k = (k0 - t) % 8
+                    rr, cc = i3 + _DR[k], j3 + _DC[k]
+                    if pad[rr, cc] != 0:
+                        i4, j4 = rr, cc
+                        break
+                if i4 == i and j4 == j and i3 == i1 and j3 == j1:
+                    break
+                i2, j2 = i3, j3
+                i3, j3 = i4, j4
+                nx, ny = j3 - 1, i3 - 1
+                dxy = px * ny - nx * py
+                a00 += dxy
+                a10 += dxy * (px + nx)
+                a01 += dxy * (py + ny)
+                px, py = nx, ny
+            dxy = px * y0 - x0 * py
+            a00 += dxy
+            a10 += dxy * (px + x0)
+            a01 += dxy * (py + y0)
+            area = abs(a00) * 0.5
+            # ">=": OpenCV lists the contours last-found first, and the first of equal
+            # largest areas wins there.
+            if area > 0.0 and area >= best_area:
+                best_area = area
+                if a00 > 0:
+                    m00 = a00 * 0.5
+                    m10 = a10 * 0.16666666666666666
+                    m01 = a01 * 0.16666666666666666
+                else:
+                    m00 = a00 * -0.5
+                    m10 = a10 * -0.16666666666666666
+                    m01 = a01 * -0.16666666666666666
+                out[0] = area
+                out[1] = m10 / m00
+                out[2] = m01 / m00
+                found = True
+    return found
+
 
 _N_FS, _N_PRM, _N_LV = 5, 15, LEVELS + 1
 _N_IST = 7
@@ -266,111 +436,15 @@ def _explore(dist: float, fl: np.ndarray, it: np.ndarray) -> int:
     return _apply(fs, ist, side, prm[6], prm[7], dx, dy, 1 if level < LEVELS else 0)
 
 
-@functools.lru_cache(maxsize=32)
-def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
-              ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
-    """The packed float state with every per-level constant (from the same Python functions
-    the plain path calls), the per-level noise weight and the crop sides."""
-    from uav_soil.search.episode import _found_count
-    from uav_soil.world.visibility import sigmoid
-
-    fp, vis = config.footprint, config.visibility
-    n_img = fp.image_px
-    levels = range(_N_LV)
-    prm = [vis.threshold, vis.noise_fraction,
-           _found_count(config.found_soil_fraction, n_img * n_img),
-           config.found_max_level, config.max_steps, kind, width - 1, height - 1,
-           (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
-           1 if heuristic.f_means == "dive" else 0, vis.nu_sd, heuristic.stall_steps,
-           heuristic.stall_radius ** 2, heuristic.exhausted_radius ** 2]
-    fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
-                         [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
-                         [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
-                         [vis.base_alpha(lv) for lv in levels], np.zeros(3),
-                         # ours: the last positions and the exhausted blobs
-                         np.zeros(2 * heuristic.stall_steps + 2 * (config.max_steps + 1))))
-    assert fl.size == _N_FIXED + 2 * heuristic.stall_steps + 2 * (config.max_steps + 1)
-    alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
-    fl.flags.writeable = False
-    alpha.flags.writeable = False
-    return fl, alpha, tuple(fp.crop_px(lv) for lv in levels)
-
-
-def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
-             obs_rng: np.random.Generator, policy_rng: np.random.Generator,
-             views: dict[tuple[int, int, int], np.ndarray] | None = None,
-             seek: Any = None) -> tuple[str, int, float, float, float, int] | None:
-    """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing).
-
-    ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
-    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map.
-    ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults)."""
+def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
+    """(area, u, v) of the largest external contour, or None (for the tests)."""
     if not AVAILABLE:
-        return None
-    kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
-    seek_call = None
-    if kind == 3:
-        from uav_soil.search._fast_seek import seek_runner
-
-        seek_call = seek_runner(config, heuristic, seek, world, waypoints)
-    template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
-                                           world.height_px)
-    n_img = config.footprint.image_px
-    side = n_img + 2
-    fl = template.copy()
-    fl[0], fl[1] = world.center_px
-    it = np.zeros(_N_IST + 3 * side * side, np.int64)
-    it[0] = config.start_level
-    work = np.zeros((2, side, side), np.uint8)
-    # At most one decision draw per step; random(n) yields what n random() calls would.
-    pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
-    mask = world.mask
-    nu_sd = config.visibility.nu_sd
-    normal, uniform = obs_rng.normal, obs_rng.random
-    shape = (n_img, n_img)
-    uni = np.empty(shape)
-    first = True
-    h_px, w_px = mask.shape
-    while True:
-        level = int(it[0])
-        k = crop[level]
-        # render_view's interior case inline (round() as there); the rest goes through it.
-        x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
-        if x0 >= 0 and y0 >= 0 and x0 + k <= w_px and y0 + k <= h_px:
-            if k == n_img:
-                view = mask[y0:y0 + k, x0:x0 + k]
-            elif views is None:
-                view = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                  interpolation=cv2.INTER_AREA)
-            else:
-                key = (k, x0, y0)
-                view = views.get(key)
-                if view is None:
-                    view = views[key] = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                                   interpolation=cv2.INTER_AREA)
-        else:
-            view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
-        # VisibilityModel.observe's draws: nu, then the noise uniforms.
-        alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
-        uniform(out=uni)  # fills in place: the same numbers as random(shape)
-        if seek_call is None:
-            code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
-        else:
-            code = seek_call(view, alpha, uni, first, fl, it, work)
-        first = False
-        if code == _EXPLORE:
-            code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
-        elif code == _DEEPEST:
-            binary = work[0, 1:-1, 1:-1] != 0
-            sighting = largest_blob(binary)
-            assert sighting is not None
-            u, v = _deepest_point(binary, sighting.contour)
-            code = _toward(u, v, fl, it)
-        if code == _DONE:
-            break
-    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
-            int(it[0]))
-
-
-_NO_DRAWS = np.zeros(1)
+        raise RuntimeError("numba is not installed")
+    h, w = binary.shape
+    out = np.zeros(3)
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = binary != 0
+    n = (h + 2) * (w + 2)
+    ok = _blob(pad, np.zeros((h + 2, w + 2), np.int64), np.zeros((h + 2, w + 2), np.uint8),
+               np.zeros(n, np.int64), np.zeros(n, np.int64), out)
+    return (float(out[0]), float(out[1]), float(out[2])) if ok else None

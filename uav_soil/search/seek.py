@@ -6,23 +6,28 @@ capture, the camera yaw) and its own history. Each step:
 1. **Blind.** Above the highest level at which the believed visibility shows soil
    (``sigmoid(zh / theta) <= max_noise_weight``) it descends on the spot: nothing it could
    see there is worth a move.
-2. **Aim.** In a trusted view it scores every image point by the soil count of the found
-   window (the level-0 footprint, scaled into this image) centred there, ignoring ground it
-   has marked exhausted. If the best window is at least ``go_fill`` full it flies straight
-   to it and descends one level: a true find needs level 0 over a window > 95 % soil, so
-   the window's fill is the direct estimate of a find, where the paper's centroid is not.
-   A best window that leaves the image is a blob cut by the frame: it moves to it at the
-   same level to see the rest. A best window inside the image that is not full enough is a
-   blob too small or thin for a find: it is marked exhausted.
+2. **Aim.** In a trusted view it scores every image point by the soil share of the found
+   window (the level-0 footprint, scaled into this image) centred there, over the part of
+   the window in view, ignoring the isolated pixels of the camera's false positives and
+   ground it has marked exhausted. If the best window is at least ``go_fill`` full it flies
+   straight to it and descends one level: a true find needs level 0 over a window > 95 %
+   soil, so the window's fill is the direct estimate of a find, where the paper's centroid
+   is not. A best window at least ``min_fill`` full that leaves the image is a blob cut by
+   the frame: it moves there (descending only if the part in view is ``go_fill`` full) to
+   see the rest. A best window inside the image that is not full enough is a blob too
+   small or thin for a find: it is marked exhausted.
 3. **Settle.** At level 0 the view is the found window itself; it steps to the fullest
    (partial) window, and after ``settle_steps`` level-0 steps without a find it marks the
    spot exhausted and leaves (the paper's looping cannot last).
 4. **Explore.** Otherwise it follows the pattern at its operating level (the highest
-   trusted level, at most ``max_explore_level``), at most one footprint a step, skipping the
-   waypoints whose cell it has already seen from a trusted level (a coverage grid of
-   ``cell_px`` cells). After ``blind_views`` trusted views in a row with no soil at all it
-   doubts its belief and lowers the operating level by one, forgetting the coverage it
-   trusted (a wrong, too optimistic theta costs steps, not the search).
+   trusted level, at most ``max_explore_level``), ``stride`` footprints a step (clipped to
+   the action box), skipping the waypoints whose cell it has already seen from a trusted
+   level (a coverage grid of ``cell_px`` cells). A find needs a blob wider than the level-0
+   footprint, so views further apart than edge to edge still meet every such blob's
+   surroundings; the gaps cost less than the steps they save. After ``blind_views`` trusted
+   views in a row with no soil at all it doubts its belief and lowers the operating level
+   by one, forgetting the coverage it trusted (a wrong, too optimistic theta costs steps,
+   not the search).
 
 Every action stays inside the env's action box (|dx|, |dy| <= 88 px, one level). The same
 source runs two ways: interpreted by :class:`~uav_soil.search.policy.SearchPolicy` (the
@@ -60,7 +65,8 @@ P_SEE, P_OP0, P_GO, P_EXH_R2, P_SETTLE, P_BLIND = _S, _S + 1, _S + 2, _S + 3, _S
 P_CELL, P_XMIN, P_YMIN, P_XMAX, P_YMAX, P_MAXSTEP = (_S + 6, _S + 7, _S + 8, _S + 9, _S + 10,
                                                       _S + 11)
 P_MIN = _S + 12
-N_PRM = _S + 13
+P_STRIDE = _S + 13
+N_PRM = _S + 14
 # ist layout
 I_WP, I_OP, I_EMPTY, I_STAY, I_NEXH = 0, 1, 2, 3, 4
 N_IST = 5
@@ -70,18 +76,19 @@ N_IST = 5
 class SeekConfig:
     """Parameters of the ``seek`` method.
 
-    The defaults were chosen on 300 maps of seeds 5000-5299 (not the campaign's seed 0):
-    success and steps change little between nearby values (go_fill 0.6-0.9, settle_steps
-    2-4, blind_views 8-12 all within ~0.5 steps)."""
+    The defaults were chosen on maps of seeds 5000-5999 (not the campaign's seed 0). What
+    mattered: ``stride`` (1 -> 2.5: 9.3 -> 7.0 mean steps at theta 0.7 on 300 maps) and
+    descending on a full window cut by the frame (7.0 -> 6.3 on 1000 maps); go_fill 0.6-0.9,
+    settle_steps 2-4 and blind_views 8-12 change the mean by at most ~0.5 steps."""
 
     max_noise_weight: float = 0.83
     """A level is trusted when the believed noise weight sigmoid(zh / theta) is at most this
     (with the calibrated camera, soil stays above the threshold up to about 0.84): up to
     level 3 at theta 0.2, 7 at 0.45, 10 at 0.7."""
-    max_explore_level: int = 3
+    max_explore_level: int = 2
     """Highest operating level: a higher view sees more per step but costs one descent step
-    a level once soil is seen (3: a 44 px footprint; at theta 0.2 also the highest that
-    shows soil, so a belief of 0.7 in a 0.2 world loses nothing)."""
+    a level once soil is seen (2: a 37.5 px footprint, below the highest level that shows
+    soil at theta 0.2, so a belief of 0.7 in a 0.2 world loses little)."""
     go_fill: float = 0.8
     """Least fill of the best found window that makes it fly there and descend."""
     min_fill: float = 0.2
@@ -95,6 +102,9 @@ class SeekConfig:
     """Trusted views in a row with no soil before the operating level is lowered."""
     cell_px: float = 12.5
     """Side of a coverage cell, world px."""
+    stride: float = 2.5
+    """Explore step as a multiple of the footprint side (1: views edge to edge); at the
+    default level the step is the action box's 88 px."""
 
     def __post_init__(self) -> None:
         if not 0.5 < self.max_noise_weight < 1.0:
@@ -114,6 +124,8 @@ class SeekConfig:
             raise ConfigError(f"blind_views must be >= 1, got {self.blind_views}")
         if not (math.isfinite(self.cell_px) and self.cell_px > 0):
             raise ConfigError(f"cell_px must be > 0, got {self.cell_px}")
+        if not (math.isfinite(self.stride) and 0.1 <= self.stride <= 3.0):
+            raise ConfigError(f"stride must be in [0.1, 3], got {self.stride}")
 
 
 def _sigmoid(v: float) -> float:
@@ -136,7 +148,7 @@ def seek_tables(cfg: SeekConfig, *, theta: float, footprint: Footprint,
     prm = np.array([*(fp.gamma(lv) for lv in range(_NL)), *(fp.side_px(lv) for lv in range(_NL)),
                     *wins, see, min(see, cfg.max_explore_level), cfg.go_fill,
                     cfg.exhausted_radius ** 2, cfg.settle_steps, cfg.blind_views, cfg.cell_px,
-                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill], np.float64)
+                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill, cfg.stride], np.float64)
     assert prm.size == N_PRM
     prm.flags.writeable = False
     return prm
@@ -289,6 +301,8 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
                 dx = tx
                 dy = ty
                 code = R_AIM
+                if level > 0 and fill >= prm[P_GO]:
+                    dlevel = -1
             else:
                 exhaust = True
                 if level == 0:
@@ -330,7 +344,7 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
         if skipped == n_wp:  # everything seen: look again
             seen[:, :] = 0
         # as far along the pattern as one footprint reaches
-        reach = min(prm[P_SIDE + level], prm[P_SIDE + level + dlevel])
+        reach = prm[P_STRIDE] * min(prm[P_SIDE + level], prm[P_SIDE + level + dlevel])
         i = ist[I_WP] % n_wp
         dx = wps[i, 0] - x
         dy = wps[i, 1] - y
