@@ -1,5 +1,7 @@
-"""The search: the heuristic, the patterns, the methods and the episode core."""
+"""The search: the heuristic, the patterns, the methods, the episode core and the
+full-knowledge bound."""
 
+from uav_soil.search.bound import ActionModel, Bound, search_bound
 from uav_soil.search.episode import STATUSES, Episode, EpisodeConfig, EpisodeResult, run_episode
 from uav_soil.search.heuristic import Sighting, largest_blob
 from uav_soil.search.patterns import (
@@ -11,6 +13,7 @@ from uav_soil.search.patterns import (
     make_pattern,
 )
 from uav_soil.search.policy import (
+    ALL_KINDS,
     DEFAULT_METHODS,
     PAPER_METHODS,
     Action,
@@ -19,13 +22,17 @@ from uav_soil.search.policy import (
     Observation,
     SearchPolicy,
 )
+from uav_soil.search.seek import SeekConfig
 
 __all__ = [
+    "ALL_KINDS",
     "DEFAULT_METHODS",
     "PAPER_METHODS",
     "PATTERNS",
     "STATUSES",
     "Action",
+    "ActionModel",
+    "Bound",
     "Episode",
     "EpisodeConfig",
     "EpisodeResult",
@@ -34,6 +41,7 @@ __all__ = [
     "Observation",
     "PatternConfig",
     "SearchPolicy",
+    "SeekConfig",
     "Sighting",
     "expanding_square",
     "largest_blob",
@@ -41,4 +49,5 @@ __all__ = [
     "lissajous",
     "make_pattern",
     "run_episode",
+    "search_bound",
 ]

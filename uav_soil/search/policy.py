@@ -110,7 +110,8 @@ class HeuristicConfig:
     """Parameters of the heuristic decision rule."""
 
     theta: float = 0.7
-    """The agent's belief about visibility, used in f(zh, theta)."""
+    """The agent's belief about visibility, used in f(zh, theta) and by seek to pick the
+    heights it trusts."""
     on_sighting: Literal["descend", "ascend"] = "descend"
     """Height change on a sighting: the text's "lower its height" (default) or Algorithm 1's
     literal "ascend" (0 % success, since found needs zh < 0.1)."""
@@ -176,7 +177,9 @@ class SearchPolicy:
     """One method's decision rule with its pattern progress and memory.
 
     ``center`` is the start position (the pattern's origin) and ``bounds`` the area
-    ``(x_min, y_min, x_max, y_max)`` in world px.
+    ``(x_min, y_min, x_max, y_max)`` in world px. ``seek`` configures the seek methods and
+    ``max_step_px`` their action box (default: the footprint crop at the highest level, the
+    env's 88 px).
     """
 
     def __init__(self, spec: MethodSpec, *, center: tuple[float, float],
