@@ -58,10 +58,15 @@ def test_method_parses_and_config_rejects_bad_values() -> None:
         assert f.name in inspect.getsource(SeekConfig)
 
 
-def test_above_the_trusted_height_it_descends_on_the_spot() -> None:
+def test_above_the_trusted_height_it_descends_along_the_pattern() -> None:
     full = np.ones((25, 25), bool)  # even a full view is not trusted at level 5, theta 0.2
-    a = _policy(theta=0.2).act(_obs(5, full), RNG)
-    assert (a.dx, a.dy, a.dlevel, a.reason) == (0.0, 0.0, -1, "dive")
+    pol = _policy(theta=0.2)
+    a = pol.act(_obs(5, full), RNG)
+    assert a.dlevel == -1 and a.reason == "dive"
+    wp = pol.waypoints[0] - 500.0  # toward the first waypoint, one stride at most
+    assert math.hypot(a.dx, a.dy) > 0 and a.dx * wp[0] + a.dy * wp[1] > 0
+    assert max(abs(a.dx), abs(a.dy)) <= 88.0
+    assert not pol._seek_state.seen.any()  # nothing seen up there
     # at theta 0.7 level 5 is trusted: it aims (and stays over the full view)
     b = _policy(theta=0.7).act(_obs(5, full), RNG)
     assert (b.dx, b.dy, b.dlevel, b.reason) == (0.0, 0.0, -1, "centroid")

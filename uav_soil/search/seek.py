@@ -4,8 +4,9 @@ The method uses only what the camera gives (the binary image, the position and l
 capture, the camera yaw) and its own history. Each step:
 
 1. **Blind.** Above the highest level at which the believed visibility shows soil
-   (``sigmoid(zh / theta) <= max_noise_weight``) it descends on the spot: nothing it could
-   see there is worth a move.
+   (``sigmoid(zh / theta) <= max_noise_weight``) it descends, moving on along the pattern
+   as it explores (below): the descent has to happen anyway, and the ground it passes is
+   not marked seen.
 2. **Aim.** In a trusted view it scores every image point by the soil share of the found
    window (the level-0 footprint, scaled into this image) centred there, over the part of
    the window in view, ignoring the isolated pixels of the camera's false positives and
@@ -78,7 +79,8 @@ class SeekConfig:
 
     The defaults were chosen on maps of seeds 5000-5999 (not the campaign's seed 0). What
     mattered: ``stride`` (1 -> 2.5: 9.3 -> 7.0 mean steps at theta 0.7 on 300 maps) and
-    descending on a full window cut by the frame (7.0 -> 6.3 on 1000 maps); go_fill 0.6-0.9,
+    descending on a full window cut by the frame (7.0 -> 6.3 on 1000 maps), moving on while
+    descending blind (7.3 -> 6.9 at theta 0.2); go_fill 0.6-0.9,
     settle_steps 2-4 and blind_views 8-12 change the mean by at most ~0.5 steps."""
 
     max_noise_weight: float = 0.83
@@ -201,9 +203,9 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
     dx = 0.0
     dy = 0.0
     dlevel = 0
-    if level > prm[P_SEE]:  # blind: descend on the spot
+    if level > prm[P_SEE]:  # blind: descend, moving on along the pattern
         ist[I_STAY] = 0
-        dlevel = -1
+        explore = True
         code = R_DESCEND
     else:
         # integral image of the soil, without isolated pixels (the camera's false positives)
