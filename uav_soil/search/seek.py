@@ -6,7 +6,7 @@ capture, the camera yaw) and its own history. Each step:
 1. **Blind.** Above the highest level at which the believed visibility shows soil
    (``sigmoid(zh / theta) <= max_noise_weight``) it descends, moving on along the pattern
    as it explores (below): the descent has to happen anyway, and the ground it passes is
-   not marked seen.
+   not marked seen (``move_blind=False`` descends on the spot: more steps, less distance).
 2. **Aim.** In a trusted view it scores every image point by the soil share of the found
    window (the level-0 footprint, scaled into this image) centred there, over the part of
    the window in view, ignoring the isolated pixels of the camera's false positives and
@@ -67,7 +67,8 @@ P_CELL, P_XMIN, P_YMIN, P_XMAX, P_YMAX, P_MAXSTEP = (_S + 6, _S + 7, _S + 8, _S 
                                                       _S + 11)
 P_MIN = _S + 12
 P_STRIDE = _S + 13
-N_PRM = _S + 14
+P_MOVE_BLIND = _S + 14
+N_PRM = _S + 15
 # ist layout
 I_WP, I_OP, I_EMPTY, I_STAY, I_NEXH = 0, 1, 2, 3, 4
 N_IST = 5
@@ -104,6 +105,9 @@ class SeekConfig:
     """Trusted views in a row with no soil before the operating level is lowered."""
     cell_px: float = 12.5
     """Side of a coverage cell, world px."""
+    move_blind: bool = True
+    """Above the trusted height, move on along the pattern while descending (fewer steps,
+    more distance); False descends on the spot."""
     stride: float = 2.5
     """Explore step as a multiple of the footprint side (1: views edge to edge); at the
     default level the step is the action box's 88 px."""
@@ -150,7 +154,8 @@ def seek_tables(cfg: SeekConfig, *, theta: float, footprint: Footprint,
     prm = np.array([*(fp.gamma(lv) for lv in range(_NL)), *(fp.side_px(lv) for lv in range(_NL)),
                     *wins, see, min(see, cfg.max_explore_level), cfg.go_fill,
                     cfg.exhausted_radius ** 2, cfg.settle_steps, cfg.blind_views, cfg.cell_px,
-                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill, cfg.stride], np.float64)
+                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill, cfg.stride,
+                    1.0 if cfg.move_blind else 0.0], np.float64)
     assert prm.size == N_PRM
     prm.flags.writeable = False
     return prm
@@ -203,9 +208,12 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
     dx = 0.0
     dy = 0.0
     dlevel = 0
-    if level > prm[P_SEE]:  # blind: descend, moving on along the pattern
+    if level > prm[P_SEE]:  # blind: descend, moving on along the pattern (or on the spot)
         ist[I_STAY] = 0
-        explore = True
+        if prm[P_MOVE_BLIND] != 0.0:
+            explore = True
+        else:
+            dlevel = -1
         code = R_DESCEND
     else:
         # integral image of the soil, without isolated pixels (the camera's false positives)
