@@ -101,6 +101,8 @@ class _Flight:
         """The MQTT bridge, for the status line (None without --mqtt)."""
         self.sampling: Any = None
         """A sampling flight's record (:class:`._sampling.SampleLog`); None for one search."""
+        self.upload_fence = False
+        self.fence: dict[str, Any] | None = None
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -192,6 +194,13 @@ class _Flight:
         await v.connect()
         self.phase = "preflight"
         await v.wait_ready()
+        if self.upload_fence:  # before arming: a fence that fails refuses the take-off
+            from uav_soil.agent._fence import upload_mission_fence
+            self.phase = "fence"
+            self.fence = await upload_mission_fence(
+                v, m.area.shape, m.area.geofence_margin_m, m.home,
+                timeout_s=m.safety.command_timeout_s, retries=m.safety.command_retries)
+            self.events.emit("fence_uploaded", **self.fence)
         await self.cam.wait_present(m.safety.connect_timeout_s)
         start = self.pl.start_setpoint()
         self.phase = "takeoff"
@@ -290,11 +299,13 @@ async def _signals(control: Control) -> AsyncIterator[None]:
 async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_us: bool,
                       allow_arm: bool = False, camera_source: str | None = None,
                       mqtt_url: str | None = None, live: bool = False,
-                      control: Control | None = None, sysid: int = 0,
-                      sim_factory: Callable[[int], SimProcess] | None = None) -> FlightResult:
+                      control: Control | None = None, sysid: int = 0, web: str | None = None,
+                      sim_factory: Callable[[int], SimProcess] | None = None,
+                      upload_fence: bool = False) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
-    port. ``sysid`` selects the autopilot (0: the first heard)."""
+    port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
+    the mission view is served (uav_soil.web)."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -314,6 +325,13 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
             parse_mqtt_url(mqtt_url)
             bridge = await outer.enter_async_context(
                 MqttBridge(mqtt_url, mission.vehicle.name, events, None, control))
+        server: Any = None
+        if web is not None:
+            from uav_soil.web import serve_flight
+            server = await outer.enter_async_context(
+                serve_flight(web, mission, events, control))
+            server.bridge = bridge
+            print(f"web view     {server.url}", file=sys.stderr, flush=True)
         try:
             async with contextlib.AsyncExitStack() as stack:
                 await stack.enter_async_context(_signals(control))
@@ -328,6 +346,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     sim_context["world_matches"] = bool(
                         abs(w.soil.abundance - float(sim.ready.get("world", {}).get(
                             "abundance", -1))) < 1e-4)
+                    if server is not None:
+                        server.sim_world = w
                     events.emit("sim_started", pid=sim.pid, ready=sim.ready)
                 vehicle = await stack.enter_async_context(
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
@@ -341,9 +361,12 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 else:
                     camera = MavlinkCamera(vehicle)
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+                flight.upload_fence = upload_fence
                 if bridge is not None:
                     bridge.vehicle = vehicle
                     flight.mqtt = bridge
+                if server is not None:
+                    server.flight = flight
                 async with asyncio.TaskGroup() as tg:
                     side = [tg.create_task(flight.recorder(), name="telemetry-recorder")]
                     if live:
@@ -496,6 +519,8 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         out["landed"] = flight.landed
     if flight is not None and flight.not_found_reason is not None and status == "not_found":
         out["not_found_reason"] = flight.not_found_reason
+    if flight is not None and flight.fence is not None:
+        out["fence"] = flight.fence
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction

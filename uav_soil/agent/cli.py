@@ -89,6 +89,9 @@ def register(sub: Any) -> None:
                        help="MAVSDK-style URL: udpin://HOST:PORT, udpout://HOST:PORT, "
                             "tcpout://HOST:PORT, serial:///dev/ttyUSB0:57600")
     p.add_argument("--dry-run", action="store_true", help="print the plan and fly nothing")
+    p.add_argument("--upload-fence", action="store_true",
+                   help="upload the area (holes as exclusions) as the vehicle's geofence and "
+                        "verify it before arming; a failure refuses to take off (exit 3)")
     p.add_argument("--allow-arm", action="store_true",
                    help="allow arming a vehicle this agent did not start (--connect)")
     p.add_argument("--sysid", type=int_in(0, 255), default=0, metavar="N",
@@ -102,6 +105,9 @@ def register(sub: Any) -> None:
                         "speedup)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="simulator flavour (default px4)")
+    p.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="with --sim: the simulator also talks to this ground station "
+                        "(repeatable; QGroundControl, MAVProxy), which may take over")
     p.add_argument("--loss", type=_float, default=0.0, metavar="P",
                    help="simulated packet loss probability, both ways (default 0)")
     p.add_argument("--command-timeout", type=_float, default=None, metavar="S",
@@ -114,6 +120,9 @@ def register(sub: Any) -> None:
                         "/dev/video0 or 'frames/*.png' (colour-segmented)")
     p.add_argument("--mqtt", default=None, metavar="URL", help="mqtt://HOST:PORT telemetry "
                    "and commands (see docs/mqtt.md)")
+    p.add_argument("--web", default=None, metavar="[HOST:]PORT",
+                   help="serve the live mission view (host default 127.0.0.1, port 0 = any "
+                        "free one; the printed URL carries the control token; docs/web.md)")
     p.add_argument("--out", type=nonempty, default=None, metavar="DIR",
                    help="artefact directory (default runs/<UTC time>)")
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
@@ -156,6 +165,10 @@ def _print_plan(plan: dict[str, Any]) -> None:
             f"{smp['worst_case_time_s']:.0f} s of usable {smp['usable_s']:.0f} s -> "
             + ("fits" if smp["fits_endurance"] else
                f"DOES NOT FIT ({smp['cells_that_fit']} of {smp['cells']} cells fit)"))
+    if "fence" in plan:  # --upload-fence
+        from uav_soil.agent._fence import describe_preview
+        fence = describe_preview(plan["fence"], plan["fence_field_vertices"])
+        lines.append(f"fence        {fence}")
     print("\n".join(lines))
 
 
@@ -186,6 +199,10 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
               + f", soil {100 * summary.get('soil_fraction_end', 0):.0f} % of the image")
     if "landed" in summary:
         print(f"landed       {'yes' if summary['landed'] else 'NO (timed out)'}")
+    fence = summary.get("fence")
+    if fence:  # --upload-fence
+        print(f"fence        {fence['vertices']} vertices uploaded and read back"
+              + ("; FENCE_ENABLE set to 1" if fence.get("fence_enable_set") else ""))
     sim = summary.get("sim")
     if sim and "found_in_soil" in sim:
         print(f"simulator    found point {'IS' if sim['found_in_soil'] else 'is NOT'} in soil "
@@ -242,6 +259,9 @@ def run(args: argparse.Namespace) -> int:
     if args.mqtt:
         from uav_soil.agent._mqtt import parse_mqtt_url
         parse_mqtt_url(args.mqtt)
+    if args.web is not None:
+        from uav_soil.web import parse_web_address
+        parse_web_address(args.web)
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     if args.connect:
@@ -257,10 +277,20 @@ def run(args: argparse.Namespace) -> int:
     if args.camera is not None:
         _check_camera(args.camera)
     _check_sim_map(mission)
+    if args.gcs and not args.sim:
+        raise ConfigError("--gcs is for --sim (a real autopilot has its own ground-station link)")
+    for url in args.gcs:
+        host, _, port = url.partition(":")[2].rpartition(":")
+        if url.split(":", 1)[0] not in ("udp", "udpout") or not host or not port.isdigit():
+            raise ConfigError(f"--gcs {url!r}: expected udp:HOST:PORT, where the station listens")
     plan = plan_summary(mission)
     check = _sampling_check(mission) if mission.sampling.scheme != "single" else None
     if check is not None:
         plan["sampling"] = check
+    if args.upload_fence:  # the fence each autopilot would get, shown by --dry-run
+        from uav_soil.agent._fence import fence_preview
+        plan["fence"] = fence_preview(mission.area.shape, mission.area.geofence_margin_m)
+        plan["fence_field_vertices"] = mission.area.shape.vertex_count
     if args.dry_run:
         if args.json:
             print(json.dumps(plan, indent=2))
@@ -293,13 +323,15 @@ def run(args: argparse.Namespace) -> int:
 
         def factory(port: int) -> SimProcess:
             return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
-                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir)
+                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir,
+                              gcs=tuple(args.gcs))
     else:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),
                                      sysid=args.sysid,
                                      allow_arm=args.allow_arm, camera_source=args.camera,
-                                     mqtt_url=args.mqtt, live=live, sim_factory=factory))
+                                     mqtt_url=args.mqtt, live=live, sim_factory=factory,
+                                     web=args.web, upload_fence=args.upload_fence))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))

@@ -11,26 +11,26 @@ Python overhead: the blend and threshold, the found test, the largest external c
 its area and centroid (border following on the binary image, exact in integer arithmetic,
 checked against cv2.findContours/contourArea/moments in the tests) and the decision rules
 (naive, heuristic, ours; ours' rare deepest-pixel step is handed back to the policy's own
-OpenCV code).
+OpenCV code; seek's rule is its own source compiled, see ``_fast_seek``).
 
-Without numba, :func:`run_fast` returns None and callers use the plain path.
+Without numba, :func:`uav_soil.search._fast_run.run_fast` returns None and callers use the
+plain path.
+
+Every compiled function that calls another lives in this module: numba's cache checks only
+the file of the cached function, so a compiled caller in another module could go on running
+a stale callee after an edit. The Python driver is in ``_fast_run`` and ``_fast_seek``.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any
 
-import cv2
 import numpy as np
 
-from uav_soil.search.heuristic import largest_blob
-from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
-from uav_soil.world.view import render_view
 
-__all__ = ["AVAILABLE", "largest_blob_fast", "run_fast"]
+__all__ = ["AVAILABLE", "largest_blob_fast"]
 
 try:  # numba is optional: the plain path gives the same results, only slower.
     import numba
@@ -250,19 +250,9 @@ def _apply(fs: np.ndarray, ist: np.ndarray, side: np.ndarray, xmax: float, ymax:
 
 
 @_njit
-def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
-                    fl: np.ndarray, it: np.ndarray, wps: np.ndarray, pol: np.ndarray,
-                    work: np.ndarray) -> int:
-    """Threshold the new view, test found/truncated, decide and apply the next action.
-
-    Returns _DONE, _RUNNING (render the next view), _EXPLORE (the caller computes the
-    waypoint distance with math.hypot and calls _explore) or _DEEPEST (the caller finds the
-    blob's deepest pixel and calls _toward). The state is packed into few
-    arrays because numba's call overhead grows with the number of arguments.
-    """
-    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
-    ist, lab, qr, qc = _int_parts(it, work.shape[1])
-    pad, ext = work[0], work[1]
+def _observe_end(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
+                 prm: np.ndarray, ist: np.ndarray, pad: np.ndarray) -> bool:
+    """Threshold the new view into ``pad`` and test found/truncated (not on the first)."""
     h, w = view.shape
     threshold, frac = prm[0], prm[1]
     # np.rint(v) >= t without a ufunc call per pixel: v > t - 0.5, or exactly t - 0.5 when
@@ -284,10 +274,30 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     if not first:
         if level <= prm[3] and count >= prm[2]:
             ist[3] = _ST_FOUND
-            return _DONE
+            return True
         if ist[2] >= prm[4]:
             ist[3] = _ST_TRUNCATED
-            return _DONE
+            return True
+    return False
+
+
+@_njit
+def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool,
+                    fl: np.ndarray, it: np.ndarray, wps: np.ndarray, pol: np.ndarray,
+                    work: np.ndarray) -> int:
+    """Threshold the new view, test found/truncated, decide and apply the next action.
+
+    Returns _DONE, _RUNNING (render the next view), _EXPLORE (the caller computes the
+    waypoint distance with math.hypot and calls _explore) or _DEEPEST (the caller finds the
+    blob's deepest pixel and calls _toward). The state is packed into few
+    arrays because numba's call overhead grows with the number of arguments.
+    """
+    fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
+    ist, lab, qr, qc = _int_parts(it, work.shape[1])
+    pad, ext = work[0], work[1]
+    if _observe_end(view, alpha, uni, first, prm, ist, pad):
+        return _DONE
+    level = ist[0]
     down = -1 if level > 0 else 0
     up = 1 if level < LEVELS else 0
     n_wp = wps.shape[0]
@@ -426,36 +436,6 @@ def _explore(dist: float, fl: np.ndarray, it: np.ndarray) -> int:
     return _apply(fs, ist, side, prm[6], prm[7], dx, dy, 1 if level < LEVELS else 0)
 
 
-@functools.lru_cache(maxsize=32)
-def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
-              ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
-    """The packed float state with every per-level constant (from the same Python functions
-    the plain path calls), the per-level noise weight and the crop sides."""
-    from uav_soil.search.episode import _found_count
-    from uav_soil.world.visibility import sigmoid
-
-    fp, vis = config.footprint, config.visibility
-    n_img = fp.image_px
-    levels = range(_N_LV)
-    prm = [vis.threshold, vis.noise_fraction,
-           _found_count(config.found_soil_fraction, n_img * n_img),
-           config.found_max_level, config.max_steps, kind, width - 1, height - 1,
-           (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
-           1 if heuristic.f_means == "dive" else 0, vis.nu_sd, heuristic.stall_steps,
-           heuristic.stall_radius ** 2, heuristic.exhausted_radius ** 2]
-    fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
-                         [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
-                         [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
-                         [vis.base_alpha(lv) for lv in levels], np.zeros(3),
-                         # ours: the last positions and the exhausted blobs
-                         np.zeros(2 * heuristic.stall_steps + 2 * (config.max_steps + 1))))
-    assert fl.size == _N_FIXED + 2 * heuristic.stall_steps + 2 * (config.max_steps + 1)
-    alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
-    fl.flags.writeable = False
-    alpha.flags.writeable = False
-    return fl, alpha, tuple(fp.crop_px(lv) for lv in levels)
-
-
 def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
     """(area, u, v) of the largest external contour, or None (for the tests)."""
     if not AVAILABLE:
@@ -468,74 +448,3 @@ def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
     ok = _blob(pad, np.zeros((h + 2, w + 2), np.int64), np.zeros((h + 2, w + 2), np.uint8),
                np.zeros(n, np.int64), np.zeros(n, np.int64), out)
     return (float(out[0]), float(out[1]), float(out[2])) if ok else None
-
-
-def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
-             obs_rng: np.random.Generator, policy_rng: np.random.Generator,
-             views: dict[tuple[int, int, int], np.ndarray] | None = None
-             ) -> tuple[str, int, float, float, float, int] | None:
-    """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing).
-
-    ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
-    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map."""
-    if not AVAILABLE:
-        return None
-    kind = {"naive": 0, "heuristic": 1, "ours": 2}[spec.kind]
-    template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
-                                           world.height_px)
-    n_img = config.footprint.image_px
-    side = n_img + 2
-    fl = template.copy()
-    fl[0], fl[1] = world.center_px
-    it = np.zeros(_N_IST + 3 * side * side, np.int64)
-    it[0] = config.start_level
-    work = np.zeros((2, side, side), np.uint8)
-    # At most one decision draw per step; random(n) yields what n random() calls would.
-    pol = policy_rng.random(config.max_steps + 1) if kind else _NO_DRAWS
-    mask = world.mask
-    nu_sd = config.visibility.nu_sd
-    normal, uniform = obs_rng.normal, obs_rng.random
-    shape = (n_img, n_img)
-    uni = np.empty(shape)
-    first = True
-    h_px, w_px = mask.shape
-    while True:
-        level = int(it[0])
-        k = crop[level]
-        # render_view's interior case inline (round() as there); the rest goes through it.
-        x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
-        if x0 >= 0 and y0 >= 0 and x0 + k <= w_px and y0 + k <= h_px:
-            if k == n_img:
-                view = mask[y0:y0 + k, x0:x0 + k]
-            elif views is None:
-                view = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                  interpolation=cv2.INTER_AREA)
-            else:
-                key = (k, x0, y0)
-                view = views.get(key)
-                if view is None:
-                    view = views[key] = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                                   interpolation=cv2.INTER_AREA)
-        else:
-            view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
-        # VisibilityModel.observe's draws: nu, then the noise uniforms.
-        alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
-        uniform(out=uni)  # fills in place: the same numbers as random(shape)
-        code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
-        first = False
-        if code == _EXPLORE:
-            code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
-        elif code == _DEEPEST:
-            binary = work[0, 1:-1, 1:-1] != 0
-            sighting = largest_blob(binary)
-            assert sighting is not None
-            u, v = _deepest_point(binary, sighting.contour)
-            code = _toward(u, v, fl, it)
-        if code == _DONE:
-            break
-    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
-            int(it[0]))
-
-
-_NO_DRAWS = np.zeros(1)
