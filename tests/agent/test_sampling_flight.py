@@ -85,8 +85,10 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     mission_path = _mission(tmp_path)
     mission = load_mission(mission_path)
     out = tmp_path / "run"
-    r = run_fly("--sim", "--autopilot", autopilot, "--mission", str(mission_path), "--out",
-                str(out), timeout=240)
+    # PX4: with the field (and its pond) uploaded as the simulator's fence, which it enforces
+    fence = ("--upload-fence",) if autopilot == "px4" else ()
+    r = run_fly("--sim", "--autopilot", autopilot, *fence, "--mission", str(mission_path),
+                "--out", str(out), timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["status"] == "sampled" and s["autopilot"] == autopilot
@@ -97,6 +99,7 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert counters["setpoints_out_of_fence"] == counters["setpoints_nonfinite"] == 0
     if autopilot == "px4":  # ArduPilot refuses the stream on the ground and in LAND
         assert counters["setpoints_rejected"] == 0
+        assert s["fence"]["vertices"] == 8  # the field and the pond, never breached
     assert counters["failsafes"] == []
     assert s["sim"]["final"]["mode"] == "RTL"  # the end of the tour
     assert "2 of 3 cells sampled, 1 not found" in r.stdout
