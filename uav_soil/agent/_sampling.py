@@ -210,7 +210,8 @@ async def _transit(flight: _Flight, field_pl: FlightPlanner, target_ne: tuple[fl
     shape, margin = m.area.shape, m.area.geofence_margin_m
     try:
         path = shape.path((here.north_m, here.east_m), target_ne, margin)
-    except ConfigError:
+    except ConfigError as exc:  # not expected: both ends are clamped inside
+        flight.events.emit("transit_straight", reason=str(exc))
         path = [(here.north_m, here.east_m), target_ne]  # clamped point by point below
     # one move_to must fit its step timeout even in real time: half of it at cruise speed
     piece_m = max(5.0, 0.5 * m.safety.step_timeout_s * m.speeds.horizontal_m_s)
@@ -263,6 +264,26 @@ async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.
     return found
 
 
+def _not_found_record(flight: _Flight, cell: Cell, caps: list[dict[str, float]],
+                      world: SimWorld | None, height_m: float) -> SampleRecord:
+    """A cell whose budget ran out: where its best image was, and why there is no sample."""
+    m, home = flight.m, flight.v.home
+    assert home is not None
+    best = max(caps, key=lambda c: c["soil_fraction"], default=None)
+    n, e = (best["north_m"], best["east_m"]) if best else (cell.north_m, cell.east_m)
+    g = home.to_geodetic(n, e)
+    text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil at level "
+            f"<= {m.found.max_level} in {len(caps)} steps (sampling.max_steps_per_sample)")
+    if best is not None:
+        text += f"; best {100 * best['soil_fraction']:.0f} % soil at level {best['level']:.0f}"
+    return SampleRecord(
+        id=cell.id, cell=cell.label, status="not_found", lat=g.lat_deg, lon=g.lon_deg,
+        time_utc=_utc_now(), height_m=round(best["height_m"], 3) if best else height_m,
+        soil_fraction=round(best["soil_fraction"], 4) if best else 0.0, steps=len(caps),
+        in_soil=world.is_soil_ne(n, e) if world else None, north_m=round(n, 3),
+        east_m=round(e, 3), reason=text)
+
+
 async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                        world: SimWorld | None) -> str:
     """Fly every cell of ``plan``; ``sampled`` when at least one sample was taken, else
@@ -292,12 +313,13 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
             cap = flight.stats.last_capture
             if found and cap is not None:
                 d = flight.stats.last_decision
+                assert d is not None and d.found
                 action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
                 g = v.home.to_geodetic(cap.north_m, cap.east_m)
                 rec = SampleRecord(
                     id=cell.id, cell=cell.label, status="found", lat=g.lat_deg,
                     lon=g.lon_deg, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
-                    soil_fraction=round(d.soil_fraction if d else math.nan, 4),
+                    soil_fraction=round(d.soil_fraction, 4),
                     steps=len(caps),
                     in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
                     north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
@@ -310,24 +332,7 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 rec = replace(rec, status="sampled", reason=f"found; {action}")
                 log.replace_last(rec)
             else:
-                best = max(caps, key=lambda c: c["soil_fraction"], default=None)
-                n, e = ((best["north_m"], best["east_m"]) if best
-                        else (cell.north_m, cell.east_m))
-                g = v.home.to_geodetic(n, e)
-                text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil "
-                        f"at level <= {m.found.max_level} in {len(caps)} steps "
-                        "(sampling.max_steps_per_sample)")
-                if best is not None:
-                    text += (f"; best {100 * best['soil_fraction']:.0f} % soil at level "
-                             f"{best['level']:.0f}")
-                rec = SampleRecord(
-                    id=cell.id, cell=cell.label, status="not_found", lat=g.lat_deg,
-                    lon=g.lon_deg, time_utc=_utc_now(),
-                    height_m=round(best["height_m"], 3) if best else transit_h,
-                    soil_fraction=round(best["soil_fraction"], 4) if best else 0.0,
-                    steps=len(caps),
-                    in_soil=world.is_soil_ne(n, e) if world else None,
-                    north_m=round(n, 3), east_m=round(e, 3), reason=text)
+                rec = _not_found_record(flight, cell, caps, world, transit_h)
                 log.add(rec)
             flight.events.emit("cell_end", **asdict(rec))
     finally:
