@@ -20,6 +20,7 @@ _COMMANDS = (
     "uav_soil.demo",
     "uav_soil.campaign.cli",
     "uav_soil.agent.cli",
+    "uav_soil.shipped",
 )
 
 

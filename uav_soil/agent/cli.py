@@ -20,16 +20,14 @@ from uav_soil.errors import ConfigError, MissionError
 
 __all__ = ["DEFAULT_MISSION", "register", "run"]
 
-_REPO = Path(__file__).resolve().parents[2]
-DEFAULT_MISSION = "missions/paper-high-visibility.toml"
+DEFAULT_MISSION = "paper-high-visibility"
+"""A shipped mission's name: found in the installed package (``uav-soil missions`` lists them)."""
 
 
 def _resolve_mission(text: str) -> Path:
-    p = Path(text)
-    if p.exists() or p.is_absolute():
-        return p
-    alt = _REPO / p
-    return alt if alt.exists() else p
+    from uav_soil.shipped import resolve_mission
+
+    return resolve_mission(text)
 
 
 def _float(text: str) -> float:
@@ -51,7 +49,8 @@ def register(sub: Any) -> None:
         epilog="exit codes: 0 found, 1 not found/aborted, 2 bad input, 3 vehicle or link "
                "failure, 4 pilot override, 130 interrupted")
     p.add_argument("--mission", default=DEFAULT_MISSION, metavar="FILE",
-                   help=f"mission TOML (default {DEFAULT_MISSION})")
+                   help="mission TOML file, or the name of a shipped one (`uav-soil missions` "
+                        f"lists them; default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true",
                        help="start sim-vehicle as a child process with a matching world")
