@@ -1,21 +1,29 @@
-# uav-soil: `make test` builds everything the tests need from a fresh clone, then runs them.
+# uav-soil: `make fly` installs what flying needs and flies; `make test` adds everything the
+# tests need (from a fresh clone), then runs them.
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+# RUN_STAMP: the package and its own dependencies (fly, demo, experiment, fidelity).
+# STAMP: plus the test and tools extras, Ray, MAVProxy (tests, linters, benchmarks).
+RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker clean
+.PHONY: test lint typecheck pytest fly demo experiment fidelity bench broker warm clean
 
-$(STAMP): pyproject.toml
+$(RUN_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q -U pip
-	$(PY) -m pip install -q -e '.[test,ray]'
+	$(PY) -m pip install -q -e .
+	$(PY) -c "import cv2, pymavlink, gymnasium, aiomqtt, numba"
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
+	$(PY) -m pip install -q -e '.[test,tools,ray]'
 	# MAVProxy's wheel pulls opencv-python (which breaks opencv-python-headless) and VTK:
 	# install what its router needs, then MAVProxy itself without its GUI dependencies.
 	$(PY) -m pip install -q pyserial pynmeagps defusedxml
 	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
-	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt"
+	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt, simplekml"
 	touch $(STAMP)
 
 # mosquitto for the MQTT tests: installed where we are root; elsewhere the tests fall back to
@@ -39,16 +47,20 @@ pytest: $(STAMP) broker
 
 test: lint typecheck pytest
 
-fly: $(STAMP)
+fly: $(RUN_STAMP)
 	$(VENV)/bin/uav-soil fly --sim
 
-demo: $(STAMP)
+demo: $(RUN_STAMP)
 	$(VENV)/bin/uav-soil demo --seed 1 --out runs/demo
 
-experiment: $(STAMP)
+# compile the campaign's episode loop into numba's cache now rather than in the first run
+warm: $(RUN_STAMP)
+	$(VENV)/bin/uav-soil experiment --warm
+
+experiment: $(RUN_STAMP)
 	$(VENV)/bin/uav-soil experiment --out runs/experiment
 
-fidelity: $(STAMP)
+fidelity: $(RUN_STAMP)
 	$(VENV)/bin/uav-soil experiment --trials 5000 --out runs/paper && \
 	$(VENV)/bin/uav-soil fidelity runs/paper --out docs/paper-fidelity.md
 

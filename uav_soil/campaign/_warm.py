@@ -9,8 +9,6 @@ import cv2
 # deadlock in its first cv2 call. The workers run single-threaded anyway.
 cv2.setNumThreads(0)
 
-from uav_soil.campaign.config import CampaignConfig  # noqa: E402
-from uav_soil.campaign.runner import run_trial  # noqa: E402
+from uav_soil.campaign._compile import warm_up  # noqa: E402
 
-run_trial(CampaignConfig(trials=1, seed=0, methods=("lissajous", "heuristic+lissajous"),
-                         thetas=(0.7,), max_steps=3), 0)
+warm_up()

@@ -101,6 +101,9 @@ def register(sub: Any) -> None:
                    help="run every episode through run_episode instead of the compiled loop "
                    "(identical results, about 3x slower)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--warm", action="store_true",
+                   help="only compile the episode loop into numba's cache (one time, ~20 s) "
+                   "and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -126,11 +129,22 @@ def _versions() -> dict[str, str]:
             "matplotlib": matplotlib.__version__, "platform": platform.platform()}
 
 
+SMALL_RUN_EPISODES = 1000
+"""Below this many episodes a default run stays in this process: starting the worker pool
+(about 0.7 s on 2 cores) costs more than the few hundred milliseconds of work it would share."""
+
+
+def _auto_workers(episodes: int) -> int:
+    from uav_soil.campaign.runner import default_workers
+
+    return 1 if episodes < SMALL_RUN_EPISODES else default_workers()
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from uav_soil.campaign.figures import write_figures
-    from uav_soil.campaign.runner import default_workers, fast_available, run_campaign
+    from uav_soil.campaign.runner import fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
     cfg = CampaignConfig(
@@ -138,7 +152,20 @@ def run(args: argparse.Namespace) -> int:
         thetas=tuple(args.thetas), generator=args.generator, visibility=args.visibility,
         on_sighting=args.on_sighting, f_means=args.f_means, max_steps=args.max_steps,
         lissajous_ratio=args.lissajous_ratio, only_trials=tuple(args.only_trial))
-    workers = args.workers or default_workers()
+    if args.warm:
+        from uav_soil.campaign._compile import cache_is_warm, warm_up
+
+        if not fast_available():
+            raise ConfigError("--warm: numba is not installed, nothing to compile")
+        t0 = time.perf_counter()
+        compiled = warm_up(sys.stderr)
+        state = "compiled and cached" if compiled else "already cached"
+        print(f"episode loop {state} in {time.perf_counter() - t0:.1f} s"
+              + ("" if cache_is_warm() else " (numba could not write its cache: set "
+                 "NUMBA_CACHE_DIR to a writable folder)"), file=sys.stderr)
+        return 0
+    workers = args.workers or _auto_workers(len(cfg.trial_indices) * len(cfg.method_names)
+                                            * len(cfg.thetas))
     if args.backend == "ray":
         from uav_soil.campaign.runner import _import_ray
 
@@ -157,9 +184,18 @@ def run(args: argparse.Namespace) -> int:
     }
     (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
     n_trials = len(cfg.trial_indices)
+    compile_s = 0.0
+    if not args.plain and fast_available():
+        from uav_soil.campaign._compile import cache_is_warm, warm_up
+
+        if cache_is_warm() is False:
+            # compile once here, announced, rather than silently in every worker
+            tc = time.perf_counter()
+            warm_up(None if args.quiet else sys.stderr)
+            compile_s = time.perf_counter() - tc
+    t0 = time.perf_counter()
     bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
-    t0 = time.perf_counter()
     try:
         rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
                             batch_size=args.batch_size, progress=bar.update,
@@ -174,11 +210,14 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_figures:
         write_figures(out, rows, cfg)
     meta["wall_s"] = wall
+    meta["compile_s"] = compile_s
     meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None
     (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
     if not args.quiet:
         print(f"{len(rows)} episodes ({n_trials} trials) in {wall:.1f} s "
-              f"({len(rows) / max(wall, 1e-9):.0f} episodes/s, {workers} workers) -> {out}",
+              f"({len(rows) / max(wall, 1e-9):.0f} episodes/s, {workers} workers"
+              + (f"; one-time compile {compile_s:.1f} s before" if compile_s else "")
+              + f") -> {out}",
               file=sys.stderr)
     return 0
 

@@ -1,0 +1,48 @@
+"""The compiled loop's one-time compile is announced, cached, and done ahead with --warm."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from uav_soil.campaign import _compile
+from uav_soil.search import _fast
+
+pytestmark = pytest.mark.skipif(not _fast.AVAILABLE, reason="numba is not installed")
+
+
+@pytest.mark.timeout(300)
+def test_cold_cache_is_announced_then_warm_runs_are_silent(tmp_path: Path) -> None:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    cmd = [sys.executable, "-m", "uav_soil.cli", "experiment", "--warm"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    assert first.returncode == 0, first.stderr
+    assert "compiling the campaign's episode loop once" in first.stderr
+    assert "compiled and cached" in first.stderr and "could not write" not in first.stderr
+    assert list((tmp_path / "numba").rglob("*.nbi")), "nothing was cached"
+    second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert second.returncode == 0, second.stderr
+    assert "compiling" not in second.stderr and "already cached" in second.stderr
+    # a campaign with a warm cache says nothing about compiling either
+    run = subprocess.run([sys.executable, "-m", "uav_soil.cli", "experiment", "--trials", "2",
+                          "--no-figures", "--out", str(tmp_path / "run")], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "compil" not in run.stderr and "20 episodes (2 trials)" in run.stderr
+
+
+def test_warm_up_leaves_every_compiled_function_cached() -> None:
+    _compile.warm_up()
+    assert _compile.cache_is_warm() is True
+
+
+def test_small_runs_stay_in_process_large_ones_use_the_pool() -> None:
+    from uav_soil.campaign.cli import SMALL_RUN_EPISODES, _auto_workers
+    from uav_soil.campaign.runner import default_workers
+
+    assert _auto_workers(10) == 1
+    assert _auto_workers(SMALL_RUN_EPISODES) == default_workers()

@@ -1,0 +1,60 @@
+"""The compiled episode loop's one-time cost: numba compiles it on first use (seconds; longer
+on a loaded machine) and keeps the machine code in its cache (``cache=True``: ``__pycache__``
+beside the installed sources; numba's user-wide cache when that folder is not writable;
+``NUMBA_CACHE_DIR`` when set). Later runs load it in well under a second.
+
+``uav-soil experiment --warm`` (``make warm``) does it ahead; a cold run says so before it
+starts instead of sitting silent.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import TextIO
+
+__all__ = ["cache_is_warm", "warm_up"]
+
+_MAX_WARM_TRIALS = 20
+
+
+def cache_is_warm() -> bool | None:
+    """Whether every compiled function of the episode loop has a current cache entry for this
+    machine (None when numba is missing or its cache cannot be inspected)."""
+    from uav_soil.search import _fast
+
+    if not _fast.AVAILABLE:
+        return None
+    try:
+        from numba.core.registry import CPUDispatcher
+
+        dispatchers = [v for v in vars(_fast).values() if isinstance(v, CPUDispatcher)]
+        # numba's index loader returns {} for a missing or stale (source changed) index.
+        return bool(dispatchers) and all(
+            bool(d._cache._cache_file._load_index()) for d in dispatchers)
+    except Exception:  # a private numba API: unknown rather than wrong
+        return None
+
+
+def warm_up(stream: TextIO | None = None) -> bool:
+    """Compile (or load) the episode loop by running one tiny trial; with ``stream``, say so
+    first when the cache is cold. Returns whether it had to compile."""
+    cold = cache_is_warm() is False
+    if cold and stream is not None:
+        print("uav-soil: compiling the campaign's episode loop once (numba, once: several "
+              "seconds; cached for later runs)...", file=stream, flush=True)
+    from uav_soil.campaign.config import CampaignConfig
+    from uav_soil.campaign.runner import run_trial
+    from uav_soil.search.policy import DEFAULT_METHODS
+
+    # Full trials of every default method until every compiled function has run (and so is
+    # compiled and cached; some branches need a particular map): a few trials, ~10 ms each.
+    cfg = CampaignConfig(trials=_MAX_WARM_TRIALS, seed=0, methods=tuple(DEFAULT_METHODS))
+    for trial in range(_MAX_WARM_TRIALS):
+        run_trial(cfg, trial)
+        if cache_is_warm() is not False:
+            break
+    return cold
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m uav_soil.campaign._compile`
+    warm_up(sys.stderr)
