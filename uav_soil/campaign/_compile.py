@@ -10,7 +10,7 @@ starts instead of sitting silent.
 from __future__ import annotations
 
 import sys
-from typing import TextIO
+from typing import Any, TextIO
 
 __all__ = ["cache_is_warm", "warm_up"]
 
@@ -27,7 +27,8 @@ def cache_is_warm() -> bool | None:
     try:
         from numba.core.registry import CPUDispatcher
 
-        dispatchers = [v for v in vars(_fast).values() if isinstance(v, CPUDispatcher)]
+        dispatchers: list[Any] = [v for v in vars(_fast).values()
+                                  if isinstance(v, CPUDispatcher)]
         # numba's index loader returns {} for a missing or stale (source changed) index.
         return bool(dispatchers) and all(
             bool(d._cache._cache_file._load_index()) for d in dispatchers)
