@@ -33,7 +33,7 @@ def test_paper_geometry_in_metres() -> None:
     lo = load_mission(MISSIONS / "paper-low-visibility.toml")
     assert hi.search.theta == 0.7 and lo.search.theta == 0.2
     assert hi.sim.theta == 0.7 and lo.sim.theta == 0.2
-    # 0.1 m/px and 60° hfov: h_min ≈ 2.17 m, h_max ≈ 7.58 m = 3.5 h_min (NOTES.md)
+    # 0.1 m/px and 60° hfov: h_min ≈ 2.17 m, h_max ≈ 7.58 m = 3.5 h_min (docs/paper-notes.md)
     assert hi.altitude.h_min_m == pytest.approx(2.165, abs=0.005)
     assert hi.altitude.h_max_m == pytest.approx(7.578, abs=0.005)
     assert hi.res_m == pytest.approx(0.1, rel=1e-3)

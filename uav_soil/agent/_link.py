@@ -1,6 +1,6 @@
 """The MAVLink link: transports for MAVSDK-style URLs, pymavlink's generated codec, a .tlog.
 
-Why pymavlink here and not MAVSDK 4 (see /work/shared/mavlink/NOTES.md):
+Why pymavlink here and not MAVSDK 4 (docs/mavlink-notes.md has the whole account):
 
 * MAVSDK's offboard plugin re-sends the last setpoint from its own C++ thread; when the
   coroutine that produces setpoints dies, stale setpoints keep flowing and PX4's offboard-loss

@@ -598,7 +598,8 @@ class Vehicle:
         """Health, position estimate, GPS and home, flavour by flavour."""
         deadline = time.monotonic() + self.safety.connect_timeout_s
         if self.autopilot == "ardupilot":
-            # ArduPilot sends only what is asked for (MAVSDK asks for nothing: NOTES.md).
+            # ArduPilot sends only what is asked for; MAVSDK asks for nothing
+            # (docs/mavlink-notes.md).
             for msg_id in _ARDUPILOT_STREAMS:
                 with contextlib.suppress(CommandError):
                     await self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,

@@ -40,7 +40,7 @@ class CampaignConfig:
     generator: Literal["fast", "literal"] = "fast"
     """Soil map generator (``literal`` is the paper's full-resolution pipeline)."""
     visibility: Literal["calibrated", "paper"] = "calibrated"
-    """Visibility constants: calibrated (NOTES.md) or the paper's variance 0.15."""
+    """Visibility constants: calibrated (docs/paper-notes.md) or the paper's variance 0.15."""
     on_sighting: Literal["descend", "ascend"] = "descend"
     """Height change on a sighting (Algorithm 1's literal reading is ``ascend``)."""
     f_means: Literal["dive", "explore"] = "dive"

@@ -1,6 +1,7 @@
 """One search episode on a soil map: the pure core under the env and the campaign.
 
-Termination is checked on the observation after each action (NOTES.md "Termination"):
+Termination is checked on the observation after each action (docs/paper-notes.md,
+"Termination and distance"):
 ``found`` when zh < 0.1 and the binary scan has more than 95 % soil; ``out_of_bounds`` when
 the commanded position leaves the map (the step counts, the agent does not move);
 ``truncated`` after 300 actions. Distance is the 3-D path length with height expressed as the

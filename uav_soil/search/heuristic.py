@@ -1,7 +1,8 @@
 """The paper's heuristic: the centroid of the largest soil contour in the binary image.
 
 Spotted means the largest external contour has a non-zero area (the A of Eq. 2); a lone
-false-positive pixel has a contour of area 0 and is not a sighting (NOTES.md "Heuristic").
+false-positive pixel has a contour of area 0 and is not a sighting (docs/paper-notes.md,
+"The heuristic").
 """
 
 from __future__ import annotations

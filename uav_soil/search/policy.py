@@ -4,7 +4,7 @@ One implementation, used by the Gymnasium env, the campaign and the flight agent
 works in the planar unit of its world ("world pixels": map pixels in simulation, virtual
 pixels of ``footprint_m(h_min) / 25`` metres in flight) with the map's axes (x east, y south).
 
-Defaults follow NOTES.md "Heuristic"; the paper-literal readings stay selectable:
+Defaults follow docs/paper-notes.md, "The heuristic"; the paper-literal readings stay selectable:
 
 * on a sighting move ``gamma * (centroid - image centre)`` and **descend** one level
   (``on_sighting="ascend"`` is Algorithm 1's literal "ascend");

@@ -24,7 +24,7 @@ Generator = Literal["fast", "literal"]
 
 @dataclass(frozen=True, kw_only=True)
 class MapConfig:
-    """How soil maps are generated (the paper's pipeline, NOTES.md "Map generation")."""
+    """How soil maps are generated (the paper's pipeline, docs/paper-notes.md)."""
 
     size_px: int = 1000
     """Side of the square map in pixels."""
@@ -115,7 +115,7 @@ _FAST_FACTOR = 5
 
 
 def _field_literal(rng_noise: np.ndarray, cfg: MapConfig) -> np.ndarray:
-    # float32 before the blur: a uint8 blur at sigma 25 leaves ~8 grey levels (NOTES.md).
+    # float32 before the blur: a uint8 blur at sigma 25 leaves ~8 grey levels (docs/paper-notes.md).
     blurred = cv2.GaussianBlur(rng_noise.astype(np.float32), (0, 0), cfg.sigma_px)
     return cv2.normalize(blurred, None, 0.0, 255.0, cv2.NORM_MINMAX)
 

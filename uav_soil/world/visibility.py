@@ -2,8 +2,8 @@
 
 ``alpha = sigmoid(zh / theta) + nu`` (clipped to [0, 1]) is the weight of a noise image that is
 mostly 0; ``blended = (1 - alpha) * view + alpha * noise`` is thresholded at ``t``. The literal
-constants hide all soil (NOTES.md "Visibility"), so the calibrated ones are the default and the
-paper's ``variance 0.15`` is the ``paper`` preset.
+constants hide all soil (docs/paper-notes.md, "Visibility"), so the calibrated ones are the
+default and the paper's ``variance 0.15`` is the ``paper`` preset.
 """
 
 from __future__ import annotations
