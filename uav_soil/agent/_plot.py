@@ -1,5 +1,6 @@
 """trajectory.png: the track and the scans over the soil map (simulation) or over the captured
-footprints (real flights). Axes are east (x) and north (y) in metres around home."""
+footprints (real flights). Axes are east (x) and north (y) in metres around home; a second
+panel zooms on the flown region when it is small against the area."""
 
 from __future__ import annotations
 
@@ -11,8 +12,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from matplotlib.patches import Polygon
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Polygon, Rectangle
 
+from uav_soil._style import FOUND, HOME, NOT_SOIL, SCAN, TRACK, soil_cmap, soil_legend_handles
 from uav_soil.agent._events import TrackWriter
 from uav_soil.agent._mission import Mission
 
@@ -32,55 +35,111 @@ def _footprint(north: float, east: float, side: float, yaw_deg: float) -> list[t
     return pts
 
 
-def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
-                    captures: list[dict[str, float]], summary: dict[str, Any],
-                    sim_context: dict[str, Any] | None) -> None:
-    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+ZOOM_BELOW = 0.4
+"""Zoom panel when the flown region is narrower than this share of the area's side."""
+MIN_ZOOM_M = 6.0
+"""Smallest side of the zoomed view, metres."""
+
+
+def _flown_box(points: list[tuple[float, float]], pad: float) -> tuple[float, float, float,
+                                                                         float]:
+    """A square (east_min, east_max, north_min, north_max) around ``points`` plus ``pad``."""
+    es = [e for e, _ in points]
+    ns = [n for _, n in points]
+    ce, cn = (min(es) + max(es)) / 2, (min(ns) + max(ns)) / 2
+    half = max(max(es) - min(es), max(ns) - min(ns), MIN_ZOOM_M) / 2 + pad
+    return ce - half, ce + half, cn - half, cn + half
+
+
+def _draw(ax: Any, mission: Mission, world: Any, scans: list[list[tuple[float, float]]],
+          rows: list[tuple[float, float]], found: dict[str, float] | None, lw: float) -> None:
     a = mission.area
-    world = (sim_context or {}).get("world")
     if world is not None:
         m = world.soil.mask
         cx, cy = world.soil.center_px
         r = world.res_m
         extent = (-cx * r - r / 2, (m.shape[1] - cx) * r - r / 2,
                   -(m.shape[0] - cy) * r + r / 2, cy * r + r / 2)
-        ax.imshow(m, cmap="copper", extent=extent, origin="upper", alpha=0.75,
+        ax.imshow(m, cmap=soil_cmap(), vmin=0, vmax=255, extent=extent, origin="upper",
                   interpolation="nearest")
-    if a.polygon_ne:
-        ax.add_patch(Polygon([(e, n) for n, e in a.polygon_ne], fill=False, ec="k", lw=1.2,
-                             label="area"))
-    else:
-        ax.add_patch(Polygon([(a.east_min_m, a.north_min_m), (a.east_max_m, a.north_min_m),
-                              (a.east_max_m, a.north_max_m), (a.east_min_m, a.north_max_m)],
-                             fill=False, ec="k", lw=1.2, label="area"))
+    corners = ([(e, n) for n, e in a.polygon_ne] if a.polygon_ne else
+               [(a.east_min_m, a.north_min_m), (a.east_max_m, a.north_min_m),
+                (a.east_max_m, a.north_max_m), (a.east_min_m, a.north_max_m)])
+    ax.add_patch(Polygon(corners, fill=False, ec="k" if world is None else "w", lw=1.2,
+                         ls="--"))
+    for poly in scans:
+        ax.add_patch(Polygon(poly, fill=world is None, fc="tab:green", alpha=0.25 if world
+                             is None else 0.9, ec="tab:green" if world is None else SCAN,
+                             lw=0.6 * lw))
+    if rows:
+        ax.plot([e for e, _ in rows], [n for _, n in rows], "-", color=TRACK, lw=1.4 * lw)
+    ax.plot([0], [0], "^", ms=9, mfc=HOME, mec="k", mew=1.2)
+    if found:
+        ax.plot([found["east_m"]], [found["north_m"]], "*", ms=18, mfc=FOUND, mec="k",
+                mew=1.0)
+    ax.set_aspect("equal")
+
+
+def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
+                    captures: list[dict[str, float]], summary: dict[str, Any],
+                    sim_context: dict[str, Any] | None) -> None:
+    """Write trajectory.png: the whole area, and beside it a zoom on the flown region when
+    that is small against the area; soil / not soil in the colours of demo.png."""
+    a = mission.area
+    world = (sim_context or {}).get("world")
     cam = mission.camera.model
-    for i, c in enumerate(captures):
+    scans = []
+    for c in captures:
         if not all(math.isfinite(c[k]) for k in ("north_m", "east_m", "height_m")):
             continue
         yaw = c["yaw_deg"] if math.isfinite(c["yaw_deg"]) else 0.0
-        ax.add_patch(Polygon(_footprint(c["north_m"], c["east_m"],
-                                        cam.footprint_m(max(c["height_m"], 0.0)), yaw),
-                             fill=world is None, fc="tab:green", alpha=0.25 if world is None
-                             else 0.6, ec="tab:cyan", lw=0.6,
-                             label="scans" if i == 0 else None))
-    rows = [(n, e) for n, e, _ in track.rows if math.isfinite(n) and math.isfinite(e)]
-    if rows:
-        ax.plot([e for _, e in rows], [n for n, _ in rows], "-", color="tab:blue", lw=1.0,
-                label="track")
-    ax.plot([0], [0], "k^", ms=8, label="home")
-    found = summary.get("found")
-    if found:
-        ax.plot([found["east_m"]], [found["north_m"]], "r*", ms=16, label="found")
-    ax.set_xlabel("east of home [m]")
-    ax.set_ylabel("north of home [m]")
-    ax.set_aspect("equal")
+        scans.append(_footprint(c["north_m"], c["east_m"],
+                                cam.footprint_m(max(c["height_m"], 0.0)), yaw))
+    rows = [(e, n) for n, e, _ in track.rows if math.isfinite(n) and math.isfinite(e)]
+    found = summary.get("found") or None
+    points = rows + [p for poly in scans for p in poly] + [(0.0, 0.0)]
+    side = max(a.east_max_m - a.east_min_m, a.north_max_m - a.north_min_m)
+    box = _flown_box(points, pad=1.0)
+    zoom = box[1] - box[0] < ZOOM_BELOW * side
+    fig, axes = plt.subplots(1, 2 if zoom else 1, figsize=(12 if zoom else 7, 6.6), dpi=100,
+                             squeeze=False)
+    full = axes[0][0]
+    _draw(full, mission, world, scans, rows, found, lw=0.7 if zoom else 1.0)
     pad = 2.0
-    ax.set_xlim(a.east_min_m - pad, a.east_max_m + pad)
-    ax.set_ylim(a.north_min_m - pad, a.north_max_m + pad)
-    ax.set_title(f"{mission.name}: {summary.get('status')} in {summary.get('steps')} steps, "
-                 f"{summary.get('distance_m', 0.0):.0f} m", fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    full.set_xlim(a.east_min_m - pad, a.east_max_m + pad)
+    full.set_ylim(a.north_min_m - pad, a.north_max_m + pad)
+    full.set_title("whole area" if zoom else "", fontsize=10)
+    if zoom:
+        e0, e1, n0, n1 = box
+        full.add_patch(Rectangle((e0, n0), e1 - e0, n1 - n0, fill=False, ec=FOUND, lw=1.5))
+        z = axes[0][1]
+        _draw(z, mission, world, scans, rows, found, lw=1.6)
+        z.set_xlim(e0, e1)
+        z.set_ylim(n0, n1)
+        z.set_title(f"flown region ({e1 - e0:.0f} m × {n1 - n0:.0f} m, red box)", fontsize=10)
+        for sp in z.spines.values():
+            sp.set_edgecolor(FOUND)
+            sp.set_linewidth(1.5)
+    for ax in axes[0]:
+        ax.set_xlabel("east of home [m]")
+    full.set_ylabel("north of home [m]")
+    handles = [
+        *(soil_legend_handles() if world is not None else []),
+        Line2D([], [], color=TRACK, lw=2, label="track"),
+        Patch(fc=NOT_SOIL if world is not None else "tab:green",
+              ec=SCAN if world is not None else "tab:green", label="scans (footprints)"),
+        Line2D([], [], ls="", marker="^", ms=9, mfc=HOME, mec="k", label="home"),
+        Patch(fc="none", ec="k" if world is None else "0.5", ls="--", label="area"),
+    ]
+    if found:
+        handles.append(Line2D([], [], ls="", marker="*", ms=14, mfc=FOUND, mec="k",
+                              label="found"))
+    fig.legend(handles=handles, loc="lower center",
+               ncol=len(handles) if zoom else math.ceil(len(handles) / 2), fontsize=9,
+               frameon=False, bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle(f"{mission.name}: {summary.get('status')} in {summary.get('steps')} steps, "
+                 f"{summary.get('distance_m', 0.0):.1f} m flown", fontsize=11)
+    fig.tight_layout(rect=(0, 0.07 if zoom else 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     plt.close(fig)
