@@ -30,7 +30,30 @@ def register(sub: Any) -> None:
                    help="target soil fraction (default: drawn from U(0.05, 0.5))")
     p.add_argument("--map", type=Path, default=None, help="use a PNG soil mask instead")
     p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON line instead of the report")
     p.set_defaults(func=run)
+
+
+PAPER_M_PER_PX = 0.1
+"""The paper missions' scale (1000 px = 100 m), used to state the report's distances in metres."""
+
+
+def _report(summary: dict[str, Any], world: SoilMap) -> str:
+    code = 0 if summary["status"] == "found" else 1
+    m = PAPER_M_PER_PX
+    lines = [
+        f"status       {summary['status']} (exit {code})",
+        f"method       {summary['method']}, θ = {summary['theta']}, seed {summary['seed']}",
+        f"map          {world.width_px} × {world.height_px} px, soil "
+        f"{100 * summary['abundance']:.1f} %",
+        f"steps        {summary['steps']}, distance {summary['distance_px']:.0f} px "
+        f"({summary['distance_px'] * m:.1f} m at the paper missions' {m} m/px)",
+        f"end          x {summary['final_x']:.0f} px, y {summary['final_y']:.0f} px, level "
+        f"{summary['final_level']}",
+        f"picture      {summary['picture']}",
+    ]
+    return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,9 +75,10 @@ def run(args: argparse.Namespace) -> int:
     summary = {"seed": args.seed, "method": spec.name, "theta": args.theta,
                "abundance": world.abundance, "status": result.status, "steps": result.steps,
                "distance_px": round(result.distance_px, 2), "final_x": result.final_x,
-               "final_y": result.final_y, "picture": str(png)}
+               "final_y": result.final_y, "final_level": result.final_level,
+               "picture": str(png)}
     (args.out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(json.dumps(summary))
+    print(json.dumps(summary) if args.json else _report(summary, world))
     return 0 if result.status == "found" else 1
 
 
@@ -65,27 +89,33 @@ def draw_episode(world: SoilMap, result: EpisodeResult, cfg: EpisodeConfig, path
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Patch, Rectangle
+
+    from uav_soil._style import FOUND, HOME, NOT_SOIL, SCAN, TRACK, soil_cmap, soil_legend_handles
 
     assert result.track is not None, "draw_episode needs a result recorded with record=True"
-    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
-    ax.imshow(world.mask, cmap="Greys", vmin=0, vmax=400, interpolation="nearest")
+    fig, ax = plt.subplots(figsize=(7, 7.4), dpi=110)
+    ax.imshow(world.mask, cmap=soil_cmap(), vmin=0, vmax=255, interpolation="nearest")
     track = result.track
     for x, y, level in track:
         side = cfg.footprint.crop_px(int(level))
         ax.add_patch(Rectangle((x - side / 2, y - side / 2), side, side, fill=False,
-                               lw=0.5, ec="tab:blue", alpha=0.5))
-    ax.plot(track[:, 0], track[:, 1], "-", color="tab:red", lw=1.2, label="track")
-    ax.plot(track[0, 0], track[0, 1], "o", ms=10, mfc="none", mec="black", mew=2, label="start")
+                               lw=0.5, ec=SCAN, alpha=0.8))
+    ax.plot(track[:, 0], track[:, 1], "-", color=TRACK, lw=1.4, label="track")
+    ax.plot(track[0, 0], track[0, 1], "^", ms=10, mfc=HOME, mec="black", mew=1.2,
+            label="start")
     end_style = "*" if result.status == "found" else "X"
-    ax.plot(track[-1, 0], track[-1, 1], end_style, ms=16, color="gold", mec="black",
+    ax.plot(track[-1, 0], track[-1, 1], end_style, ms=16, color=FOUND, mec="black",
             label=result.status)
     ax.set_xlim(0, world.width_px)
     ax.set_ylim(world.height_px, 0)
     ax.set_xlabel("x (px, east)")
     ax.set_ylabel("y (px, south)")
     ax.set_title(title, fontsize=9)
-    ax.legend(loc="upper right", fontsize=8)
+    handles, _ = ax.get_legend_handles_labels()
+    handles[1:1] = [Patch(fc=NOT_SOIL, ec=SCAN, label="scans (footprints)")]
+    ax.legend(handles=[*soil_legend_handles(), *handles], loc="upper center",
+              bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -13,20 +13,35 @@ import numpy as np
 from uav_soil.cli import main
 
 
-def test_demo_draws_an_episode(tmp_path: Path, capsys) -> None:
+def _has_colour(png: np.ndarray, hex_rgb: str, min_share: float = 0.01) -> bool:
+    r, g, b = (int(hex_rgb[i:i + 2], 16) for i in (1, 3, 5))
+    close = np.abs(png.astype(int) - np.array([b, g, r])).sum(axis=2) <= 12
+    return bool(close.mean() >= min_share)
+
+
+def test_demo_draws_an_episode_and_reports_it_readably(tmp_path: Path, capsys) -> None:
+    from uav_soil._style import NOT_SOIL, SOIL
+
     code = main(["demo", "--seed", "3", "--out", str(tmp_path)])
-    out = json.loads(capsys.readouterr().out)
-    assert code == (0 if out["status"] == "found" else 1)
+    report = capsys.readouterr().out
+    saved = json.loads((tmp_path / "demo.json").read_text())
+    assert code == (0 if saved["status"] == "found" else 1)
+    lines = report.splitlines()
+    assert lines[0] == f"status       {saved['status']} (exit {code})"
+    assert any(ln.startswith(f"steps        {saved['steps']}, distance") for ln in lines)
+    assert f"picture      {tmp_path / 'demo.png'}" in lines and "{" not in report
     png = cv2.imread(str(tmp_path / "demo.png"))
     assert png is not None and png.shape[0] > 400
-    assert json.loads((tmp_path / "demo.json").read_text())["steps"] == out["steps"]
+    # the soil colours of trajectory.png, not grey on white
+    assert _has_colour(png, SOIL) and _has_colour(png, NOT_SOIL)
 
 
 def test_demo_on_a_png_map(tmp_path: Path, capsys) -> None:
     mask = np.zeros((400, 400), np.uint8)
     mask[150:260, 230:340] = 255
     cv2.imwrite(str(tmp_path / "m.png"), mask)
-    code = main(["demo", "--map", str(tmp_path / "m.png"), "--out", str(tmp_path / "o")])
+    code = main(["demo", "--map", str(tmp_path / "m.png"), "--out", str(tmp_path / "o"),
+                 "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["status"] == "found"
 
