@@ -14,7 +14,7 @@ from typing import Any
 
 from uav_soil.campaign.claims import SPARSE, Claim, _ci, _Data, _p, evaluate_claims
 from uav_soil.campaign.config import CampaignConfig
-from uav_soil.campaign.figures import FIGURES, write_figures
+from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, write_figures
 from uav_soil.campaign.runner import Row
 from uav_soil.campaign.summary import read_rows
 from uav_soil.errors import ConfigError
@@ -118,13 +118,21 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
         lines.append(f"| {name} | {default} | {literal} |")
     lines += ["", "## Figures", ""]
     captions = {
-        "visibility": "Fig. 5 stand-in: false-negative and false-positive pixel rates vs "
-                      "height for both theta (the visibility model).",
-        "success": "Fig. 6 stand-in: success vs soil abundance per method.",
-        "steps": "Fig. 7 stand-in: mean steps of successes vs abundance.",
-        "distance": "Fig. 8 stand-in: mean distance of successes vs abundance.",
-        "failures": "Fig. 9 stand-in: outcomes by visibility in maps with < 15 % soil.",
-        "heuristic_lissajous": "heuristic+Lissajous in both visibilities.",
+        "visibility": "Fig. 5 stand-in: the visibility model — share of soil pixels missed "
+                      "(left) and of empty pixels read as soil (right) against height, for "
+                      "each theta, from 400 simulated views per height.",
+        "success": "Fig. 6 stand-in: success against the map's soil abundance (5-point bins), "
+                   f"one panel per theta; {INTERVALS['success']}.",
+        "steps": "Fig. 7 stand-in: mean steps of the successful episodes against abundance "
+                 f"(log axis); {INTERVALS['steps']}.",
+        "distance": "Fig. 8 stand-in: mean distance flown by the successful episodes against "
+                    f"abundance, in metres at {M_PER_PX} m per map pixel (the paper map, "
+                    f"1000 px = 100 m; log axis); {INTERVALS['distance']}.",
+        "failures": "Fig. 9 stand-in: how the episodes on sparse maps (< 15 % soil) end, per "
+                    "method and theta.",
+        "heuristic_lissajous": "heuristic+Lissajous in both visibilities: success (95 % "
+                               "Wilson interval) and mean steps of successes (95 % normal "
+                               "interval) against abundance.",
     }
     for key, name in FIGURES.items():
         lines += [f"![{captions[key]}]({figure_dir}/{name})", "", f"*{captions[key]}*", ""]

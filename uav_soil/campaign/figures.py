@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -13,14 +14,16 @@ import itertools
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
+from uav_soil._style import MethodStyle, method_styles
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import Row
 from uav_soil.campaign.summary import wilson
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.visibility import VisibilityModel
 
-__all__ = ["FIGURES", "write_figures"]
+__all__ = ["FIGURES", "INTERVALS", "M_PER_PX", "write_figures"]
 
 FIGURES = {
     "visibility": "fig5_visibility.png",
@@ -64,69 +67,155 @@ def _binned(rows: Sequence[Row], method: str, theta: float, value: str
     return np.array(xs), np.array(ys), np.array(los), np.array(his)
 
 
+M_PER_PX = 0.1
+"""Metres per map pixel of the paper missions (a 1000 px map is a 100 m field): distances in
+the figures are map px × this, and the axis says so."""
+INTERVALS = {
+    "success": "bars: 95 % Wilson interval",
+    "steps": "bars: 95 % normal interval of the mean",
+    "distance": "bars: 95 % normal interval of the mean",
+}
+"""What the error bars of each per-abundance figure mean (also in its caption)."""
+_DPI = 110
+
+
+def _note(fig: Any, text: str) -> None:
+    fig.text(0.5, 0.005, text, ha="center", va="bottom", fontsize=8, color="0.3")
+
+
+def _legend_below(fig: Any, ax: Any, ncol: int) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=9, frameon=False,
+               bbox_to_anchor=(0.5, 0.04))
+
+
+def _errorbars(ax: Any, x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               st: MethodStyle, label: str) -> None:
+    err = np.nan_to_num(np.clip(np.vstack((y - lo, hi - y)), 0.0, None))
+    ax.errorbar(x, y, yerr=err, color=st.colour, marker=st.marker,
+                ms=st.marker_size, mfc="white", mew=1.4, ls=st.line, lw=1.4, capsize=2.5,
+                elinewidth=0.9, label=label)
+
+
 def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: str,
-                  path: Path) -> None:
-    fig, axes = plt.subplots(1, len(cfg.thetas), figsize=(5.5 * len(cfg.thetas), 4.2),
+                  path: Path, scale: float = 1.0) -> None:
+    methods = cfg.method_names
+    styles = method_styles(methods)
+    fig, axes = plt.subplots(1, len(cfg.thetas), figsize=(5.6 * len(cfg.thetas), 5.0),
                              sharey=True, squeeze=False)
+    # Methods sit side by side within each 5-point bin so that equal values stay visible.
+    width = 2.5
+    lows = []
     for ax, theta in zip(axes[0], cfg.thetas, strict=True):
-        for m in cfg.method_names:
+        for i, m in enumerate(methods):
             x, y, lo, hi = _binned(rows, m, theta, value)
-            ax.plot(x, y, marker="o", ms=3, label=m)
-            ax.fill_between(x, lo, hi, alpha=0.15)
-        ax.set_title(f"theta = {theta}")
-        ax.set_xlabel("soil abundance (%)")
+            if not x.size:
+                continue
+            dx = (i - (len(methods) - 1) / 2) * width / max(1, len(methods) - 1)
+            _errorbars(ax, x + dx, y * scale, lo * scale, hi * scale, styles[m], m)
+            lows.append(float(np.nanmin(lo * scale)))
+        ax.set_title(f"θ = {theta} ({'high' if theta >= 0.5 else 'low'} visibility)",
+                     fontsize=11)
+        ax.set_xlabel("soil abundance of the map (%)", fontsize=10)
+        ax.set_xticks(100 * _EDGES)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel(ylabel)
-    axes[0][-1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+        ax.tick_params(labelsize=9)
+    if value == "success" and lows:
+        axes[0][0].set_ylim(max(0.0, min(lows) - 2.0), 101.0)
+    elif lows:
+        # steps and distance span more than a decade: a log axis keeps the cheap methods apart
+        axes[0][0].set_yscale("log")
+        axes[0][0].yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axes[0][0].yaxis.set_major_formatter(ScalarFormatter())
+        axes[0][0].yaxis.set_minor_formatter(NullFormatter())
+    axes[0][0].set_ylabel(ylabel, fontsize=10)
+    _legend_below(fig, axes[0][0], ncol=min(len(methods), 3))
+    _note(fig, f"Points: 5-point abundance bins (bins with < 10 maps left out), offset "
+          f"sideways per method; {INTERVALS[value]}"
+          + (" (successes only)." if value != "success" else "."))
+    n_rows = math.ceil(len(methods) / 3)
+    fig.tight_layout(rect=(0, 0.06 + 0.045 * n_rows, 1, 1))
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
 
 def _visibility(cfg: CampaignConfig, path: Path, seed: int) -> None:
     rng = np.random.default_rng(seed)
     levels = np.arange(LEVELS + 1)
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    zh = levels / LEVELS
+    fig, (fn_ax, fp_ax) = plt.subplots(1, 2, figsize=(10, 4.4))
+    rates = {}
     for theta in cfg.thetas:
         vm = VisibilityModel.preset(cfg.visibility, theta)
-        rates = np.array([vm.error_rates(int(lv), rng, trials=400) for lv in levels])
-        ax.plot(levels / LEVELS, 100 * rates[:, 0], marker="o", label=f"FN, theta {theta}")
-        ax.plot(levels / LEVELS, 100 * rates[:, 1], marker="s", ls="--",
-                label=f"FP, theta {theta}")
-    ax.set_xlabel("normalised height zh")
-    ax.set_ylabel("pixel error rate (%)")
-    ax.set_title(f"Visibility model ({cfg.visibility})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+        rates[theta] = np.array([vm.error_rates(int(lv), rng, trials=400) for lv in levels])
+    styles = method_styles([f"θ = {t}" for t in cfg.thetas])
+    for theta in cfg.thetas:
+        st = styles[f"θ = {theta}"]
+        fn_ax.plot(zh, 100 * rates[theta][:, 0], color=st.colour, marker=st.marker,
+                   ls=st.line, ms=st.marker_size, mfc="white", mew=1.4, label=f"θ = {theta}")
+    fp = [100 * rates[t][:, 1] for t in cfg.thetas]
+    coincide = len(fp) > 1 and float(np.max(np.ptp(np.vstack(fp), axis=0))) < 0.3
+    for theta, curve in zip(cfg.thetas, fp, strict=True):
+        st = styles[f"θ = {theta}"]
+        label = (f"θ = {theta}" + (" (curves coincide)" if coincide
+                                   and theta == cfg.thetas[0] else ""))
+        fp_ax.plot(zh, curve, color=st.colour, marker=st.marker, ls=st.line,
+                   ms=st.marker_size + (3 if coincide and theta == cfg.thetas[0] else 0),
+                   mfc="white", mew=1.4, label=label)
+    fn_ax.set_title("missed soil (false negatives)", fontsize=11)
+    fp_ax.set_title("phantom soil (false positives)", fontsize=11)
+    fn_ax.set_ylim(-2, 102)
+    fp_ax.set_ylim(0, max(3.0, 1.3 * float(np.max(fp))))
+    for ax in (fn_ax, fp_ax):
+        ax.set_xlabel("normalised height zh (0 = lowest level)", fontsize=10)
+        ax.set_ylabel("share of pixels (%)", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=9, loc="lower center" if ax is fp_ax else "center right")
+    fig.suptitle(f"Visibility model ({cfg.visibility} constants), 400 simulated views per "
+                 "height", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
 
+_OUTCOMES = (("found", "found", "#009E73", ""), ("truncated", "truncated (looping)", "#E69F00",
+                                                   "//"),
+             ("out_of_bounds", "out of bounds", "#D55E00", "xx"))
+
+
 def _failures(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
-    labels, shares = [], []
+    labels, shares, counts = [], [], []
     for m in cfg.method_names:
         for theta in cfg.thetas:
             b = [r for r in rows if r["method"] == m and r["theta"] == theta
                  and r["abundance"] < 0.15]
             n = max(1, len(b))
-            labels.append(f"{m}\ntheta {theta}")
+            labels.append(f"{m}, θ = {theta}")
+            counts.append(len(b))
             shares.append([100 * sum(r["status"] == s for r in b) / n
-                           for s in ("found", "truncated", "out_of_bounds")])
+                           for s, _, _, _ in _OUTCOMES])
     arr = np.array(shares)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(labels)), 4.8))
-    x = np.arange(len(labels))
-    bottom = np.zeros(len(labels))
-    for j, (name, colour) in enumerate((("found", "tab:green"), ("truncated", "tab:orange"),
-                                        ("out of bounds", "tab:red"))):
-        ax.bar(x, arr[:, j], bottom=bottom, label=name, color=colour)
-        bottom += arr[:, j]
-    ax.set_xticks(x, labels, rotation=60, ha="right", fontsize=7)
-    ax.set_ylabel("share of episodes (%)")
-    ax.set_title("Outcomes in sparse maps (< 15 % soil)")
-    ax.legend(fontsize=8)
+    fig, ax = plt.subplots(figsize=(9, 0.42 * len(labels) + 1.8))
+    y = np.arange(len(labels))[::-1]
+    left = np.zeros(len(labels))
+    for j, (_, name, colour, hatch) in enumerate(_OUTCOMES):
+        ax.barh(y, arr[:, j], left=left, label=name, color=colour, hatch=hatch,
+                edgecolor="white", height=0.75)
+        for yi, lft, w in zip(y, left, arr[:, j], strict=True):
+            if w >= 4:
+                ax.text(lft + w / 2, yi, f"{w:.0f} %", ha="center", va="center", fontsize=8,
+                        color="white" if j == 0 else "black")
+        left += arr[:, j]
+    ax.set_yticks(y, labels, fontsize=9)
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("share of episodes (%)", fontsize=10)
+    per_bar = (f"{min(counts)}" if min(counts) == max(counts)
+               else f"{min(counts)}–{max(counts)}")
+    ax.set_title(f"Outcomes in sparse maps (< 15 % soil, {per_bar} maps per bar)", fontsize=11)
+    ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3,
+              frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
 
@@ -134,23 +223,27 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
     method = "heuristic+lissajous"
     if method not in cfg.method_names:
         method = cfg.method_names[-1]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = method_styles([f"θ = {t}" for t in cfg.thetas])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
     for theta in cfg.thetas:
-        x, y, lo, hi = _binned(rows, method, theta, "success")
-        axes[0].plot(x, y, marker="o", ms=3, label=f"theta {theta}")
-        axes[0].fill_between(x, lo, hi, alpha=0.15)
-        x, y, lo, hi = _binned(rows, method, theta, "steps")
-        axes[1].plot(x, y, marker="o", ms=3, label=f"theta {theta}")
-        axes[1].fill_between(x, lo, hi, alpha=0.15)
-    axes[0].set_ylabel("success (%)")
-    axes[1].set_ylabel("mean steps (successes)")
+        st = styles[f"θ = {theta}"]
+        for ax, value in zip(axes, ("success", "steps"), strict=True):
+            x, y, lo, hi = _binned(rows, method, theta, value)
+            if x.size:
+                dx = -0.4 if theta == cfg.thetas[0] else 0.4
+                _errorbars(ax, x + dx, y, lo, hi, st, f"θ = {theta}")
+    axes[0].set_ylabel("success (%)", fontsize=10)
+    axes[1].set_ylabel("mean steps of successes", fontsize=10)
     for ax in axes:
-        ax.set_xlabel("soil abundance (%)")
+        ax.set_xlabel("soil abundance of the map (%)", fontsize=10)
+        ax.set_xticks(100 * _EDGES)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{method} in both visibilities")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+        ax.legend(fontsize=9)
+    fig.suptitle(f"{method} in both visibilities", fontsize=11)
+    _note(fig, "Points: 5-point abundance bins; bars: 95 % Wilson interval (success), 95 % "
+          "normal interval of the mean (steps).")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
 
@@ -159,8 +252,9 @@ def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> li
     paths = {k: out_dir / v for k, v in FIGURES.items()}
     _visibility(cfg, paths["visibility"], cfg.seed)
     _vs_abundance(rows, cfg, "success", "success (%)", paths["success"])
-    _vs_abundance(rows, cfg, "steps", "mean steps (successes)", paths["steps"])
-    _vs_abundance(rows, cfg, "distance", "mean distance, px (successes)", paths["distance"])
+    _vs_abundance(rows, cfg, "steps", "mean steps of successes", paths["steps"])
+    _vs_abundance(rows, cfg, "distance", f"mean distance of successes (m, at {M_PER_PX} m/px)",
+                  paths["distance"], scale=M_PER_PX)
     _failures(rows, cfg, paths["failures"])
     _heuristic_lissajous(rows, cfg, paths["heuristic_lissajous"])
     return list(paths.values())
