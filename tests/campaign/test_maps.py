@@ -59,19 +59,36 @@ def test_fast_matches_literal(a: float) -> None:
     assert _z(hc, lc) > 4.0 and _z(ha, la) > 4.0 and _z(hf, lf) > 4.0
 
 
-def test_fast_and_literal_maps_give_the_same_success_rates() -> None:
-    """The search does not notice the generator: success rates of the paper's methods on
-    fast and on literal maps agree (a pooled two-proportion z test; 48 maps each)."""
-    from uav_soil.campaign import CampaignConfig, run_campaign
+# Sample size of the success-rate comparison. The score of a map is its success rate over the
+# 10 episodes of the default campaign (5 methods x 2 thetas); over maps it has mean ~0.96 and
+# variance ~0.0099 (1,000-trial campaign, seed 0). To detect a 3-point difference between the
+# generators' mean scores with a two-sided 1 % test and 80 % power, each generator needs
+#   n = (z_0.995 + z_0.80)^2 * 2 * 0.0099 / 0.03^2 = (2.576 + 0.842)^2 * 22.0 = 257 maps.
+# The maps of this seed score a little noisier (260 maps could detect 3.1 points), so 290 are
+# drawn (2.9 points). The test also recomputes the detectable difference from the variances it
+# observes, so it fails rather than passes vacuously if the scores are noisier than that.
+SUCCESS_MAPS = 290
+Z_ALPHA, Z_POWER = 2.576, 0.842
 
-    rates = {}
+
+@pytest.mark.timeout(600)
+def test_fast_and_literal_maps_give_the_same_success_rates() -> None:
+    """The search does not notice the generator: the per-map success rates of the default
+    methods on fast and on literal maps agree, with the power to see a 3-point difference."""
+    from uav_soil.campaign import CampaignConfig, run_campaign
+    from uav_soil.campaign.runner import default_workers
+
+    scores = {}
     for gen in ("fast", "literal"):
-        cfg = CampaignConfig(trials=48, seed=31, generator=gen,  # type: ignore[arg-type]
-                             thetas=(0.7,))
-        rows = run_campaign(cfg, workers=1)
-        found = np.array([r["status"] == "found" for r in rows], float)
-        rates[gen] = found
-    f, lit = rates["fast"], rates["literal"]
-    p = (f.sum() + lit.sum()) / (f.size + lit.size)
-    se = np.sqrt(p * (1 - p) * (1 / f.size + 1 / lit.size))
-    assert abs(f.mean() - lit.mean()) / se < 4.0, (f.mean(), lit.mean())
+        cfg = CampaignConfig(trials=SUCCESS_MAPS, seed=31, generator=gen)  # type: ignore[arg-type]
+        rows = run_campaign(cfg, workers=default_workers())
+        per_map: dict[int, list[bool]] = {}
+        for r in rows:
+            per_map.setdefault(r["trial"], []).append(r["status"] == "found")
+        scores[gen] = np.array([np.mean(v) for v in per_map.values()])
+    f, lit = scores["fast"], scores["literal"]
+    assert f.size == lit.size == SUCCESS_MAPS
+    se = np.sqrt(f.var(ddof=1) / f.size + lit.var(ddof=1) / lit.size)
+    detectable = (Z_ALPHA + Z_POWER) * se
+    assert detectable <= 0.03, f"only a {100 * detectable:.1f}-point difference is detectable"
+    assert abs(f.mean() - lit.mean()) / se < Z_ALPHA, (f.mean(), lit.mean())
