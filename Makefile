@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 # RUN_STAMP: the package and its own dependencies (fly, demo, experiment, fidelity).
-# STAMP: plus the test and tools extras, Ray, MAVProxy (tests, linters, benchmarks).
+# STAMP: plus the test extra, Ray and MAVProxy (tests, linters, benchmarks).
 RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed
 
@@ -18,12 +18,12 @@ $(RUN_STAMP): pyproject.toml
 	touch $(RUN_STAMP)
 
 $(STAMP): $(RUN_STAMP)
-	$(PY) -m pip install -q -e '.[test,tools,ray]'
+	$(PY) -m pip install -q -e '.[test,ray]'
 	# MAVProxy's wheel pulls opencv-python (which breaks opencv-python-headless) and VTK:
 	# install what its router needs, then MAVProxy itself without its GUI dependencies.
 	$(PY) -m pip install -q pyserial pynmeagps defusedxml
 	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70'
-	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt, simplekml"
+	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt"
 	touch $(STAMP)
 
 # mosquitto for the MQTT tests: installed where we are root; elsewhere the tests fall back to

@@ -80,3 +80,22 @@ def test_wheel_installed_alone_flies_the_default_dry_run(tmp_path: Path) -> None
     dry2 = subprocess.run([exe, "fly", "--dry-run", "--mission", "field-survey.toml"], cwd=work,
                           env=env, capture_output=True, text=True, timeout=120)
     assert dry2.returncode == 0 and "field-survey" in dry2.stdout, dry2.stderr
+
+
+def test_documented_log_tool_reads_a_tlog(tmp_path: Path) -> None:
+    """docs/flying.md offers mavlogdump.py (installed with pymavlink) for flight.tlog."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import common as mavlink
+
+    tlog = tmp_path / "flight.tlog"
+    with tlog.open("wb") as f:
+        mav = mavlink.MAVLink(f, srcSystem=1, srcComponent=1)
+        for i in range(5):
+            msg = mavlink.MAVLink_global_position_int_message(
+                i * 100, 473977420 + i * 10, 85455940 + i * 10, 488000, 5000, 0, 0, 0, 0)
+            f.write(int((1.7e9 + i) * 1e6).to_bytes(8, "big") + msg.pack(mav))
+    tool = Path(sys.executable).parent / "mavlogdump.py"
+    dump = subprocess.run([sys.executable, str(tool), str(tlog)], capture_output=True,
+                          text=True, timeout=60, cwd=tmp_path)
+    assert dump.returncode == 0, dump.stderr
+    assert dump.stdout.count("GLOBAL_POSITION_INT") == 5, dump.stdout
