@@ -46,3 +46,18 @@ def test_small_runs_stay_in_process_large_ones_use_the_pool() -> None:
 
     assert _auto_workers(10) == 1
     assert _auto_workers(SMALL_RUN_EPISODES) == default_workers()
+
+
+def test_workers_forked_from_a_fork_safe_process_give_the_same_rows() -> None:
+    code = (
+        "from uav_soil.campaign.runner import allow_fork, run_campaign\n"
+        "from uav_soil.campaign.config import CampaignConfig\n"
+        "allow_fork()\n"
+        "cfg = CampaignConfig(trials=24, seed=7, max_steps=80)\n"
+        "one = run_campaign(cfg, workers=1)\n"
+        "two = run_campaign(cfg, workers=2, batch_size=3)\n"
+        "print(len(one), one == two)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["240", "True"]

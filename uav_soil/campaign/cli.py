@@ -141,6 +141,9 @@ def _auto_workers(episodes: int) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uav_soil.campaign.runner import allow_fork
+
+    allow_fork()  # before any cv2 call: local workers are then forked from this process
     from tqdm import tqdm
 
     from uav_soil.campaign.figures import write_figures
@@ -185,15 +188,17 @@ def run(args: argparse.Namespace) -> int:
     (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
     n_trials = len(cfg.trial_indices)
     compile_s = 0.0
+    t0 = time.perf_counter()
     if not args.plain and fast_available():
         from uav_soil.campaign._compile import cache_is_warm, warm_up
 
         if cache_is_warm() is False:
             # compile once here, announced, rather than silently in every worker
-            tc = time.perf_counter()
             warm_up(None if args.quiet else sys.stderr)
-            compile_s = time.perf_counter() - tc
-    t0 = time.perf_counter()
+            compile_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+        elif args.backend == "local" and workers > 1:
+            warm_up()  # load the compiled loop once here; the forked workers inherit it
     bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
     try:

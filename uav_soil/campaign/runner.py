@@ -166,6 +166,23 @@ def batches(indices: Sequence[int], workers: int, batch_size: int | None = None
     return [tuple(indices[i:i + batch_size]) for i in range(0, len(indices), batch_size)]
 
 
+_FORK_SAFE = False
+"""Set by :func:`allow_fork`: this process never ran OpenCV's thread pool, so workers can be
+forked from it directly (and start with its imports and compiled code) instead of from the
+fork server."""
+
+
+def allow_fork() -> None:
+    """Make this process safe to fork workers from: call before its first cv2 call (it turns
+    OpenCV's thread pool off, as the workers have it; a child forked from a process whose
+    pool ran can deadlock in its first cv2 call)."""
+    global _FORK_SAFE
+    import cv2
+
+    cv2.setNumThreads(0)
+    _FORK_SAFE = True
+
+
 def _init_worker() -> None:
     # One OpenCV thread per process: the processes already fill the cores.
     import cv2
@@ -179,10 +196,15 @@ def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers:
         for part in parts:
             yield len(part), run_batch(cfg_json, part, use_fast)
         return
-    # forkserver, not fork: a forked child of a process whose OpenCV thread pool already ran
-    # can deadlock in its first cv2 call.
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["uav_soil.campaign.runner", "uav_soil.campaign._warm"])
+    # forkserver unless allow_fork() was called: a forked child of a process whose OpenCV
+    # thread pool already ran can deadlock in its first cv2 call. Forking saves the server's
+    # start (a fresh interpreter importing numpy, OpenCV and numba: most of a second).
+    ctx: Any
+    if _FORK_SAFE:
+        ctx = multiprocessing.get_context("fork")
+    else:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["uav_soil.campaign.runner", "uav_soil.campaign._warm"])
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
                              mp_context=ctx) as pool:
         pending: set[Future[list[Row]]] = set()
