@@ -96,14 +96,16 @@ def test_c3_counts_each_measure() -> None:
     p = _claim("C3", cheap)
     assert p.verdict == "partly" and "fewer steps in 8" in p.reasoning
     assert "succeeds more often in 0" in p.reasoning and "looping" in p.reasoning
+    # the constructed maps are all sparse: the difference is the same there and overall
+    assert "in 0 of 4 cases and less in 0" in p.reasoning
 
 
 @pytest.mark.parametrize("dist, steps, verdict, words", [
-    (0.8, 1.0, "holds", ("80%", "inside the 70%–90%", "100% of its steps")),
-    (0.5, 0.5, "does not hold", ("50%", "less than it; below", "fewer; below")),
-    (1.5, 1.5, "does not hold", ("150%", "more than it; above", "more; above")),
-    (0.8, 0.5, "partly", ("inside the 70%", "fewer; below")),
-    (0.5, 1.0, "partly", ("below the 70%", "inside the 80%")),
+    (0.8, 1.0, "holds", ("80 %", "inside the 70 %–90 %", "100 % of its steps")),
+    (0.5, 0.5, "does not hold", ("50 %", "less than it; below", "fewer; below")),
+    (1.5, 1.5, "does not hold", ("150 %", "more than it; above", "more; above")),
+    (0.8, 0.5, "partly", ("inside the 70 %", "fewer; below")),
+    (0.5, 1.0, "partly", ("below the 70 %", "inside the 80 %")),
 ])
 def test_c4_direction_and_verdict(dist: float, steps: float, verdict: str,
                                   words: tuple[str, ...]) -> None:

@@ -201,7 +201,7 @@ def _c3(d: _Data) -> Claim:
     parts: list[str] = []
     wins = {"success": 0, "steps": 0, "distance": 0}
     n = 0
-    larger_in_sparse, pairs = 0, 0
+    better_sparse, worse_sparse, pairs = 0, 0, 0
     for pat in (ES, LI):
         for t in d.cfg.thetas:
             gap: dict[str, float] = {}
@@ -221,9 +221,10 @@ def _c3(d: _Data) -> Claim:
                              f"{dst:+.1f}, distance {dd:+.0f} px")
             if len(gap) == 2:
                 pairs += 1
-                # "most in sparse maps": the heuristic's advantage (success difference) is
-                # larger there than over all maps
-                larger_in_sparse += gap[SPARSE] > gap["all"]
+                # "most in sparse maps": the success difference (heuristic - naive) is more
+                # in the heuristic's favour there than over all maps
+                better_sparse += gap[SPARSE] > gap["all"]
+                worse_sparse += gap[SPARSE] < gap["all"]
     total = sum(wins.values())
     if total == 3 * n:
         verdict = "holds"
@@ -235,8 +236,9 @@ def _c3(d: _Data) -> Claim:
               f"fewer steps in {wins['steps']}, travels less in {wins['distance']} and "
               f"succeeds more often in {wins['success']} (steps and distance are means over "
               "successes).")
-    reason += (f" Its success advantage is larger in sparse maps than over all maps in "
-               f"{larger_in_sparse} of {pairs} cases.")
+    reason += (f" The success difference (heuristic − naive) is more in the heuristic's favour "
+               f"in sparse maps than over all maps in {better_sparse} of {pairs} cases and "
+               f"less in {worse_sparse}.")
     h, nv = d.cell(H_LI, HIGH), d.cell(LI, HIGH)
     if h["truncated_share"] > nv["truncated_share"]:
         reason += (f" heuristic+lissajous ends truncated in {_p(h['truncated_share'])} of all "
@@ -249,6 +251,10 @@ def _c3(d: _Data) -> Claim:
                    f"{_ci(ns)}, {fewer} steps ({o['mean_steps_found']:.1f} vs "
                    f"{ns['mean_steps_found']:.1f}).")
     return Claim("C3", text, verdict, "; ".join(parts), reason)
+
+
+def _pc(v: float) -> str:
+    return f"{100 * v:.0f} %"
 
 
 def _band(v: float, band: tuple[float, float]) -> str:
@@ -288,10 +294,10 @@ def _c4(d: _Data) -> Claim:
     slo, shi = C4_STEPS
     less = "less" if ratio < 1 else "more"
     fewer = "fewer" if sr < 1 else "more"
-    reason = (f"At theta 0.7 heuristic+Lissajous travels {ratio:.0%} of heuristic+expanding "
-              f"square's distance ({less} than it; {dist_pos} the {lo:.0%}–{hi:.0%} band read "
-              f"as '~80 %') and takes {sr:.0%} of its steps ({fewer}; {step_pos} the "
-              f"{slo:.0%}–{shi:.0%} band read as 'similar').")
+    reason = (f"At theta 0.7 heuristic+Lissajous travels {_pc(ratio)} of "
+              f"heuristic+expanding square's distance ({less} than it; {dist_pos} the "
+              f"{_pc(lo)}–{_pc(hi)} band read as '~80 %') and takes {_pc(sr)} of its steps "
+              f"({fewer}; {step_pos} the {_pc(slo)}–{_pc(shi)} band read as 'similar').")
     reason += (" Means are over successes only, so the two methods are compared on different "
                "(self-selected) sets of maps.")
     return Claim("C4", text, verdict, "; ".join(parts), reason)
