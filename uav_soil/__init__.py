@@ -18,9 +18,19 @@ __version__ = "0.1.0"
 
 
 def _register() -> None:
-    from uav_soil.env import register_envs
+    """Register ``uav_soil/SoilSearch-v0`` with Gymnasium without importing it here: at once
+    if Gymnasium is already imported, else right after it is (the command-line tools never
+    import it, which saves them most of a second)."""
+    import sys
 
-    register_envs()
+    if "gymnasium" in sys.modules:
+        from uav_soil.env import register_envs
+
+        register_envs()
+    else:
+        from uav_soil._gym_hook import register_after_gymnasium_import
+
+        register_after_gymnasium_import()
 
 
 _register()

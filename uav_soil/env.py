@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from uav_soil._gym_hook import ENV_ID, register_in
 from uav_soil.errors import ConfigError
 from uav_soil.search.episode import Episode, EpisodeConfig
 from uav_soil.search.policy import Action, Observation
@@ -33,7 +34,6 @@ from uav_soil.world.visibility import VisibilityModel
 
 __all__ = ["ENV_ID", "SoilSearchEnv", "register_envs"]
 
-ENV_ID = "uav_soil/SoilSearch-v0"
 
 ObsType = dict[str, np.ndarray]
 
@@ -166,9 +166,7 @@ class SoilSearchEnv(gym.Env[ObsType, np.ndarray]):
 
 def register_envs() -> None:
     """Register ``uav_soil/SoilSearch-v0`` with Gymnasium (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="uav_soil.env:SoilSearchEnv",
-                     max_episode_steps=None, disable_env_checker=False)
+    register_in(gym)
 
 
 register_envs()

@@ -118,15 +118,20 @@ def register(sub: Any) -> None:
 
 
 def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     import cv2
-    import matplotlib
     import numpy
 
     import uav_soil
 
+    try:  # from the metadata: importing matplotlib here would cost the command ~0.3 s
+        mpl = version("matplotlib")
+    except PackageNotFoundError:
+        mpl = "not installed"
     return {"uav_soil": uav_soil.__version__, "python": platform.python_version(),
             "numpy": numpy.__version__, "opencv": cv2.__version__,
-            "matplotlib": matplotlib.__version__, "platform": platform.platform()}
+            "matplotlib": mpl, "platform": platform.platform()}
 
 
 SMALL_RUN_EPISODES = 1000
@@ -213,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
     summary["wall_s"] = wall
     write_summary(out, summary, cfg)
     if not args.no_figures:
-        write_figures(out, rows, cfg)
+        write_figures(out, rows, cfg, processes=min(workers, 2) if args.backend == "local"
+                      else 1)
     meta["wall_s"] = wall
     meta["compile_s"] = compile_s
     meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None

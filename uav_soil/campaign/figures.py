@@ -1,20 +1,19 @@
-"""PNG figures standing in for the paper's Figures 5–9 (matplotlib, Agg backend)."""
+"""PNG figures standing in for the paper's Figures 5–9 (matplotlib, Agg backend).
+
+matplotlib is imported only where a figure is drawn: ``uav-soil experiment`` draws its figures
+in processes forked after the campaign, so the command itself never pays for the import.
+"""
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Sequence
+import multiprocessing
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import itertools
-
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
 from uav_soil._style import MethodStyle, method_styles
 from uav_soil.campaign.config import CampaignConfig
@@ -79,6 +78,15 @@ INTERVALS = {
 _DPI = 110
 
 
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _note(fig: Any, text: str) -> None:
     fig.text(0.5, 0.005, text, ha="center", va="bottom", fontsize=8, color="0.3")
 
@@ -99,6 +107,7 @@ def _errorbars(ax: Any, x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.nda
 
 def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: str,
                   path: Path, scale: float = 1.0) -> None:
+    plt = _pyplot()
     methods = cfg.method_names
     styles = method_styles(methods)
     fig, axes = plt.subplots(1, len(cfg.thetas), figsize=(5.6 * len(cfg.thetas), 5.0),
@@ -123,6 +132,8 @@ def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: 
     if value == "success" and lows:
         axes[0][0].set_ylim(max(0.0, min(lows) - 2.0), 101.0)
     elif lows:
+        from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
         # steps and distance span more than a decade: a log axis keeps the cheap methods apart
         axes[0][0].set_yscale("log")
         axes[0][0].yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
@@ -140,6 +151,7 @@ def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: 
 
 
 def _visibility(cfg: CampaignConfig, path: Path, seed: int) -> None:
+    plt = _pyplot()
     rng = np.random.default_rng(seed)
     levels = np.arange(LEVELS + 1)
     zh = levels / LEVELS
@@ -184,6 +196,7 @@ _OUTCOMES = (("found", "found", "#009E73", ""), ("truncated", "truncated (loopin
 
 
 def _failures(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
+    plt = _pyplot()
     labels, shares, counts = [], [], []
     for m in cfg.method_names:
         for theta in cfg.thetas:
@@ -220,6 +233,7 @@ def _failures(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
 
 
 def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
+    plt = _pyplot()
     method = "heuristic+lissajous"
     if method not in cfg.method_names:
         method = cfg.method_names[-1]
@@ -247,14 +261,41 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
     plt.close(fig)
 
 
-def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> list[Path]:
-    """Write every figure into ``out_dir``; returns the paths written."""
+def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig, *,
+                  processes: int = 1) -> list[Path]:
+    """Write every figure into ``out_dir``; returns the paths written.
+
+    ``processes > 1`` draws them in that many forked processes (when this process may fork:
+    ``runner.allow_fork`` was called), which then share the rows without copying them."""
     paths = {k: out_dir / v for k, v in FIGURES.items()}
-    _visibility(cfg, paths["visibility"], cfg.seed)
-    _vs_abundance(rows, cfg, "success", "success (%)", paths["success"])
-    _vs_abundance(rows, cfg, "steps", "mean steps of successes", paths["steps"])
-    _vs_abundance(rows, cfg, "distance", f"mean distance of successes (m, at {M_PER_PX} m/px)",
-                  paths["distance"], scale=M_PER_PX)
-    _failures(rows, cfg, paths["failures"])
-    _heuristic_lissajous(rows, cfg, paths["heuristic_lissajous"])
+    jobs: list[Callable[[], None]] = [
+        lambda: _visibility(cfg, paths["visibility"], cfg.seed),
+        lambda: _vs_abundance(rows, cfg, "success", "success (%)", paths["success"]),
+        lambda: _vs_abundance(rows, cfg, "steps", "mean steps of successes", paths["steps"]),
+        lambda: _vs_abundance(rows, cfg, "distance",
+                              f"mean distance of successes (m, at {M_PER_PX} m/px)",
+                              paths["distance"], scale=M_PER_PX),
+        lambda: _failures(rows, cfg, paths["failures"]),
+        lambda: _heuristic_lissajous(rows, cfg, paths["heuristic_lissajous"]),
+    ]
+    from uav_soil.campaign import runner
+
+    if processes > 1 and runner._FORK_SAFE:
+        ctx = multiprocessing.get_context("fork")
+        children = [ctx.Process(target=_run_jobs, args=(jobs[i::processes],))
+                    for i in range(processes)]
+        for c in children:
+            c.start()
+        for c in children:
+            c.join()
+        failed = [i for i, c in enumerate(children) if c.exitcode != 0]
+        for i in failed:  # draw again here, so that a failure shows its own traceback
+            _run_jobs(jobs[i::processes])
+    else:
+        _run_jobs(jobs)
     return list(paths.values())
+
+
+def _run_jobs(jobs: Sequence[Callable[[], None]]) -> None:
+    for job in jobs:
+        job()
