@@ -8,11 +8,18 @@ with each episode building its own pattern. It runs the paper's four methods at 
 visibilities. It is a different random stream, so only its speed is compared, never results.
 
     .venv/bin/python bench/bench_campaign.py [--trials N] [--workers W] [--full N]
+    .venv/bin/python bench/bench_campaign.py --end-to-end 1000 [--end-to-end 5000 ...]
 
-prints episodes/s (one core, and all workers), µs per step and ms per map for both, and the
-wall time of the full default campaign (``--full`` trials, 5 methods × 2 thetas, all
+The first form prints episodes/s (one core, and all workers), µs per step and ms per map for
+both, and the wall time of the full default campaign (``--full`` trials, 5 methods × 2 thetas, all
 workers) through ``run_campaign``. The machine should be otherwise idle.
 Figures, not a test: nothing here asserts a speed.
+
+``--end-to-end N`` times whole commands side by side, as a user meets them: the reference as
+its own process (``--reference-run N``: N trials of the paper's 4 methods x 2 thetas over all
+workers, pool start included) against ``uav-soil experiment --trials N`` (the default 5
+methods, so 25 % more episodes, plus the CSV, summary and figures), and prints both wall
+times and their ratio.
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -187,6 +197,33 @@ def ours_in_process(trials: int) -> tuple[int, int, float]:
     return len(rows), sum(r["steps"] for r in rows), time.perf_counter() - t0
 
 
+def reference_run(trials: int, workers: int) -> int:
+    """The reference as a command: all trials over a process pool; returns its episodes."""
+    with ProcessPoolExecutor(workers) as pool:
+        return sum(p[0] for p in pool.map(ref_trials, _split(trials, workers)))
+
+
+def _timed(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def end_to_end(trials: int, workers: int) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        # warm numba's cache first, as a second run of a user's would be
+        subprocess.run([sys.executable, "-m", "uav_soil.cli", "experiment", "--warm"],
+                       check=True, capture_output=True)
+        ours = _timed([sys.executable, "-m", "uav_soil.cli", "experiment", "--trials",
+                       str(trials), "--workers", str(workers), "--out", d, "--quiet"])
+        ref = _timed([sys.executable, __file__, "--reference-run", str(trials), "--workers",
+                      str(workers)])
+    print(f"end to end, {trials} trials, {workers} workers: reference {ref:.1f} s "
+          f"({8 * trials} episodes), `uav-soil experiment --trials {trials}` {ours:.1f} s "
+          f"({10 * trials} episodes, CSV, summary and figures): {ref / ours:.1f}x",
+          flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=30,
@@ -194,8 +231,20 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--full", type=int, default=5000,
                     help="trials of the full default campaign (0 to skip)")
+    ap.add_argument("--end-to-end", type=int, action="append", default=[], metavar="N",
+                    help="time the reference command against `uav-soil experiment` at N "
+                    "trials (repeatable) and exit")
+    ap.add_argument("--reference-run", type=int, default=None, metavar="N",
+                    help=argparse.SUPPRESS)
     args = ap.parse_args()
     w, n = args.workers, args.trials
+    if args.reference_run is not None:
+        reference_run(args.reference_run, w)
+        return
+    if args.end_to_end:
+        for trials in args.end_to_end:
+            end_to_end(trials, w)
+        return
     print(f"the paper's 4 methods x 2 thetas; reference {n} trials (x2 on all workers), "
           f"ours {10 * n} (x4 on all workers); "
           f"numba loop: {'yes' if fast_available() else 'no'}")
