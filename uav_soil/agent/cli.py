@@ -31,17 +31,15 @@ if TYPE_CHECKING:
 
 __all__ = ["DEFAULT_MISSION", "register", "run"]
 
-_REPO = Path(__file__).resolve().parents[2]
-DEFAULT_MISSION = "missions/paper-high-visibility.toml"
+DEFAULT_MISSION = "paper-high-visibility"
+"""A shipped mission's name: found in the installed package (``uav-soil missions`` lists them)."""
 _CAMERA_SCHEMES = ("rtsp", "rtsps", "rtmp", "http", "https", "udp", "tcp")
 
 
 def _resolve_mission(text: str) -> Path:
-    p = Path(text)
-    if p.exists() or p.is_absolute():
-        return p
-    alt = _REPO / p
-    return alt if alt.exists() else p
+    from uav_soil.shipped import resolve_mission
+
+    return resolve_mission(text)
 
 
 def _check_camera(source: str) -> None:
@@ -81,7 +79,8 @@ def register(sub: Any) -> None:
                f"4 pilot override (a person took over), {EXIT_INTERNAL} internal error (a bug), "
                "130 interrupted")
     p.add_argument("--mission", type=nonempty, default=DEFAULT_MISSION, metavar="FILE",
-                   help=f"mission TOML (default {DEFAULT_MISSION})")
+                   help="mission TOML file, or the name of a shipped one (`uav-soil missions` "
+                        f"lists them; default {DEFAULT_MISSION})")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true",
                        help="start sim-vehicle as a child process with a matching world")

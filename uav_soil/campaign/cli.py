@@ -89,6 +89,9 @@ def register(sub: Any) -> None:
     p.add_argument("--cell-px", type=int_in(1), default=200, metavar="N",
                    help="grid cell side in map pixels with --scheme grid (default 200)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--warm", action="store_true",
+                   help="only compile the episode loop into numba's cache (one time, ~20 s) "
+                   "and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -103,22 +106,41 @@ def register(sub: Any) -> None:
 
 
 def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     import cv2
-    import matplotlib
     import numpy
 
     import uav_soil
 
+    try:  # from the metadata: importing matplotlib here would cost the command ~0.3 s
+        mpl = version("matplotlib")
+    except PackageNotFoundError:
+        mpl = "not installed"
     return {"uav_soil": uav_soil.__version__, "python": platform.python_version(),
             "numpy": numpy.__version__, "opencv": cv2.__version__,
-            "matplotlib": matplotlib.__version__, "platform": platform.platform()}
+            "matplotlib": mpl, "platform": platform.platform()}
+
+
+SMALL_RUN_EPISODES = 1000
+"""Below this many episodes a default run stays in this process: starting the worker pool
+(about 0.7 s on 2 cores) costs more than the few hundred milliseconds of work it would share."""
+
+
+def _auto_workers(episodes: int) -> int:
+    from uav_soil.campaign.runner import default_workers
+
+    return 1 if episodes < SMALL_RUN_EPISODES else default_workers()
 
 
 def run(args: argparse.Namespace) -> int:
+    from uav_soil.campaign.runner import allow_fork
+
+    allow_fork()  # before any cv2 call: local workers are then forked from this process
     from tqdm import tqdm
 
     from uav_soil.campaign.figures import write_figures
-    from uav_soil.campaign.runner import default_workers, fast_available, run_campaign
+    from uav_soil.campaign.runner import fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
     for i in args.only_trial:
@@ -131,7 +153,20 @@ def run(args: argparse.Namespace) -> int:
         generator=args.generator, visibility=args.visibility,
         on_sighting=args.on_sighting, f_means=args.f_means, max_steps=args.max_steps,
         lissajous_ratio=args.lissajous_ratio, only_trials=tuple(args.only_trial))
-    workers = args.workers or default_workers()
+    if args.warm:
+        from uav_soil.campaign._compile import cache_is_warm, warm_up
+
+        if not fast_available():
+            raise ConfigError("--warm: numba is not installed, nothing to compile")
+        t0 = time.perf_counter()
+        compiled = warm_up(sys.stderr)
+        state = "compiled and cached" if compiled else "already cached"
+        print(f"episode loop {state} in {time.perf_counter() - t0:.1f} s"
+              + ("" if cache_is_warm() else " (numba could not write its cache: set "
+                 "NUMBA_CACHE_DIR to a writable folder)"), file=sys.stderr)
+        return 0
+    workers = args.workers or _auto_workers(len(cfg.trial_indices) * len(cfg.method_names)
+                                            * len(cfg.thetas))
     if args.backend == "ray":
         from uav_soil.campaign.runner import _import_ray
 
@@ -154,9 +189,20 @@ def run(args: argparse.Namespace) -> int:
 
         return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet, workers=workers)
     n_trials = len(cfg.trial_indices)
+    compile_s = 0.0
+    t0 = time.perf_counter()
+    if not args.plain and fast_available():
+        from uav_soil.campaign._compile import cache_is_warm, warm_up
+
+        if cache_is_warm() is False:
+            # compile once here, announced, rather than silently in every worker
+            warm_up(None if args.quiet else sys.stderr)
+            compile_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+        elif args.backend == "local" and workers > 1:
+            warm_up()  # load the compiled loop once here; the forked workers inherit it
     bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
-    t0 = time.perf_counter()
     try:
         rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
                             batch_size=args.batch_size, progress=bar.update,
@@ -169,13 +215,17 @@ def run(args: argparse.Namespace) -> int:
     summary["wall_s"] = wall
     write_summary(out, summary, cfg)
     if not args.no_figures:
-        write_figures(out, rows, cfg)
+        write_figures(out, rows, cfg, processes=min(workers, 2) if args.backend == "local"
+                      else 1)
     meta["wall_s"] = wall
+    meta["compile_s"] = compile_s
     meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None
     (out / "config.json").write_text(json.dumps(meta, indent=1) + "\n")
     if not args.quiet:
         print(f"{len(rows)} episodes ({n_trials} trials) in {wall:.1f} s "
-              f"({len(rows) / max(wall, 1e-9):.0f} episodes/s, {workers} workers) -> {out}",
+              f"({len(rows) / max(wall, 1e-9):.0f} episodes/s, {workers} workers"
+              + (f"; one-time compile {compile_s:.1f} s before" if compile_s else "")
+              + f") -> {out}",
               file=sys.stderr)
     return 0
 
