@@ -11,8 +11,8 @@ Always on in the PX4 flavour:
   refusal and mode changes), CURRENT_EVENT_SEQUENCE (411), LINK_NODE_STATUS (8) and
   TIME_ESTIMATE_TO_TARGET (380) as PX4 streams them (:mod:`sim_vehicle.px4_messages`).
 
-Opt-in :data:`QUIRKS` (``--px4-quirks``; :data:`DEFAULT_QUIRKS` is the one place to flip the
-default once the agent copes with them):
+:data:`QUIRKS` chosen with ``--px4-quirks`` (:data:`DEFAULT_QUIRKS`, the one place to change
+the default, has ``home-drift`` on, as every PX4 SIH flight does; the others are scenarios):
 
 * ``home-drift``: home is re-set at arming (a few decimetres sideways, as PX4 takes its
   current estimate) and its altitude is re-estimated for two minutes after take-off, each
@@ -55,9 +55,11 @@ QUIRKS = ("home-drift", "manual-mode", "duplicate-camera")
 REALISTIC_QUIRKS: frozenset[str] = frozenset({"home-drift"})
 """What PX4 SIH does on every flight (``manual-mode`` and ``duplicate-camera`` are scenarios:
 a vehicle left in Position, PX4's SITL camera forwarding)."""
-DEFAULT_QUIRKS: frozenset[str] = frozenset()
-"""On unless told otherwise: empty while the agent cannot yet fly against home drift (issue
-12 item 1); flip to :data:`REALISTIC_QUIRKS` when it can."""
+DEFAULT_QUIRKS: frozenset[str] = REALISTIC_QUIRKS
+"""On unless told otherwise (``--px4-quirks none`` turns them off). Every existing test passes
+with home drift on, but the agent of issue 12 item 1 still judges height from two references
+and may stop below the band; if that must not show in ``--sim`` until it is fixed, this is the
+one line to set to ``frozenset()``."""
 
 STATUSTEXT_CHUNK = 50
 """Characters per STATUSTEXT."""

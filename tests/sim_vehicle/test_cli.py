@@ -11,6 +11,7 @@ import pytest
 
 from sim_vehicle.cli import build_camera_parser, build_parser, sim_config_from_args
 from sim_vehicle.errors import ConfigError
+from sim_vehicle.px4 import DEFAULT_QUIRKS
 from tests.sim_vehicle.helpers import PYTHON, REPO, Gcs, SimProcess, free_udp_port
 
 
@@ -60,7 +61,7 @@ def test_bad_values_fail_with_one_json_error_line() -> None:
 def test_px4_quirks_flag() -> None:
     def quirks(*argv: str) -> frozenset[str]:
         return sim_config_from_args(build_parser().parse_args(list(argv))).vehicle.quirks
-    assert quirks() == frozenset()  # px4.DEFAULT_QUIRKS
+    assert quirks() == DEFAULT_QUIRKS == {"home-drift"}  # what every PX4 SIH flight does
     assert quirks("--px4-quirks", "all") == {"home-drift", "manual-mode", "duplicate-camera"}
     assert quirks("--px4-quirks", "home-drift", "--duplicate-camera") == {
         "home-drift", "duplicate-camera"}
