@@ -4,6 +4,7 @@ and lossy links."""
 from __future__ import annotations
 
 import asyncio
+import os
 import threading
 import time
 from dataclasses import replace
@@ -25,6 +26,17 @@ from tests.sim_vehicle.helpers import (
 )
 
 KEY = bytes.fromhex("42" * 32)
+
+
+def _follower(follow_port: int, out_port: int, **kw: bool) -> tuple[FollowCamera,
+                                                                    threading.Thread]:
+    """A follower camera listening on ``follow_port``, sending to ``out_port``, on its own
+    event loop once the caller starts the thread (stopped with ``request_stop``)."""
+    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
+                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
+                                                outs=(("127.0.0.1", out_port),)),
+                       out=open(os.devnull, "w"), **kw)  # noqa: SIM115 - closed on exit
+    return cam, threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
 NAN = float("nan")
 
 
@@ -85,11 +97,7 @@ def test_camera_follows_another_autopilot(autopilot: str) -> None:
                   link=replace(base.link, outs=(("127.0.0.1", follow_port),
                                                 ("127.0.0.1", pilot_port))))
     pilot, photographer = Gcs(pilot_port), Gcs(gcs_port)
-    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
-                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
-                                                outs=(("127.0.0.1", gcs_port),)),
-                       out=open("/dev/null", "w"))  # noqa: SIM115 - closed with the process
-    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
+    cam, t = _follower(follow_port, gcs_port)
     try:
         with SimThread(cfg) as st:
             t.start()
@@ -164,13 +172,8 @@ def test_follower_takes_home_from_the_autopilot_unless_told(autopilot: str) -> N
     cfg = replace(base, vehicle=replace(base.vehicle, camera=False),
                   link=replace(base.link, outs=(("127.0.0.1", follow_port),)))
     photographer = Gcs(gcs_port)
-    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
-                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
-                                                outs=(("127.0.0.1", gcs_port),)),
-                       out=open("/dev/null", "w"),  # noqa: SIM115 - closed with the process
-                       home_from_autopilot=True)
+    cam, t = _follower(follow_port, gcs_port, home_from_autopilot=True)
     assert cam.pose() is None
-    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
     try:
         with SimThread(cfg) as st:
             t.start()
@@ -218,11 +221,7 @@ def test_duplicate_camera_forwards_a_follower_s_traffic_as_px4_sitl_does() -> No
                   link=replace(base.link, outs=(("127.0.0.1", follow_port),
                                                 ("127.0.0.1", agent_port))))
     agent = Gcs(agent_port)
-    cam = FollowCamera(world_config=small_world(), follow=f"udpin:127.0.0.1:{follow_port}",
-                       sysid=1, link=LinkConfig(bind=("127.0.0.1", 0),
-                                                outs=(("127.0.0.1", agent_port),)),
-                       out=open("/dev/null", "w"))  # noqa: SIM115 - closed with the process
-    t = threading.Thread(target=lambda: asyncio.run(cam.main()), daemon=True)
+    cam, t = _follower(follow_port, agent_port)
     try:
         with SimThread(cfg) as st:
             t.start()
