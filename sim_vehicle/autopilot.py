@@ -380,6 +380,9 @@ class Autopilot:
         if self.mode_changes != modes_before or self.armed != armed_before:
             replies.append(self.heartbeat())  # state first, so client caches are fresh
         replies.append(self._ack(cmd, result, src_sys, src_comp))
+        if cmd == M.MAV_CMD_DO_SET_MODE and "double-ack" in self.quirks:
+            # PX4 main acknowledges DO_SET_MODE twice (seen on every one in SIH).
+            replies.append(M.MAVLink_command_ack_message(cmd, result, 0, 0, src_sys, src_comp))
         replies.extend(extra)
         return replies
 

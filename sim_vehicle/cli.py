@@ -161,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{','.join(sorted(DEFAULT_QUIRKS)) or 'none'}). home-drift: home "
                         "re-set at arming and its altitude re-estimated after take-off; "
                         "manual-mode: boots in Position, arming refused until Hold; "
-                        "duplicate-camera: camera commands and captures delivered twice")
+                        "duplicate-camera: camera commands and captures delivered twice; "
+                        "double-ack: DO_SET_MODE acknowledged twice")
     v.add_argument("--duplicate-camera", action="store_true",
                    help="the same as adding duplicate-camera to --px4-quirks")
     _add_world_flags(p)

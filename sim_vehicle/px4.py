@@ -28,6 +28,8 @@ the default, has ``home-drift`` on, as every PX4 SIH flight does; the others are
   goes out twice; without one (``--no-camera``, a follower camera beside it) the vehicle
   forwards what is not addressed to its autopilot between its peers as PX4 does, so a
   follower that also talks to the agent directly is heard, and hears, twice.
+* ``double-ack``: DO_SET_MODE is acknowledged twice, as PX4 main does (every one in the
+  recordings); a client must not take the second for the answer to its next command.
 """
 
 from __future__ import annotations
@@ -50,11 +52,13 @@ __all__ = ["DEFAULT_QUIRKS", "QUIRKS", "EventLog", "HomeDriftConfig", "HomeEstim
 
 M = mavlink
 
-QUIRKS = ("home-drift", "manual-mode", "duplicate-camera")
+QUIRKS = ("home-drift", "manual-mode", "duplicate-camera", "double-ack")
 """PX4 behaviour a simulator run may switch on (``--px4-quirks``)."""
 REALISTIC_QUIRKS: frozenset[str] = frozenset({"home-drift"})
-"""What PX4 SIH does on every flight (``manual-mode`` and ``duplicate-camera`` are scenarios:
-a vehicle left in Position, PX4's SITL camera forwarding)."""
+"""What PX4 SIH does on every flight and the current agent flies with (``manual-mode`` and
+``duplicate-camera`` are scenarios: a vehicle left in Position, PX4's SITL camera forwarding;
+``double-ack`` is real on every mode change but waits for the agent's tests to be tried with
+it)."""
 DEFAULT_QUIRKS: frozenset[str] = REALISTIC_QUIRKS
 """On unless told otherwise (``--px4-quirks none`` turns them off). Every existing test passes
 with home drift on, but the agent of issue 12 item 1 still judges height from two references

@@ -62,7 +62,8 @@ def test_px4_quirks_flag() -> None:
     def quirks(*argv: str) -> frozenset[str]:
         return sim_config_from_args(build_parser().parse_args(list(argv))).vehicle.quirks
     assert quirks() == DEFAULT_QUIRKS == {"home-drift"}  # what every PX4 SIH flight does
-    assert quirks("--px4-quirks", "all") == {"home-drift", "manual-mode", "duplicate-camera"}
+    assert quirks("--px4-quirks", "all") == {"home-drift", "manual-mode", "duplicate-camera",
+                                             "double-ack"}
     assert quirks("--px4-quirks", "home-drift", "--duplicate-camera") == {
         "home-drift", "duplicate-camera"}
     assert quirks("--px4-quirks", "none") == frozenset()

@@ -237,3 +237,16 @@ def test_px4_takes_position_on_the_ground_but_cannot_arm_there() -> None:
     run(ap, wall, 5.0)
     assert set_mode(ap, 3, 0) == M.MAV_RESULT_DENIED  # in the air without RC: no
     assert ap.mode != Mode.MANUAL
+
+
+def test_double_ack_acknowledges_do_set_mode_twice_as_px4_main() -> None:
+    for quirks, expected in ((frozenset(), 1), (frozenset({"double-ack"}), 2)):
+        ap, wall = make(quirks)
+        run(ap, wall, 1.2)
+        msg = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0,
+                                             M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0, 0, 0, 0,
+                                             0)
+        acks = [m for m in ap.handle(msg, 255, 190) if m.get_type() == "COMMAND_ACK"]
+        assert [(a.command, a.result) for a in acks] == [(176, 0)] * expected
+        arm = M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert len([m for m in ap.handle(arm, 255, 190) if m.get_type() == "COMMAND_ACK"]) == 1
