@@ -12,7 +12,7 @@ Always on in the PX4 flavour:
   TIME_ESTIMATE_TO_TARGET (380) as PX4 streams them (:mod:`sim_vehicle.px4_messages`).
 
 :data:`QUIRKS` chosen with ``--px4-quirks`` (:data:`DEFAULT_QUIRKS`, the one place to change
-the default, has ``home-drift`` on, as every PX4 SIH flight does; the others are scenarios):
+the default, has ``home-drift`` on, as on every PX4 SIH flight):
 
 * ``home-drift``: home is re-set at arming (a few decimetres sideways, as PX4 takes its
   current estimate) and its altitude is re-estimated for two minutes after take-off, each
@@ -55,10 +55,10 @@ M = mavlink
 QUIRKS = ("home-drift", "manual-mode", "duplicate-camera", "double-ack")
 """PX4 behaviour a simulator run may switch on (``--px4-quirks``)."""
 REALISTIC_QUIRKS: frozenset[str] = frozenset({"home-drift"})
-"""What PX4 SIH does on every flight and the current agent flies with (``manual-mode`` and
-``duplicate-camera`` are scenarios: a vehicle left in Position, PX4's SITL camera forwarding;
-``double-ack`` is real on every mode change but waits for the agent's tests to be tried with
-it)."""
+"""What PX4 SIH does on every flight that no existing test's purpose forbids (``manual-mode``
+and ``duplicate-camera`` are scenarios: a vehicle left in Position, PX4's SITL camera
+forwarding; ``double-ack`` is real on every mode change, but the autopilot tests require one
+ACK per command - the agent, MAVSDK and MAVProxy tests all pass with it on)."""
 DEFAULT_QUIRKS: frozenset[str] = REALISTIC_QUIRKS
 """On unless told otherwise (``--px4-quirks none`` turns them off). Every existing test passes
 with home drift on, but the agent of issue 12 item 1 still judges height from two references
