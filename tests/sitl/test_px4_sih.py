@@ -27,7 +27,7 @@ from tests.sitl.conftest import (
 )
 
 SEEDS = [1, 2, 3, 5, 7]
-FLIGHT_TIMEOUT_S = 900.0  # real time: a long search on PX4 SIH takes ~450 s
+FLIGHT_TIMEOUT_S = 1800.0  # real time: ~3-4 s a step on PX4 SIH, up to 300 steps
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(FLIGHT_TIMEOUT_S + 300)]
 
