@@ -11,8 +11,8 @@ Always on in the PX4 flavour:
   refusal and mode changes), CURRENT_EVENT_SEQUENCE (411), LINK_NODE_STATUS (8) and
   TIME_ESTIMATE_TO_TARGET (380) as PX4 streams them (:mod:`sim_vehicle.px4_messages`).
 
-Opt-in :data:`QUIRKS` (``--px4-quirks``; :data:`DEFAULT_QUIRKS` is the one place to flip the
-default once the agent copes with them):
+:data:`QUIRKS` chosen with ``--px4-quirks`` (:data:`DEFAULT_QUIRKS`, the one place to change
+the default, has ``home-drift`` on, as on every PX4 SIH flight):
 
 * ``home-drift``: home is re-set at arming (a few decimetres sideways, as PX4 takes its
   current estimate) and its altitude is re-estimated for two minutes after take-off, each
@@ -28,6 +28,8 @@ default once the agent copes with them):
   goes out twice; without one (``--no-camera``, a follower camera beside it) the vehicle
   forwards what is not addressed to its autopilot between its peers as PX4 does, so a
   follower that also talks to the agent directly is heard, and hears, twice.
+* ``double-ack``: DO_SET_MODE is acknowledged twice, as PX4 main does (every one in the
+  recordings); a client must not take the second for the answer to its next command.
 """
 
 from __future__ import annotations
@@ -50,14 +52,18 @@ __all__ = ["DEFAULT_QUIRKS", "QUIRKS", "EventLog", "HomeDriftConfig", "HomeEstim
 
 M = mavlink
 
-QUIRKS = ("home-drift", "manual-mode", "duplicate-camera")
+QUIRKS = ("home-drift", "manual-mode", "duplicate-camera", "double-ack")
 """PX4 behaviour a simulator run may switch on (``--px4-quirks``)."""
 REALISTIC_QUIRKS: frozenset[str] = frozenset({"home-drift"})
-"""What PX4 SIH does on every flight (``manual-mode`` and ``duplicate-camera`` are scenarios:
-a vehicle left in Position, PX4's SITL camera forwarding)."""
-DEFAULT_QUIRKS: frozenset[str] = frozenset()
-"""On unless told otherwise: empty while the agent cannot yet fly against home drift (issue
-12 item 1); flip to :data:`REALISTIC_QUIRKS` when it can."""
+"""What PX4 SIH does on every flight that no existing test's purpose forbids (``manual-mode``
+and ``duplicate-camera`` are scenarios: a vehicle left in Position, PX4's SITL camera
+forwarding; ``double-ack`` is real on every mode change, but the autopilot tests require one
+ACK per command - the agent, MAVSDK and MAVProxy tests all pass with it on)."""
+DEFAULT_QUIRKS: frozenset[str] = REALISTIC_QUIRKS
+"""On unless told otherwise (``--px4-quirks none`` turns them off). Every existing test passes
+with home drift on, but the agent of issue 12 item 1 still judges height from two references
+and may stop below the band; if that must not show in ``--sim`` until it is fixed, this is the
+one line to set to ``frozenset()``."""
 
 STATUSTEXT_CHUNK = 50
 """Characters per STATUSTEXT."""

@@ -34,6 +34,7 @@ _COMMANDS = (
     "uav_soil.agent.cli",
     "uav_soil.plan",
     "uav_soil.web.cli",
+    "uav_soil.shipped",
 )
 
 
