@@ -14,6 +14,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from uav_soil.agent import MavLink, parse_url
+from uav_soil.agent._link import mavlink, source_host
 from uav_soil.errors import ConfigError, VehicleError
 
 
@@ -156,3 +157,85 @@ def test_unreachable_endpoints_are_vehicle_errors() -> None:
         asyncio.run(main(f"tcpout://127.0.0.1:{port}"))  # nobody listens
     with pytest.raises(VehicleError):
         asyncio.run(main("serial:///dev/no-such-tty:57600"))
+
+
+def _packet(msg: object, sysid: int = 1, compid: int = 1) -> bytes:
+    sink = _Sink()
+    enc = mavlink.MAVLink(sink, srcSystem=sysid, srcComponent=compid)
+    enc.send(msg)
+    return bytes(sink.buf)
+
+
+def test_px4_messages_decode_and_only_malformed_packets_count_as_bad(tmp_path: Path) -> None:
+    """PX4 sends LINK_NODE_STATUS, TIME_ESTIMATE_TO_TARGET, EVENT and CURRENT_EVENT_SEQUENCE
+    on every link: they decode; a well-framed message of an id nobody knows is counted as
+    unknown; only garbage and a corrupted checksum are bad."""
+    from uav_soil.agent._dialect import message_class
+
+    px4 = [
+        mavlink.MAVLink_link_node_status_message(123, 50, 60, 1000, 2000, 0, 0, 0, 5, 6, 0),
+        mavlink.MAVLink_time_estimate_to_target_message(-1, -1, -1, -1, -1),
+        mavlink.MAVLink_event_message(0, 0, 0x0501ABCD, 4321, 7, 0x33, [1, 2, 3] + [0] * 37),
+        mavlink.MAVLink_current_event_sequence_message(7, 0),
+    ]
+    future = message_class(59_999, "FROM_THE_FUTURE", (("uint32_t", "x", 0),))(5)
+    corrupt = bytearray(_heartbeat_bytes())
+    corrupt[-1] ^= 0xFF
+
+    async def main() -> MavLink:
+        got: list[object] = []
+        async with MavLink("udpin://127.0.0.1:0", tlog=tmp_path / "t.tlog") as link:
+            link.add_listener(got.append)
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            for m in px4:
+                s.sendto(_packet(m), ("127.0.0.1", link.local_port))
+            s.sendto(_packet(future), ("127.0.0.1", link.local_port))
+            s.sendto(bytes(corrupt), ("127.0.0.1", link.local_port))
+            for _ in range(200):
+                if len(got) >= 4 and link.unknown and link.bad:
+                    break
+                await asyncio.sleep(0.01)
+            s.close()
+            assert [m.get_type() for m in got] == [  # type: ignore[attr-defined]
+                "LINK_NODE_STATUS", "TIME_ESTIMATE_TO_TARGET", "EVENT", "CURRENT_EVENT_SEQUENCE"]
+            ev = got[2]
+            assert ev.id == 0x0501ABCD and list(ev.arguments[:3]) == [1, 2, 3]  # type: ignore[attr-defined]
+            assert {source_host(m) for m in got} == {"127.0.0.1"}
+        return link
+
+    link = asyncio.run(main())
+    assert link.received == 4 and link.unknown == 1 and link.unknown_ids == {59_999: 1}
+    assert link.bad == 1  # the corrupted heartbeat, nothing else
+
+
+def test_event_description_names_id_levels_and_arguments() -> None:
+    from uav_soil.agent._dialect import describe_event
+
+    m = mavlink.MAVLink_event_message(0, 0, 0x0501ABCD, 4321, 7, 0x63, [0xDE, 0xAD] + [0] * 38)
+    d = describe_event(m)
+    assert d["id_hex"] == "0x0501abcd" and d["namespace"] == 5 and d["sub_id"] == 0x01ABCD
+    assert d["level"] == "error" and d["internal_level"] == "info"
+    assert d["arguments_hex"] == "dead" and d["sequence"] == 7
+
+
+def test_dialect_crc_extras_match_pymavlinks_generator() -> None:
+    """The added messages' CRC extras follow pymavlink's generator rule: checked on every
+    message of the common set without extension fields."""
+    import pymavlink
+    from pymavlink.generator import mavparse
+
+    from uav_soil.agent._dialect import crc_extra
+
+    xml = mavparse.MAVXML(str(Path(pymavlink.__file__).parent / "dialects/v20/common.xml"),
+                          "2.0")
+    checked = 0
+    for m in xml.message:
+        if m.extensions_start is None:
+            fields = [(f.type, f.name, f.array_length) for f in m.fields]
+            assert crc_extra(m.name, fields) == m.crc_extra, m.name
+            checked += 1
+    assert checked > 100
+    # the published CRC extras of the added messages (MAVLink common set)
+    assert {i: mavlink.mavlink_map[i].crc_extra for i in (8, 380, 410, 411, 412, 413)} == {
+        8: 117, 380: 232, 410: 160, 411: 106, 412: 33, 413: 77}

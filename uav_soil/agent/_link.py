@@ -11,8 +11,10 @@ Why pymavlink here and not MAVSDK 4 (see /work/shared/mavlink/NOTES.md):
 * The agent records every packet in both directions to a .tlog (mavlogdump.py reads it).
 
 So the whole link is pymavlink's **generated codec** (``MAVLink`` with a file-like sink, never
-``mavutil``) on asyncio transports; MAVSDK's URL syntax is kept so ``--connect`` takes the
-same strings (udpin://, udpout://, tcpout://, serial://). Third-party errors become
+``mavutil``; the ``ardupilotmega`` dialect plus the common-set messages PX4 sends that
+pymavlink lacks, see :mod:`uav_soil.agent._dialect`) on asyncio transports; MAVSDK's URL
+syntax is kept so ``--connect`` takes the same strings (udpin://, udpout://, tcpout://,
+serial://). Third-party errors become
 VehicleError at this boundary.
 """
 
@@ -20,7 +22,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
 import socket
 import struct
 import threading
@@ -31,15 +32,20 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
+from uav_soil.agent._dialect import mavlink
 from uav_soil.errors import ConfigError, VehicleError
 
-__all__ = ["Endpoint", "MavLink", "mavlink", "parse_url"]
+__all__ = ["Endpoint", "MavLink", "mavlink", "parse_url", "source_host"]
 
 Msg = Any
 """A pymavlink message (its generated classes are not precisely typed)."""
+
+
+def source_host(m: Msg) -> str | None:
+    """The IP address a received message came from (UDP: the datagram's sender; TCP: the
+    connected peer), or None (serial, or a message built locally)."""
+    host = getattr(m, "_uav_peer_host", None)
+    return host if isinstance(host, str) else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,13 +173,19 @@ class MavLink:
         self.received = 0
         """Messages decoded so far."""
         self.bad = 0
-        """Garbage runs and undecodable packets."""
+        """Malformed input: garbage runs, bad checksums, packets the codec cannot parse."""
+        self.unknown = 0
+        """Well-framed packets of message ids the dialect does not know (not bad: a valid
+        message of a newer protocol version); by id in :attr:`unknown_ids`."""
+        self.unknown_ids: dict[int, int] = {}
+        """Unknown message id -> packets received."""
         self.sent = 0
         """Messages sent so far."""
         self.listener_errors = 0
         """Messages a listener could not handle (counted, not raised)."""
         self.last_rx_monotonic = 0.0
         """time.monotonic() of the last message received."""
+        self._stream_peer_host: str | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -198,6 +210,8 @@ class MavLink:
                 reader, writer = await asyncio.wait_for(
                     asyncio.open_connection(ep.host, ep.port), 10.0)
                 self._tcp_writer = writer
+                peername = writer.get_extra_info("peername")
+                self._stream_peer_host = str(peername[0]) if peername else None
                 self._reader_task = asyncio.create_task(self._tcp_reader(reader),
                                                         name="mavlink-tcp-reader")
             else:
@@ -310,13 +324,29 @@ class MavLink:
             return
         now = time.monotonic()
         for m in msgs:
-            if m.get_type() == "BAD_DATA" or isinstance(m, mavlink.MAVLink_unknown):
+            if m.get_type() == "BAD_DATA":
                 self.bad += 1
+                continue
+            if isinstance(m, mavlink.MAVLink_unknown):
+                # No CRC extra to check it with: a MAVLink 2 frame of a new id is a valid
+                # message we cannot read; a MAVLink 1 frame (ids < 256, all known to
+                # autopilots that speak MAVLink 2) is garbage that happened to look framed.
+                buf = bytes(m.get_msgbuf())
+                if len(buf) < 10 or buf[0] != mavlink.PROTOCOL_MARKER_V2:
+                    self.bad += 1
+                    continue
+                self.unknown += 1
+                mid = buf[7] | buf[8] << 8 | buf[9] << 16
+                if mid in self.unknown_ids or len(self.unknown_ids) < 64:
+                    self.unknown_ids[mid] = self.unknown_ids.get(mid, 0) + 1
+            if self._tlog is not None:
+                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
+            if isinstance(m, mavlink.MAVLink_unknown):
                 continue
             self.received += 1
             self.last_rx_monotonic = now
-            if self._tlog is not None:
-                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
+            # where it came from: an image URL is fetched only from the address it came from
+            m._uav_peer_host = peer[0] if peer is not None else self._stream_peer_host
             for fn in list(self._listeners):
                 try:
                     fn(m)
