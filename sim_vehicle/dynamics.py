@@ -5,9 +5,15 @@ Frame: local NED in metres around home (north, east, down); the ground is the pl
 Yaw is degrees clockwise from north in [0, 360).
 
 The model is a velocity-controlled point mass: the command gives a position target per axis
-(or none) and a feed-forward velocity; a proportional position loop turns the position error
-into a desired velocity, which is clipped to the speed limits; the velocity then moves toward
-it no faster than the acceleration limit. That is what a well-tuned PX4/ArduPilot position
+(or none) and a feed-forward velocity; a position loop turns the position error into a desired
+closing speed, which is clipped to the speed limits; the velocity then moves toward it no
+faster than the acceleration limit. Far from the target the loop is proportional
+(``pos_gain_1_s`` × error); near it the closing speed follows a constant-deceleration profile
+(``sqrt(2 a e)`` with ``a = settle_accel_m_s2``), so the vehicle **arrives in finite time**,
+and the step that would reach the target puts it there exactly with zero velocity. A vehicle
+that has settled stays exactly on its target: where it stops is a function of the target
+alone, never of when a client looked (what makes a simulated flight reproducible at any
+speed-up). That is what a well-tuned PX4/ArduPilot position
 controller looks like from outside at mission scale (metres, seconds), which is all a mission
 agent can observe. Motors off means no thrust: the vehicle falls, and sits still on the ground.
 """
@@ -51,6 +57,9 @@ class DynamicsConfig:
     """Yaw rate limit."""
     pos_gain_1_s: float = 1.2
     """Proportional gain from position error (m) to desired velocity (m/s)."""
+    settle_accel_m_s2: float = 1.0
+    """Deceleration of the final approach (closing speed ``sqrt(2 a e)`` once it exceeds the
+    proportional one, within ``2 a / gain²`` of the target); at most ``max_accel_m_s2``."""
     hover_drain_frac_s: float = 1.0 / 1200.0
     """Battery fraction used per second with motors on (1/1200: 20 min of hover)."""
     speed_drain_frac_s_per_m_s: float = 1.0 / 40000.0
@@ -62,6 +71,10 @@ class DynamicsConfig:
             v = getattr(self, name)
             if not (_finite(v) and v > 0):
                 raise ConfigError(f"{name} must be a number > 0, got {v}")
+        if not (_finite(self.settle_accel_m_s2)
+                and 0.0 < self.settle_accel_m_s2 <= self.max_accel_m_s2):
+            raise ConfigError(f"settle_accel_m_s2 must be in (0, max_accel_m_s2 = "
+                              f"{self.max_accel_m_s2}], got {self.settle_accel_m_s2}")
         for name in ("hover_drain_frac_s", "speed_drain_frac_s_per_m_s"):
             v = getattr(self, name)
             if not (_finite(v) and v >= 0):
@@ -122,6 +135,15 @@ def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
 
+def closing_speed_m_s(error_m: float, cfg: DynamicsConfig) -> float:
+    """Desired speed toward a target ``error_m`` away (before the speed limits): the larger
+    of the proportional law and the constant-deceleration profile, so it reaches zero only
+    at the target and the approach ends in finite time."""
+    if error_m <= 0.0:
+        return 0.0
+    return max(cfg.pos_gain_1_s * error_m, math.sqrt(2.0 * cfg.settle_accel_m_s2 * error_m))
+
+
 def step(state: State, cmd: Command, dt_s: float, cfg: DynamicsConfig) -> State:
     """Advance the state by ``dt_s`` seconds under ``cmd``. Pure; never raises on bad numbers."""
     n, e, d = state.pos_ned_m
@@ -142,14 +164,21 @@ def step(state: State, cmd: Command, dt_s: float, cfg: DynamicsConfig) -> State:
         return replace(state, pos_ned_m=(n + vn * dt_s, e + ve * dt_s, d_new),
                        vel_ned_m_s=(vn, ve, vd_new), motors_on=False, on_ground=False)
 
-    k = cfg.pos_gain_1_s
     ffn, ffe, ffd = cmd.vel_ned_m_s if _finite(*cmd.vel_ned_m_s) else (0.0, 0.0, 0.0)
     want_n, want_e, want_d = ffn, ffe, ffd
-    if cmd.pos_ne_m is not None and _finite(*cmd.pos_ne_m):
-        want_n += k * (cmd.pos_ne_m[0] - n)
-        want_e += k * (cmd.pos_ne_m[1] - e)
-    if cmd.down_m is not None and math.isfinite(cmd.down_m):
-        want_d += k * (cmd.down_m - d)
+    target_ne = cmd.pos_ne_m if cmd.pos_ne_m is not None and _finite(*cmd.pos_ne_m) else None
+    target_d = cmd.down_m if cmd.down_m is not None and math.isfinite(cmd.down_m) else None
+    dist_h = 0.0
+    if target_ne is not None:
+        en, ee = target_ne[0] - n, target_ne[1] - e
+        dist_h = math.hypot(en, ee)
+        if dist_h > 0.0:
+            v = closing_speed_m_s(dist_h, cfg)
+            want_n += v * en / dist_h
+            want_e += v * ee / dist_h
+    if target_d is not None:
+        ed = target_d - d
+        want_d += math.copysign(closing_speed_m_s(abs(ed), cfg), ed)
 
     vmax_h = cfg.max_speed_h_m_s
     if cmd.max_speed_h_m_s is not None and math.isfinite(cmd.max_speed_h_m_s):
@@ -171,7 +200,24 @@ def step(state: State, cmd: Command, dt_s: float, cfg: DynamicsConfig) -> State:
         s = dv_max / dv
         dvn, dve, dvd = dvn * s, dve * s, dvd * s
     vn, ve, vd = vn + dvn, ve + dve, vd + dvd
+    dist_d = abs(target_d - d) if target_d is not None else 0.0
     n, e, d = n + vn * dt_s, e + ve * dt_s, d + vd * dt_s
+
+    # Arrival: the step that reaches a target ends exactly on it, at rest on that axis, when
+    # stopping there keeps this step's velocity change within the acceleration limit (and no
+    # feed-forward velocity asks to move on).
+    v0n, v0e, v0d = state.vel_ned_m_s
+
+    def within_limit(wn: float, we: float, wd: float) -> bool:
+        return math.sqrt((wn - v0n) ** 2 + (we - v0e) ** 2 + (wd - v0d) ** 2) <= dv_max + 1e-12
+
+    if (target_ne is not None and ffn == 0.0 and ffe == 0.0
+            and math.hypot(vn, ve) * dt_s >= dist_h and within_limit(0.0, 0.0, vd)):
+        n, e = target_ne
+        vn = ve = 0.0
+    if (target_d is not None and ffd == 0.0 and abs(vd) * dt_s >= dist_d
+            and within_limit(vn, ve, 0.0)):
+        d, vd = target_d, 0.0
 
     on_ground = False
     if d >= -_GROUND_EPS_M and vd >= 0.0:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from sim_vehicle.dynamics import Command, DynamicsConfig, State, step, wrap_deg
@@ -105,3 +106,43 @@ def test_config_rejects_bad_values() -> None:
 
 def test_wrap_deg() -> None:
     assert wrap_deg(-90.0) == 270.0 and wrap_deg(720.0) == 0.0
+
+
+def test_a_position_target_is_reached_exactly_and_held_at_rest() -> None:
+    """Arrival is exact and in finite time: the vehicle stops *on* the target with zero
+    velocity and stays there, from any start (so where a simulated vehicle settles does not
+    depend on when a client looks)."""
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        start = airborne(float(rng.uniform(2.0, 8.0)))
+        target = (float(rng.uniform(-30, 30)), float(rng.uniform(-30, 30)))
+        down = float(rng.uniform(-8.0, -2.0))
+        cmd = Command(motors_on=True, pos_ne_m=target, down_m=down, yaw_deg=90.0)
+        states = run(start, cmd, 30.0)
+        first = next(i for i, s in enumerate(states)
+                     if s.pos_ned_m == (*target, down) and s.vel_ned_m_s == (0.0, 0.0, 0.0))
+        assert first * DT < 20.0
+        assert all(s.pos_ned_m == (*target, down) and s.vel_ned_m_s == (0.0, 0.0, 0.0)
+                   for s in states[first:])
+        prev = (0.0, 0.0, 0.0)  # the limits still hold on the final approach
+        for s in states:
+            assert math.dist(s.vel_ned_m_s, prev) <= CFG.max_accel_m_s2 * DT + 1e-9
+            prev = s.vel_ned_m_s
+
+
+def test_where_it_settles_does_not_depend_on_when_the_command_came() -> None:
+    hover = run(airborne(4.0), Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=-4.0), 5.0)
+    cmd = Command(motors_on=True, pos_ne_m=(7.25, -3.5), down_m=-2.5)
+    ends = []
+    for wait in (0.0, 0.3, 1.7):
+        s = run(hover[-1], Command(motors_on=True, pos_ne_m=(0.0, 0.0), down_m=-4.0), wait)
+        s0 = s[-1] if s else hover[-1]
+        ends.append(run(s0, cmd, 15.0)[-1].pos_ned_m)
+    assert ends == [(7.25, -3.5, -2.5)] * 3
+
+
+def test_settle_accel_must_not_exceed_the_acceleration_limit() -> None:
+    with pytest.raises(ConfigError, match="settle_accel"):
+        DynamicsConfig(settle_accel_m_s2=5.0)
+    with pytest.raises(ConfigError, match="settle_accel"):
+        DynamicsConfig(settle_accel_m_s2=0.0)
