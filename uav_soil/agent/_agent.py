@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, TrackWriter, json_safe
+from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_safe
 from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
+from uav_soil.agent._record import FlightRecorder, asks_to_move, same_place
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
@@ -32,6 +33,19 @@ __all__ = ["Control", "FlightResult", "fly_mission"]
 
 EXIT_FOUND, EXIT_NOT_FOUND, EXIT_INPUT, EXIT_VEHICLE, EXIT_OVERRIDE, EXIT_INTERRUPTED = (
     0, 1, 2, 3, 4, 130)
+
+SETTLE_S = 1.5
+"""Vehicle-clock seconds the vehicle must stay on its setpoint (within the arrival tolerance,
+slower than ``SETTLE_SPEED_M_S``, on heading) before the capture: the image is taken of
+where the vehicle has settled, not of a point it passes on the way, so the capture pose
+depends on the setpoint and not on when the agent looked. Judged from the autopilot's
+``time_boot_ms``, so it is the same time at any simulator speed-up."""
+SETTLE_SPEED_M_S = 0.5
+"""Speed below which a vehicle within the tolerance counts as holding its setpoint."""
+MAX_NO_PROGRESS = 5
+"""Consecutive steps that neither move the vehicle nor change what it sees, although the
+policy asked for a move, before the search is ended as a fault (the improved heuristic
+needs up to ``stall_steps`` = 4 such steps at a blob beyond the area's edge to give it up)."""
 
 
 @dataclass
@@ -68,13 +82,16 @@ class _Stats:
     last_decision: Decision | None = None
     last_capture: Capture | None = None
     captures: list[dict[str, float]] = field(default_factory=list)
+    track_rows: int = 0
+    no_progress: int = 0
 
 
 class _Flight:
     def __init__(self, mission: Mission, vehicle: Vehicle, camera: MavlinkCamera | OpenCvCamera,
                  planner: FlightPlanner, events: EventLog, track: TrackWriter,
-                 control: Control, live: bool) -> None:
+                 control: Control, live: bool, images: ImageArchive | None = None) -> None:
         self.m = mission
+        self.images = images
         self.v = vehicle
         self.cam = camera
         self.pl = planner
@@ -83,30 +100,19 @@ class _Flight:
         self.control = control
         self.live = live
         self.stats = _Stats()
+        self.record = FlightRecorder(vehicle, events, track, self.stats)
         self.phase = "connecting"
         self.landed: bool | None = None
 
     # -- beside the decision loop ----------------------------------------------------------
 
     async def recorder(self) -> None:
-        """Telemetry → track.csv and path length, 5 Hz."""
-        tel = self.v.tel
-        while True:
-            await asyncio.sleep(0.2)
-            if not math.isfinite(tel.north_m):
-                continue
-            p = (tel.north_m, tel.east_m, tel.down_m)
-            st = self.stats
-            if st.t0_boot_ms is None and tel.time_boot_ms:
-                st.t0_boot_ms = tel.time_boot_ms
-            st.t_boot_ms = tel.time_boot_ms
-            if st.last_pos is not None and tel.armed:
-                st.distance_m += math.dist(p, st.last_pos)
-            st.last_pos = p
-            self.track.write(t_rel_s=time.monotonic() - st.t0_wall, north_m=p[0], east_m=p[1],
-                             down_m=p[2], height_m=-p[2], yaw_deg=tel.yaw_deg,
-                             lat_deg=tel.lat_deg, lon_deg=tel.lon_deg,
-                             alt_amsl_m=tel.alt_amsl_m, mode=tel.mode.value, step=st.steps)
+        """Every position message of the vehicle → track.csv and the path length, timed by
+        the vehicle's clock; PX4 EVENTs → events.jsonl. A link listener, so the record runs
+        from the first message to the link's close (take-off and end actions included), at
+        the autopilot's rate whatever the simulator's speed-up."""
+        self.v.link.add_listener(self.record.on_message)
+        await asyncio.Event().wait()
 
     async def status_line(self) -> None:
         while True:
@@ -123,7 +129,10 @@ class _Flight:
     # -- the decision loop -----------------------------------------------------------------
 
     async def move_to(self, sp: Setpoint) -> bool:
-        """Command a setpoint and wait (kicking the streamer) until it is reached."""
+        """Command a setpoint and wait (kicking the streamer) until the vehicle has settled
+        on it: within the arrival tolerance, slower than ``SETTLE_SPEED_M_S`` and on heading
+        for ``SETTLE_S`` of the vehicle's clock. Heights here and in the capture are one
+        reference: metres above the agent's home (see docs/flying.md)."""
         sp, clamped = self.pl.clamp(sp)
         if clamped:
             self.stats.clamped += 1
@@ -132,6 +141,7 @@ class _Flight:
         tol = self.m.speeds.arrive_tolerance_m
         end = time.monotonic() + self.m.safety.step_timeout_s
         tel = self.v.tel
+        since_ms: int | None = None
         while True:
             await self.v.guard()
             self._check_control()
@@ -139,7 +149,13 @@ class _Flight:
                             (sp.north_m, sp.east_m, sp.down_m))
             speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
             yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
-            if err <= tol and speed < 0.5 and not yaw_err > 3.0:  # NaN yaw: not known
+            # NaN position or speed: not arrived; NaN yaw: heading not known, not required
+            on_target = err <= tol and speed < SETTLE_SPEED_M_S and not yaw_err > 3.0
+            if not on_target:
+                since_ms = None
+            elif since_ms is None:
+                since_ms = tel.time_boot_ms
+            elif (tel.time_boot_ms - since_ms) & 0xFFFFFFFF >= SETTLE_S * 1000.0:
                 return True
             if time.monotonic() > end:
                 self.events.emit("arrive_timeout", error_m=err, setpoint=_sp(sp))
@@ -180,6 +196,8 @@ class _Flight:
         await v.start_setpoints(here)
         self.phase = "searching"
         await self.move_to(start)
+        prev: tuple[Capture, bool] | None = None  # last capture, and whether a move followed
+        streak = 0
         for _ in range(m.search.max_steps):
             await self._paused()
             self._check_control()
@@ -192,18 +210,42 @@ class _Flight:
             self.stats.captures.append({"north_m": cap.north_m, "east_m": cap.east_m,
                                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg,
                                         "level": d.level})
+            self._archive(cap, d)
+            stuck = prev is not None and prev[1] and same_place(prev[0], cap, tol_m=(
+                m.speeds.arrive_tolerance_m))
             self.events.emit(
                 "step", step=self.stats.steps, found=d.found, soil_fraction=d.soil_fraction,
                 level=d.level, reason=d.action.reason if d.action else "found",
                 capture={"north_m": cap.north_m, "east_m": cap.east_m,
-                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg, "index": cap.index},
+                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg, "index": cap.index,
+                         "time_s": cap.time_s},
                 action=({"dx_px": d.action.dx, "dy_px": d.action.dy,
                          "dlevel": d.action.dlevel} if d.action else None),
-                setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms)
+                setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms,
+                no_progress=stuck)
             if d.found:
                 return "found"
+            if stuck:
+                self.stats.no_progress += 1
+                streak += 1
+                if streak >= MAX_NO_PROGRESS:
+                    raise VehicleError(
+                        f"the search made no progress: {streak} steps in a row asked for a "
+                        f"move, yet the vehicle captured from the same place (N "
+                        f"{cap.north_m:+.2f} E {cap.east_m:+.2f} h {cap.height_m:.2f} m)")
+            else:
+                streak = 0
+            prev = (cap, asks_to_move(m, self.pl.res_m, cap, d))
             await self.move_to(d.setpoint)
         return "not_found"
+
+    def _archive(self, cap: Capture, d: Decision) -> None:
+        if self.images is None:
+            return
+        self.images.save(step=self.stats.steps, index=cap.index,
+                         data=getattr(self.cam, "last_encoded", None), time_s=cap.time_s,
+                         north_m=cap.north_m, east_m=cap.east_m, height_m=cap.height_m,
+                         yaw_deg=cap.yaw_deg, level=d.level, soil_fraction=d.soil_fraction)
 
 
 _Interrupted = InterruptRequested
@@ -287,7 +329,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     stack.callback(camera.close)
                 else:
                     camera = MavlinkCamera(vehicle)
-                flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+                flight = _Flight(mission, vehicle, camera, planner, events, track, control, live,
+                                 images=ImageArchive(run_dir / "images"))
                 if bridge is not None:
                     bridge.vehicle = vehicle
                 async with asyncio.TaskGroup() as tg:
@@ -396,7 +439,10 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             mission.search.spec.name, "url": url,
         "autopilot": vehicle.autopilot if vehicle else None,
         "steps": st.steps, "clamped_setpoints": st.clamped,
+        "no_progress_steps": st.no_progress,
         "distance_m": st.distance_m,
+        "distance_source": "every position message while armed (track.csv)",
+        "track_rows": st.track_rows,
         "duration_wall_s": time.monotonic() - st.t0_wall,
         "duration_vehicle_s": ((st.t_boot_ms - st.t0_boot_ms) / 1000.0
                                if st.t0_boot_ms is not None else None),
@@ -414,7 +460,9 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         out["found" if status == "found" else "last_capture"] = pos
     if vehicle is not None:
         out["link"] = {"received": vehicle.link.received, "sent": vehicle.link.sent,
-                       "bad": vehicle.link.bad, "commands": vehicle.commands_sent,
+                       "bad": vehicle.link.bad, "unknown": vehicle.link.unknown,
+                       "unknown_ids": {str(k): n for k, n in vehicle.link.unknown_ids.items()},
+                       "commands": vehicle.commands_sent,
                        "command_retries": vehicle.command_retries_used,
                        "setpoints_streamed": vehicle.streamer.sent,
                        "stream_stopped": vehicle.streamer.stopped_reason}
@@ -422,7 +470,12 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             h = vehicle.home.home
             out["home"] = {"lat_deg": h.lat_deg, "lon_deg": h.lon_deg, "alt_m": h.alt_m}
     if flight is not None and isinstance(flight.cam, MavlinkCamera):
-        out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries}
+        out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries,
+                         "duplicates_ignored": flight.cam.duplicates}
+    if flight is not None and flight.images is not None:
+        flight.images.close()
+        out["images"] = {"saved": flight.images.saved, "bytes": flight.images.bytes,
+                         "not_saved": flight.images.skipped}
     if sim_context is not None:
         out["sim"] = {k: v for k, v in sim_context.items() if k not in ("world", "process")}
         proc = sim_context.get("process")
