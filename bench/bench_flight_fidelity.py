@@ -69,12 +69,15 @@ class Outcome:
 def fly(seed: int, speedup: float, mission: Path) -> Outcome:
     with tempfile.TemporaryDirectory() as d:
         t0 = time.monotonic()
-        subprocess.run([sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--seed",
-                        str(seed), "--speedup", repr(speedup), "--mission", str(mission),
-                        "--out", d, "--json"], capture_output=True, text=True, timeout=900,
-                       cwd=REPO, stdin=subprocess.DEVNULL)
+        try:
+            subprocess.run([sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--seed",
+                            str(seed), "--speedup", repr(speedup), "--mission", str(mission),
+                            "--out", d, "--json"], capture_output=True, text=True,
+                           timeout=900, cwd=REPO, stdin=subprocess.DEVNULL)
+            s = json.loads((Path(d) / "summary.json").read_text())
+        except (OSError, ValueError, subprocess.TimeoutExpired) as exc:
+            s = {"status": f"no summary ({type(exc).__name__})", "steps": 0}
         wall = time.monotonic() - t0
-        s = json.loads((Path(d) / "summary.json").read_text())
     end = s.get("found") or s.get("last_capture") or {}
     found = s["status"] == "found"
     return Outcome(found=found, steps=int(s["steps"]) - (1 if found else 0),
