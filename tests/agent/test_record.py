@@ -1,0 +1,101 @@
+"""The flight record's parts alone: the track listener (vehicle time, duplicates, distance,
+events), the image archive's bounds, and the no-progress rule."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter
+from uav_soil.agent._link import mavlink
+from uav_soil.agent._planner import Capture
+from uav_soil.agent._record import FlightRecorder, same_place
+from uav_soil.agent._vehicle import FlightMode, Telemetry
+
+
+def _stats() -> SimpleNamespace:
+    return SimpleNamespace(distance_m=0.0, last_pos=None, t0_boot_ms=None, t_boot_ms=0,
+                           track_rows=0, steps=0, t0_wall=0.0)
+
+
+def _received(msg: object, sysid: int = 1) -> object:
+    """``msg`` with a sender, as pymavlink's decoder gives it one."""
+    msg._header = mavlink.MAVLink_header(0, srcSystem=sysid, srcComponent=1)  # type: ignore[attr-defined]
+    return msg
+
+
+def _local(t_ms: int, x: float, y: float, z: float, sysid: int = 1) -> object:
+    m = mavlink.MAVLink_local_position_ned_message(t_ms, x, y, z, 0.0, 0.0, 0.0)
+    return _received(m, sysid)
+
+
+def test_track_rows_follow_the_vehicle_clock_skip_duplicates_and_sum_the_path(
+        tmp_path: Path) -> None:
+    tel = Telemetry(armed=True, mode=FlightMode.OFFBOARD)
+    vehicle = SimpleNamespace(sysid=1, tel=tel)
+    events = EventLog(tmp_path / "events.jsonl")
+    track = TrackWriter(tmp_path / "track.csv")
+    st = _stats()
+    rec = FlightRecorder(vehicle, events, track, st)  # type: ignore[arg-type]
+    path = [(1000, 0.0, 0.0, -2.0), (1200, 3.0, 4.0, -2.0), (1200, 3.0, 4.0, -2.0),
+            (1400, 3.0, 4.0, -4.0)]
+    for t_ms, n, e, d in path:
+        tel.north_m, tel.east_m, tel.down_m = n, e, d  # the vehicle's own listener ran first
+        rec.on_message(_local(t_ms, n, e, d))
+    tel.north_m = 99.0
+    rec.on_message(_local(1600, 99.0, 0.0, 0.0, sysid=7))  # another vehicle: not ours
+    rec.on_message(_received(mavlink.MAVLink_event_message(
+        0, 0, 0x0102, 1300, 4, 0x04, [9] + [0] * 39)))
+    rec.on_message(_received(mavlink.MAVLink_event_message(  # the same event re-sent
+        0, 0, 0x0102, 1300, 4, 0x04, [9] + [0] * 39)))
+    track.close()
+    track.write(north_m=1.0)  # after close: dropped, not an error
+    events.close()
+    with (tmp_path / "track.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [float(r["t_vehicle_s"]) for r in rows] == [0.0, 0.2, 0.4]
+    assert [int(r["time_boot_ms"]) for r in rows] == [1000, 1200, 1400]
+    assert st.distance_m == pytest.approx(5.0 + 2.0) and st.track_rows == 3
+    assert float(rows[-1]["distance_m"]) == pytest.approx(7.0)
+    ev = [json.loads(ln) for ln in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert [e["event"] for e in ev] == ["autopilot_event"]
+    assert ev[0]["id"] == 0x0102 and ev[0]["level"] == "warning"
+    assert ev[0]["arguments_hex"] == "09"
+
+
+def test_image_archive_is_bounded_in_count_and_bytes(tmp_path: Path) -> None:
+    png = b"\x89PNG" + b"x" * 96
+    arch = ImageArchive(tmp_path / "images", max_images=3, max_bytes=250)
+    saved = [arch.save(step=i, index=10 + i, data=png, time_s=1.5 * i, north_m=1.0,
+                       east_m=2.0, height_m=3.0, yaw_deg=0.0, level=2, soil_fraction=0.5)
+             for i in range(5)]
+    arch.close()
+    assert [p is not None for p in saved] == [True, True, False, False, False]  # 250 bytes
+    assert arch.saved == 2 and arch.bytes == 200 and arch.skipped == 3
+    with (tmp_path / "images" / "poses.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["file"] for r in rows] == ["step0000_img10.png", "step0001_img11.png"]
+    assert (tmp_path / "images" / rows[1]["file"]).read_bytes() == png
+    assert arch.save(step=9, index=0, data=None, time_s=0.0, north_m=0.0, east_m=0.0,
+                     height_m=0.0, yaw_deg=0.0, level=0, soil_fraction=0.0) is None
+    with pytest.raises(ValueError):
+        ImageArchive(tmp_path, max_images=-1)
+
+
+def test_same_place_is_within_the_tolerance_at_the_same_heading() -> None:
+    img = np.zeros((25, 25), np.uint8)
+
+    def cap(n: float, e: float, h: float, yaw: float = 0.0) -> Capture:
+        return Capture(image=img, north_m=n, east_m=e, height_m=h, yaw_deg=yaw)
+
+    assert same_place(cap(1.0, 2.0, 3.0), cap(1.1, 2.1, 3.05), tol_m=0.25)
+    assert not same_place(cap(1.0, 2.0, 3.0), cap(1.0, 2.0, 3.54), tol_m=0.25)  # a level
+    assert not same_place(cap(1.0, 2.0, 3.0, 0.0), cap(1.0, 2.0, 3.0, 90.0), tol_m=0.25)
+    assert same_place(cap(1.0, 2.0, 3.0, 359.0), cap(1.0, 2.0, 3.0, 1.0), tol_m=0.25)
+    assert not same_place(cap(math.nan, 2.0, 3.0), cap(1.0, 2.0, 3.0), tol_m=0.25)
