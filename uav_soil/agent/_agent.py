@@ -43,9 +43,10 @@ depends on the setpoint and not on when the agent looked. Judged from the autopi
 SETTLE_SPEED_M_S = 0.5
 """Speed below which a vehicle within the tolerance counts as holding its setpoint."""
 MAX_NO_PROGRESS = 5
-"""Consecutive steps that neither move the vehicle nor change what it sees, although the
-policy asked for a move, before the search is ended as a fault (the improved heuristic
-needs up to ``stall_steps`` = 4 such steps at a blob beyond the area's edge to give it up)."""
+"""Consecutive steps whose image is taken from the same place (and so of the same view) as
+the one before, although the policy asked for a move, before the search is ended as a
+fault (the improved heuristic needs up to ``stall_steps`` = 4 such steps at a blob beyond
+the area's edge to give it up)."""
 
 
 @dataclass
@@ -407,6 +408,8 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
             sim_context: dict[str, Any] | None, events: EventLog, track: TrackWriter,
             live: bool) -> FlightResult:
     track.close()
+    if flight is not None and flight.images is not None:
+        flight.images.close()
     summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
     events.emit("end", status=status, exit_code=code, error=error)
     events.close()
@@ -473,7 +476,6 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries,
                          "duplicates_ignored": flight.cam.duplicates}
     if flight is not None and flight.images is not None:
-        flight.images.close()
         out["images"] = {"saved": flight.images.saved, "bytes": flight.images.bytes,
                          "not_saved": flight.images.skipped}
     if sim_context is not None:
