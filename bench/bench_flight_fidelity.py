@@ -64,6 +64,8 @@ class Outcome:
     """The flight's or episode's own status word."""
     wall_s: float = math.nan
     """Wall time of the flight (NaN for an episode)."""
+    error: str = ""
+    """Why a flight ended otherwise than found or not found (its summary's error)."""
 
 
 def fly(seed: int, speedup: float, mission: Path) -> Outcome:
@@ -84,7 +86,7 @@ def fly(seed: int, speedup: float, mission: Path) -> Outcome:
                    north_m=float(end.get("north_m", math.nan)),
                    east_m=float(end.get("east_m", math.nan)),
                    in_soil=bool(s.get("sim", {}).get("found_in_soil")), status=s["status"],
-                   wall_s=wall)
+                   wall_s=wall, error=str(s.get("error") or ""))
 
 
 def episode(seed: int, mission_path: Path) -> Outcome:
@@ -154,6 +156,9 @@ def report(seeds: list[int], flights: list[Outcome], episodes: list[Outcome]
     for f in flights:
         statuses[f.status] = statuses.get(f.status, 0) + 1
     print(f"  flight statuses: {statuses}")
+    for seed, f in zip(seeds, flights, strict=True):
+        if f.status not in ("found", "not_found"):
+            print(f"    seed {seed}: {f.status}: {f.error[:160]}")
     return {"seeds": seeds, "flights": [vars(f) for f in flights],
             "episodes": [vars(e) for e in episodes], "end_point_error_m": end_err}
 
