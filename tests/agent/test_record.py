@@ -99,3 +99,34 @@ def test_same_place_is_within_the_tolerance_at_the_same_heading() -> None:
     assert not same_place(cap(1.0, 2.0, 3.0, 0.0), cap(1.0, 2.0, 3.0, 90.0), tol_m=0.25)
     assert same_place(cap(1.0, 2.0, 3.0, 359.0), cap(1.0, 2.0, 3.0, 1.0), tol_m=0.25)
     assert not same_place(cap(math.nan, 2.0, 3.0), cap(1.0, 2.0, 3.0), tol_m=0.25)
+
+
+def test_settling_counts_only_samples_after_the_setpoint_went_out() -> None:
+    """A vehicle already within the tolerance of a new, nearby setpoint has not arrived: only
+    samples that arrived after the setpoint was sent count; exactly on it and at rest is
+    arrival at once; near it, SETTLE_S of the vehicle's clock."""
+    from uav_soil.agent._planner import Setpoint
+    from uav_soil.agent._record import SETTLE_S, Settling
+
+    sp = Setpoint(1.0, 2.0, -3.0, 0.0)
+    tel = Telemetry(north_m=1.09, east_m=2.0, down_m=-3.0, vn_m_s=0.0, ve_m_s=0.0,
+                    vd_m_s=0.0, yaw_deg=0.0, time_boot_ms=10_000, updated=100.0)
+    s = Settling(sp, tol_m=0.25)
+    assert not s.settled(tel, None)  # not sent yet
+    tel.time_boot_ms += 5000
+    assert not s.settled(tel, 100.5)  # a sample from before the send, however long ago
+    tel.updated, tel.time_boot_ms = 101.0, 16_000
+    assert not s.settled(tel, 100.5)  # fresh and near: the wait starts
+    tel.time_boot_ms += int(SETTLE_S * 1000) - 100
+    assert not s.settled(tel, 100.5)
+    tel.north_m = 1.5  # pushed off: the wait starts again
+    assert not s.settled(tel, 100.5)
+    tel.north_m = 1.09
+    assert not s.settled(tel, 100.5)
+    tel.time_boot_ms += int(SETTLE_S * 1000)
+    assert s.settled(tel, 100.5) and s.error_m == pytest.approx(0.09)
+    exact = Settling(sp, tol_m=0.25)
+    tel.north_m = 1.0 + 1e-6
+    assert exact.settled(tel, 100.5)  # exactly there and at rest: at once
+    tel.vn_m_s = 0.2
+    assert not Settling(sp, tol_m=0.25).settled(tel, 100.5)  # exactly there but moving

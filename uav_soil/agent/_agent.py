@@ -24,7 +24,7 @@ from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_saf
 from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
-from uav_soil.agent._record import FlightRecorder, asks_to_move, same_place
+from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import LinkLostError, PilotOverrideError, VehicleError
@@ -34,14 +34,6 @@ __all__ = ["Control", "FlightResult", "fly_mission"]
 EXIT_FOUND, EXIT_NOT_FOUND, EXIT_INPUT, EXIT_VEHICLE, EXIT_OVERRIDE, EXIT_INTERRUPTED = (
     0, 1, 2, 3, 4, 130)
 
-SETTLE_S = 1.5
-"""Vehicle-clock seconds the vehicle must stay on its setpoint (within the arrival tolerance,
-slower than ``SETTLE_SPEED_M_S``, on heading) before the capture: the image is taken of
-where the vehicle has settled, not of a point it passes on the way, so the capture pose
-depends on the setpoint and not on when the agent looked. Judged from the autopilot's
-``time_boot_ms``, so it is the same time at any simulator speed-up."""
-SETTLE_SPEED_M_S = 0.5
-"""Speed below which a vehicle within the tolerance counts as holding its setpoint."""
 MAX_NO_PROGRESS = 5
 """Consecutive steps whose image is taken from the same place (and so of the same view) as
 the one before, although the policy asked for a move, before the search is ended as a
@@ -131,35 +123,28 @@ class _Flight:
 
     async def move_to(self, sp: Setpoint) -> bool:
         """Command a setpoint and wait (kicking the streamer) until the vehicle has settled
-        on it: within the arrival tolerance, slower than ``SETTLE_SPEED_M_S`` and on heading
-        for ``SETTLE_S`` of the vehicle's clock. Heights here and in the capture are one
-        reference: metres above the agent's home (see docs/flying.md)."""
+        on it (:class:`~uav_soil.agent._record.Settling`). Heights here and in the capture
+        are one reference: metres above the agent's home (docs/flying.md)."""
         sp, clamped = self.pl.clamp(sp)
         if clamped:
             self.stats.clamped += 1
             self.events.emit("clamped", setpoint=_sp(sp))
         self.v.set_target(sp)
-        tol = self.m.speeds.arrive_tolerance_m
+        streamer = self.v.streamer
+        sent_before = streamer.sent
+        sent_at: float | None = None
         end = time.monotonic() + self.m.safety.step_timeout_s
         tel = self.v.tel
-        since_ms: int | None = None
+        settle = Settling(sp, tol_m=self.m.speeds.arrive_tolerance_m)
         while True:
             await self.v.guard()
             self._check_control()
-            err = math.dist((tel.north_m, tel.east_m, tel.down_m),
-                            (sp.north_m, sp.east_m, sp.down_m))
-            speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
-            yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
-            # NaN position or speed: not arrived; NaN yaw: heading not known, not required
-            on_target = err <= tol and speed < SETTLE_SPEED_M_S and not yaw_err > 3.0
-            if not on_target:
-                since_ms = None
-            elif since_ms is None:
-                since_ms = tel.time_boot_ms
-            elif (tel.time_boot_ms - since_ms) & 0xFFFFFFFF >= SETTLE_S * 1000.0:
+            if sent_at is None and streamer.sent > sent_before:
+                sent_at = time.monotonic()
+            if settle.settled(tel, sent_at):
                 return True
             if time.monotonic() > end:
-                self.events.emit("arrive_timeout", error_m=err, setpoint=_sp(sp))
+                self.events.emit("arrive_timeout", error_m=settle.error_m, setpoint=_sp(sp))
                 return False
             await asyncio.sleep(0.02)
 

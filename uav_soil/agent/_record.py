@@ -1,5 +1,8 @@
 """What the flight records beside the decision loop, and how a step is judged.
 
+:class:`Settling` decides when the vehicle has settled on a setpoint, so the image is taken
+of where it stopped.
+
 :class:`FlightRecorder` is a link listener: every position message of the vehicle becomes a
 row of ``track.csv`` timed by the vehicle's own clock, and the path length is summed from
 those rows while armed, so the record has the autopilot's rate at any simulator speed-up
@@ -20,15 +23,66 @@ from uav_soil.agent._dialect import describe_event
 from uav_soil.agent._events import EventLog, TrackWriter
 from uav_soil.agent._link import Msg
 from uav_soil.agent._mission import Mission
-from uav_soil.agent._planner import Capture, Decision
+from uav_soil.agent._planner import Capture, Decision, Setpoint
 from uav_soil.world.camera import LEVELS
 
 if TYPE_CHECKING:
-    from uav_soil.agent._vehicle import Vehicle
+    from uav_soil.agent._vehicle import Telemetry, Vehicle
 
-__all__ = ["FlightRecorder", "asks_to_move", "same_place"]
+__all__ = ["EXACT_M", "SETTLE_S", "FlightRecorder", "Settling", "asks_to_move", "same_place"]
 
 _MAX_EVENT_SEQS = 4096
+
+SETTLE_S = 2.0
+"""Vehicle-clock seconds the vehicle must stay on its setpoint (within the arrival tolerance,
+slower than ``SETTLE_SPEED_M_S``, on heading) before the capture, unless it is exactly on it
+and at rest (``EXACT_M``) sooner: the image is taken of where the vehicle has settled, not
+of a point it passes on the way. Judged from the autopilot's ``time_boot_ms`` and only on
+position samples that arrived after the setpoint was sent, so it is the same time at any
+simulator speed-up."""
+SETTLE_SPEED_M_S = 0.5
+"""Speed below which a vehicle within the tolerance counts as holding its setpoint."""
+EXACT_M = 1e-4
+"""A vehicle this close to its setpoint and at rest (below ``EXACT_SPEED_M_S``) has arrived
+(the simulator's kinematics stop exactly on a target; float32 positions keep ~1e-5 m)."""
+EXACT_SPEED_M_S = 1e-3
+"""Speed of a vehicle at rest, for ``EXACT_M``."""
+
+
+class Settling:
+    """Whether the vehicle has settled on one setpoint: exactly on it and at rest
+    (``EXACT_M``), or within the arrival tolerance, slower than ``SETTLE_SPEED_M_S`` and on
+    heading for ``SETTLE_S`` of the vehicle's clock. Only position samples that arrived
+    after the setpoint was first sent (``sent_at``, time.monotonic) count, so a sample taken
+    before the autopilot had the setpoint never starts the wait."""
+
+    def __init__(self, sp: Setpoint, *, tol_m: float) -> None:
+        self.sp = sp
+        self.tol_m = tol_m
+        self.error_m = math.nan
+        """Distance to the setpoint at the last check."""
+        self._since_ms: int | None = None
+
+    def settled(self, tel: Telemetry, sent_at: float | None) -> bool:
+        sp = self.sp
+        err = math.dist((tel.north_m, tel.east_m, tel.down_m),
+                        (sp.north_m, sp.east_m, sp.down_m))
+        self.error_m = err
+        speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
+        yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
+        # NaN position or speed: not arrived; NaN yaw: heading not known, not required
+        on_target = err <= self.tol_m and speed < SETTLE_SPEED_M_S and not yaw_err > 3.0
+        fresh = sent_at is not None and tel.updated > sent_at
+        if not (on_target and fresh):
+            self._since_ms = None
+            return False
+        if err <= EXACT_M and speed <= EXACT_SPEED_M_S:
+            return True
+        if self._since_ms is None:
+            self._since_ms = tel.time_boot_ms
+            return False
+        return bool((tel.time_boot_ms - self._since_ms) & 0xFFFFFFFF >= SETTLE_S * 1000.0)
+
 
 
 class FlightRecorder:
