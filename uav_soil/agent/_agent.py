@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, TrackWriter, json_safe
+from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_safe
 from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
+from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import (
@@ -42,6 +43,12 @@ EXIT_FOUND, EXIT_NOT_FOUND, EXIT_INPUT, EXIT_VEHICLE, EXIT_OVERRIDE, EXIT_INTERR
 
 _FAILSAFE_WORDS_WAIT_S = 0.5
 """After a takeover, how long the link keeps listening for the autopilot's failsafe text."""
+
+MAX_NO_PROGRESS = 5
+"""Consecutive steps whose image is taken from the same place (and so of the same view) as
+the one before, although the policy asked for a move, before the search is ended as a
+fault (the improved heuristic needs up to ``stall_steps`` = 4 such steps at a blob beyond
+the area's edge to give it up)."""
 
 
 @dataclass
@@ -78,13 +85,16 @@ class _Stats:
     last_decision: Decision | None = None
     last_capture: Capture | None = None
     captures: list[dict[str, float]] = field(default_factory=list)
+    track_rows: int = 0
+    no_progress: int = 0
 
 
 class _Flight:
     def __init__(self, mission: Mission, vehicle: Vehicle, camera: MavlinkCamera | OpenCvCamera,
                  planner: FlightPlanner, events: EventLog, track: TrackWriter,
-                 control: Control, live: bool) -> None:
+                 control: Control, live: bool, images: ImageArchive | None = None) -> None:
         self.m = mission
+        self.images = images
         self.v = vehicle
         self.cam = camera
         self.pl = planner
@@ -93,6 +103,7 @@ class _Flight:
         self.control = control
         self.live = live
         self.stats = _Stats()
+        self.record = FlightRecorder(vehicle, events, track, self.stats)
         self.phase = "connecting"
         self.landed: bool | None = None
         self.not_found_reason: dict[str, Any] | None = None
@@ -105,24 +116,12 @@ class _Flight:
     # -- beside the decision loop ----------------------------------------------------------
 
     async def recorder(self) -> None:
-        """Telemetry → track.csv and path length, 5 Hz."""
-        tel = self.v.tel
-        while True:
-            await asyncio.sleep(0.2)
-            if not math.isfinite(tel.north_m):
-                continue
-            p = (tel.north_m, tel.east_m, tel.down_m)
-            st = self.stats
-            if st.t0_boot_ms is None and tel.time_boot_ms:
-                st.t0_boot_ms = tel.time_boot_ms
-            st.t_boot_ms = tel.time_boot_ms
-            if st.last_pos is not None and tel.armed:
-                st.distance_m += math.dist(p, st.last_pos)
-            st.last_pos = p
-            self.track.write(t_rel_s=time.monotonic() - st.t0_wall, north_m=p[0], east_m=p[1],
-                             down_m=p[2], height_m=-p[2], yaw_deg=tel.yaw_deg,
-                             lat_deg=tel.lat_deg, lon_deg=tel.lon_deg,
-                             alt_amsl_m=tel.alt_amsl_m, mode=tel.mode.value, step=st.steps)
+        """Every position message of the vehicle → track.csv and the path length, timed by
+        the vehicle's clock; PX4 EVENTs → events.jsonl. A link listener, so the record runs
+        from the first message to the link's close (take-off and end actions included), at
+        the autopilot's rate whatever the simulator's speed-up."""
+        self.v.link.add_listener(self.record.on_message)
+        await asyncio.Event().wait()
 
     async def status_line(self) -> None:
         while True:
@@ -140,26 +139,29 @@ class _Flight:
     # -- the decision loop -----------------------------------------------------------------
 
     async def move_to(self, sp: Setpoint) -> bool:
-        """Command a setpoint and wait (kicking the streamer) until it is reached."""
+        """Command a setpoint and wait (kicking the streamer) until the vehicle has settled
+        on it (:class:`~uav_soil.agent._record.Settling`). Heights here and in the capture
+        are one reference: metres above the agent's home (docs/flying.md)."""
         sp, clamped = self.pl.clamp(sp)
         if clamped:
             self.stats.clamped += 1
             self.events.emit("clamped", setpoint=_sp(sp))
         self.v.set_target(sp)
-        tol = self.m.speeds.arrive_tolerance_m
+        streamer = self.v.streamer
+        sent_before = streamer.sent
+        sent_at: float | None = None
         end = time.monotonic() + self.m.safety.step_timeout_s
         tel = self.v.tel
+        settle = Settling(sp, tol_m=self.m.speeds.arrive_tolerance_m)
         while True:
             await self.v.guard()
             self._check_control()
-            err = math.dist((tel.north_m, tel.east_m, tel.down_m),
-                            (sp.north_m, sp.east_m, sp.down_m))
-            speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
-            yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
-            if err <= tol and speed < 0.5 and not yaw_err > 3.0:  # NaN yaw: not known
+            if sent_at is None and streamer.sent > sent_before:
+                sent_at = time.monotonic()
+            if settle.settled(tel, sent_at):
                 return True
             if time.monotonic() > end:
-                self.events.emit("arrive_timeout", error_m=err, setpoint=_sp(sp))
+                self.events.emit("arrive_timeout", error_m=settle.error_m, setpoint=_sp(sp))
                 return False
             await asyncio.sleep(0.02)
 
@@ -207,6 +209,8 @@ class _Flight:
         await v.start_setpoints(here)
         self.phase = "searching"
         await self.move_to(start)
+        prev: tuple[Capture, bool] | None = None  # last capture, and whether a move followed
+        streak = 0
         for _ in range(m.search.max_steps):
             await self._paused()
             self._check_control()
@@ -219,16 +223,32 @@ class _Flight:
             self.stats.captures.append({"north_m": cap.north_m, "east_m": cap.east_m,
                                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg,
                                         "level": d.level, "soil_fraction": d.soil_fraction})
+            self._archive(cap, d)
+            stuck = prev is not None and prev[1] and same_place(prev[0], cap, tol_m=(
+                m.speeds.arrive_tolerance_m))
             self.events.emit(
                 "step", step=self.stats.steps, found=d.found, soil_fraction=d.soil_fraction,
                 level=d.level, reason=d.action.reason if d.action else "found",
                 capture={"north_m": cap.north_m, "east_m": cap.east_m,
-                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg, "index": cap.index},
+                         "height_m": cap.height_m, "yaw_deg": cap.yaw_deg, "index": cap.index,
+                         "time_s": cap.time_s},
                 action=({"dx_px": d.action.dx, "dy_px": d.action.dy,
                          "dlevel": d.action.dlevel} if d.action else None),
-                setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms)
+                setpoint=_sp(d.setpoint), clamped=d.clamped, decide_ms=decide_ms,
+                no_progress=stuck)
             if d.found:
                 return "found"
+            if stuck:
+                self.stats.no_progress += 1
+                streak += 1
+                if streak >= MAX_NO_PROGRESS:
+                    raise VehicleError(
+                        f"the search made no progress: {streak} steps in a row asked for a "
+                        f"move, yet the vehicle captured from the same place (N "
+                        f"{cap.north_m:+.2f} E {cap.east_m:+.2f} h {cap.height_m:.2f} m)")
+            else:
+                streak = 0
+            prev = (cap, asks_to_move(m, self.pl.res_m, cap, d))
             await self.move_to(d.setpoint)
         self.not_found_reason = self._why_not_found()
         self.events.emit("not_found", **self.not_found_reason)
@@ -253,6 +273,14 @@ class _Flight:
                 "clamped_setpoints": st.clamped,
                 "best_soil_fraction": best["soil_fraction"] if best else None,
                 "best_level": best["level"] if best else None}
+
+    def _archive(self, cap: Capture, d: Decision) -> None:
+        if self.images is None:
+            return
+        self.images.save(step=self.stats.steps, index=cap.index,
+                         data=getattr(self.cam, "last_encoded", None), time_s=cap.time_s,
+                         north_m=cap.north_m, east_m=cap.east_m, height_m=cap.height_m,
+                         yaw_deg=cap.yaw_deg, level=d.level, soil_fraction=d.soil_fraction)
 
 
 _Interrupted = InterruptRequested
@@ -347,7 +375,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     stack.callback(camera.close)
                 else:
                     camera = MavlinkCamera(vehicle)
-                flight = _Flight(mission, vehicle, camera, planner, events, track, control, live)
+                flight = _Flight(mission, vehicle, camera, planner, events, track, control, live,
+                                 images=ImageArchive(run_dir / "images"))
                 flight.upload_fence = upload_fence
                 if bridge is not None:
                     bridge.vehicle = vehicle
@@ -453,6 +482,8 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
             sim_context: dict[str, Any] | None, events: EventLog, track: TrackWriter,
             live: bool) -> FlightResult:
     track.close()
+    if flight is not None and flight.images is not None:
+        flight.images.close()
     summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
     if live:
         sys.stderr.write("\n")
@@ -489,7 +520,10 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         "autopilot": vehicle.autopilot if vehicle else None,
         "sysid": vehicle.sysid or None if vehicle else None,
         "steps": st.steps, "clamped_setpoints": st.clamped,
+        "no_progress_steps": st.no_progress,
         "distance_m": st.distance_m,
+        "distance_source": "every position message while armed (track.csv)",
+        "track_rows": st.track_rows,
         "duration_wall_s": time.monotonic() - st.t0_wall,
         "duration_vehicle_s": ((st.t_boot_ms - st.t0_boot_ms) / 1000.0
                                if st.t0_boot_ms is not None else None),
@@ -516,7 +550,9 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
                               "autopilot_said": list(y.autopilot_said)}
         out["end_action_failed"] = list(vehicle.end_failures) or None
         out["link"] = {"received": vehicle.link.received, "sent": vehicle.link.sent,
-                       "bad": vehicle.link.bad, "commands": vehicle.commands_sent,
+                       "bad": vehicle.link.bad, "unknown": vehicle.link.unknown,
+                       "unknown_ids": {str(k): n for k, n in vehicle.link.unknown_ids.items()},
+                       "commands": vehicle.commands_sent,
                        "command_retries": vehicle.command_retries_used,
                        "setpoints_streamed": vehicle.streamer.sent,
                        "stream_stopped": vehicle.streamer.stopped_reason}
@@ -524,7 +560,11 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             h = vehicle.home.home
             out["home"] = {"lat_deg": h.lat_deg, "lon_deg": h.lon_deg, "alt_m": h.alt_m}
     if flight is not None and isinstance(flight.cam, MavlinkCamera):
-        out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries}
+        out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries,
+                         "duplicates_ignored": flight.cam.duplicates}
+    if flight is not None and flight.images is not None:
+        out["images"] = {"saved": flight.images.saved, "bytes": flight.images.bytes,
+                         "not_saved": flight.images.skipped}
     if sim_context is not None:
         out["sim"] = {k: v for k, v in sim_context.items() if k not in ("world", "process")}
         proc = sim_context.get("process")
