@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from uav_soil.campaign import _compile
+from uav_soil.campaign.config import CampaignConfig
 from uav_soil.search import _fast
 
 pytestmark = pytest.mark.skipif(not _fast.AVAILABLE, reason="numba is not installed")
@@ -32,7 +33,8 @@ def test_cold_cache_is_announced_then_warm_runs_are_silent(tmp_path: Path) -> No
                           "--no-figures", "--out", str(tmp_path / "run")], env=env,
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    assert "compil" not in run.stderr and "20 episodes (2 trials)" in run.stderr
+    per_trial = len(CampaignConfig().methods) * len(CampaignConfig().thetas)
+    assert "compil" not in run.stderr and f"{2 * per_trial} episodes (2 trials)" in run.stderr
 
 
 def test_warm_up_leaves_every_compiled_function_cached() -> None:
@@ -60,4 +62,5 @@ def test_workers_forked_from_a_fork_safe_process_give_the_same_rows() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=240)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["240", "True"]
+    per_trial = len(CampaignConfig().methods) * len(CampaignConfig().thetas)
+    assert r.stdout.split() == [str(24 * per_trial), "True"]
