@@ -15,7 +15,7 @@ from typing import Any
 
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import Row
-from uav_soil.campaign.summary import Z95, find_cell, summarize
+from uav_soil.campaign.summary import Z95, find_cell, matched_rows, summarize
 from uav_soil.search.patterns import PatternConfig
 from uav_soil.world.soilmap import MapConfig
 
@@ -91,7 +91,9 @@ def _inside(value: float, centre: float, half: float) -> bool:
 
 class _Data:
     def __init__(self, rows: Sequence[Row], cfg: CampaignConfig) -> None:
-        self.rows = rows
+        # the claims are about belief = truth; a --belief-thetas run's other rows are the
+        # mismatch grid (summarize keeps them apart the same way)
+        self.rows = matched_rows(rows)
         self.cfg = cfg
         self.summary = summarize(rows, cfg)
 

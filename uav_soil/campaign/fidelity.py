@@ -7,6 +7,7 @@ Generated, never hand-edited: ``uav-soil fidelity RUN_DIR --out docs/paper-fidel
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,10 +17,17 @@ from uav_soil.campaign.claims import SPARSE, Claim, _ci, _Data, _p, evaluate_cla
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, write_figures
 from uav_soil.campaign.runner import Row
-from uav_soil.campaign.summary import read_rows
+from uav_soil.campaign.summary import (
+    bound_markdown,
+    has_mismatch,
+    mismatch_markdown,
+    read_rows,
+)
 from uav_soil.errors import ConfigError
+from uav_soil.search.episode import EpisodeConfig
 
-__all__ = ["AMBIGUITIES", "Claim", "evaluate_claims", "fidelity_markdown", "write_fidelity"]
+__all__ = ["AMBIGUITIES", "Claim", "bound_note", "evaluate_claims", "fidelity_markdown",
+           "mismatch_note", "write_fidelity"]
 
 AMBIGUITIES: tuple[tuple[str, str, str], ...] = (
     ("Noise dtype before the blur",
@@ -67,6 +75,8 @@ def _command(cfg: CampaignConfig) -> str:
         parts.append("--methods " + " ".join(cfg.method_names))
     if cfg.thetas != default.thetas:
         parts.append("--thetas " + " ".join(str(t) for t in cfg.thetas))
+    if cfg.belief_thetas:
+        parts.append("--belief-thetas " + " ".join(str(t) for t in cfg.belief_thetas))
     for name in ("generator", "visibility", "on_sighting", "f_means", "max_steps",
                  "lissajous_ratio"):
         v = getattr(cfg, name)
@@ -75,11 +85,73 @@ def _command(cfg: CampaignConfig) -> str:
     return " ".join(parts)
 
 
+def bound_note(rows: Sequence[Row], summary: dict[str, Any]) -> str:
+    """What the bound amounts to on this campaign's maps and which method comes closest,
+    from the numbers."""
+    per_trial: dict[int, int | None] = {}
+    for r in rows:
+        per_trial.setdefault(r["trial"], r.get("bound_steps"))
+    have = [v for v in per_trial.values() if v is not None]
+    if not have:
+        return ("No episode of this campaign carries the bound (`bound_steps` is empty: a "
+                "campaign from before it), so there is no gap to report.")
+    lo, hi = min(have), max(have)
+    descent = EpisodeConfig().start_level - EpisodeConfig().found_max_level
+    missing = len(per_trial) - len(have)
+    unreach = (f" {missing} of the {len(per_trial)} maps have no true find within the step "
+               "limit and no bound." if missing else "")
+    if lo == hi:
+        why = (f" That is the {descent} levels from the start height down to the found "
+               "height: no map needs more flight than the descent allows, so the start height, "
+               "not the map, sets the bound"
+               if lo == descent else "")
+        text = (f"On every one of the {len(have)} maps with a true find the bound is **{lo} "
+                f"actions**.{why}{'.' if why else ''} The gap ratio is therefore simply a "
+                f"method's mean steps of successes ÷ {lo}; it measures the search, not the "
+                "distance to the soil (the bound's distance column does vary by map)."
+                + unreach)
+    else:
+        text = (f"Over the {len(have)} maps with a true find the bound ranges from {lo} to "
+                f"{hi} actions." + unreach)
+    best = []
+    for theta in sorted({c["theta"] for c in summary["cells"]}, reverse=True):
+        cells = [c for c in summary["cells"] if c["theta"] == theta and c["bin"] == "all"
+                 and not math.isnan(c.get("gap_ratio", math.nan))]
+        if cells:
+            c = min(cells, key=lambda c: c["gap_ratio"])
+            glo, ghi = c["gap_ratio_ci95"]
+            best.append(f"{c['method']} at theta {theta} ({c['gap_ratio']:.2f} "
+                        f"[{glo:.2f}, {ghi:.2f}])")
+    if best:
+        text += " Closest to the limit: " + "; ".join(best) + "."
+    return text
+
+
+def mismatch_note(summary: dict[str, Any]) -> str:
+    """Each method's worst success with a wrong belief, from the numbers."""
+    parts = []
+    cells = [c for c in summary.get("mismatch", []) if c["bin"] == "all" and c["n"]
+             and c["belief"] != c["theta"]]
+    for m in dict.fromkeys(c["method"] for c in cells):
+        c = min((c for c in cells if c["method"] == m), key=lambda c: c["success_rate"])
+        lo, hi = c["success_ci95"]
+        parts.append(f"{m} {_p(c['success_rate'])} [{_p(lo)}, {_p(hi)}] (belief "
+                     f"{c['belief']}, world {c['theta']})")
+    if not parts:
+        return ""
+    return "Lowest success with a wrong belief, per method: " + "; ".join(parts) + "."
+
+
 def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, Any],
                       figure_dir: str) -> str:
     claims = evaluate_claims(rows, cfg)
     d = _Data(rows, cfg)
     trials = len({r["trial"] for r in rows})
+    mismatch = has_mismatch(rows)
+    beliefs = (f", belief thetas {', '.join(str(t) for t in cfg.belief_thetas)} (every "
+               "belief in every world; the claims, the tables by theta and the figures use "
+               "the episodes whose belief is the world's theta, the mismatch table the rest)"
+               if cfg.belief_thetas else "")
     lines = [
         "# Paper fidelity",
         "",
@@ -87,7 +159,8 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
         "",
         f"Generated from a campaign of **{trials} trials** ({len(rows)} episodes), root seed "
         f"{cfg.seed}, methods {', '.join(cfg.method_names)}, theta "
-        f"{', '.join(str(t) for t in cfg.thetas)}, generator `{cfg.generator}`, visibility "
+        f"{', '.join(str(t) for t in cfg.thetas)}{beliefs}, generator `{cfg.generator}`, "
+        "visibility "
         f"`{cfg.visibility}`. Reproduce with `{_command(cfg)} --out RUN_DIR` "
         "then `uav-soil fidelity RUN_DIR --out docs/paper-fidelity.md`. Intervals are 95 % "
         "(Wilson for proportions, normal for means and differences).",
@@ -103,15 +176,24 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
     for c in claims:
         lines.append(f"- **{c.key} ({c.verdict}).** {c.reasoning}")
     lines += ["", "## Success by method", "",
-              "| method | theta | success (all) | success (< 15 %) | steps (all) | "
+              "| method | theta | success (all) | success (< 15 %) | steps of successes (all) | "
               "distance px (all) | truncated | out of bounds |",
-              "|---|---:|---|---|---:|---:|---:|---:|"]
+              "|---|---:|---|---|---|---:|---:|---:|"]
     for t in cfg.thetas:
         for m in cfg.method_names:
             a, s = d.cell(m, t), d.cell(m, t, SPARSE)
-            lines.append(f"| {m} | {t} | {_ci(a)} | {_ci(s)} | {a['mean_steps_found']:.1f} | "
+            slo, shi = a["mean_steps_ci95"]
+            steps = (f"{a['mean_steps_found']:.1f}" + ("" if math.isnan(slo) else
+                                                        f" [{slo:.1f}, {shi:.1f}]"))
+            lines.append(f"| {m} | {t} | {_ci(a)} | {_ci(s)} | {steps} | "
                          f"{a['mean_distance_found']:.0f} | {_p(a['truncated_share'])} | "
                          f"{_p(a['out_of_bounds_share'])} |")
+    lines += ["", bound_markdown(d.summary), "", bound_note(d.rows, d.summary)]
+    if mismatch:
+        lines += ["", mismatch_markdown(d.summary)]
+        note = mismatch_note(d.summary)
+        if note:
+            lines += ["", note]
     lines += ["", "## Ambiguities and the defaults chosen", "",
               "| ambiguity | default | literal reading |", "|---|---|---|"]
     for name, default, literal in AMBIGUITIES:

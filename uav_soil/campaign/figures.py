@@ -18,7 +18,7 @@ import numpy as np
 from uav_soil._style import MethodStyle, method_styles
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import Row
-from uav_soil.campaign.summary import wilson
+from uav_soil.campaign.summary import matched_rows, wilson
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.visibility import VisibilityModel
 
@@ -244,7 +244,8 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
         for ax, value in zip(axes, ("success", "steps"), strict=True):
             x, y, lo, hi = _binned(rows, method, theta, value)
             if x.size:
-                dx = -0.4 if theta == cfg.thetas[0] else 0.4
+                i = cfg.thetas.index(theta)
+                dx = 0.8 * (i - (len(cfg.thetas) - 1) / 2) / max(1, len(cfg.thetas) - 1)
                 _errorbars(ax, x + dx, y, lo, hi, st, f"θ = {theta}")
     axes[0].set_ylabel("success (%)", fontsize=10)
     axes[1].set_ylabel("mean steps of successes", fontsize=10)
@@ -266,7 +267,10 @@ def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig, *,
     """Write every figure into ``out_dir``; returns the paths written.
 
     ``processes > 1`` draws them in that many forked processes (when this process may fork:
-    ``runner.allow_fork`` was called), which then share the rows without copying them."""
+    ``runner.allow_fork`` was called), which then share the rows without copying them.
+    Only the episodes whose belief is the world's theta are drawn (a ``--belief-thetas``
+    run's other episodes are the mismatch table's)."""
+    rows = matched_rows(rows)
     paths = {k: out_dir / v for k, v in FIGURES.items()}
     jobs: list[Callable[[], None]] = [
         lambda: _visibility(cfg, paths["visibility"], cfg.seed),

@@ -18,8 +18,9 @@ from uav_soil.campaign.config import ABUNDANCE_BINS, CampaignConfig
 from uav_soil.campaign.runner import COLUMNS, Row
 from uav_soil.errors import ConfigError
 
-__all__ = ["abundance_bin", "bound_markdown", "mean_ci", "mismatch_markdown", "ratio_ci",
-           "read_rows", "summarize", "wilson", "write_rows", "write_summary"]
+__all__ = ["abundance_bin", "bound_markdown", "has_mismatch", "matched_rows", "mean_ci",
+           "mismatch_markdown", "ratio_ci", "read_rows", "summarize", "wilson", "write_rows",
+           "write_summary"]
 
 Z95 = 1.959963984540054
 """The two-sided 95 % normal quantile."""
@@ -144,6 +145,17 @@ def _cell(rows: Sequence[Row]) -> dict[str, Any]:
 def _belief(r: Row) -> float:
     b = r.get("belief_theta")
     return float(r["theta"]) if b is None else float(b)
+
+
+def matched_rows(rows: Sequence[Row]) -> list[Row]:
+    """The episodes whose policy believed the world's theta (every episode of a campaign
+    without ``belief_thetas``): what the tables and figures by theta are made of."""
+    return [r for r in rows if _belief(r) == r["theta"]]
+
+
+def has_mismatch(rows: Sequence[Row]) -> bool:
+    """Whether any episode's belief differs from its world's theta."""
+    return any(_belief(r) != r["theta"] for r in rows)
 
 
 def _bins() -> tuple[str, ...]:
