@@ -70,8 +70,12 @@ warm: $(RUN_STAMP)
 experiment: $(RUN_STAMP)
 	$(VENV)/bin/uav-soil experiment --out runs/experiment
 
+# The paper's campaign and the belief x truth grid in one run: its belief = truth episodes at
+# theta 0.7 and 0.2 are bit for bit the default run's (every episode draws from its trial's
+# streams afresh), so a separate default run would only repeat them.
 fidelity: $(RUN_STAMP)
-	$(VENV)/bin/uav-soil experiment --trials 5000 --out runs/paper && \
+	$(VENV)/bin/uav-soil experiment --trials 5000 --thetas 0.7 0.45 0.2 \
+	  --belief-thetas 0.7 0.45 0.2 --out runs/paper && \
 	$(VENV)/bin/uav-soil fidelity runs/paper --out docs/paper-fidelity.md
 
 bench: $(STAMP)

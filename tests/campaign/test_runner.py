@@ -158,3 +158,13 @@ def test_run_campaign_rejects_bad_workers_and_backend() -> None:
         run_campaign(CFG, workers=0)
     with pytest.raises(ConfigError):
         run_campaign(CFG, backend="slurm")
+
+
+def test_belief_grid_holds_the_default_campaign_bit_for_bit() -> None:
+    # `make fidelity` runs one grid campaign instead of a default one and a grid one.
+    plain = CampaignConfig(trials=4)
+    grid = CampaignConfig(trials=4, thetas=(0.7, 0.45, 0.2), belief_thetas=(0.7, 0.45, 0.2))
+    for trial in range(4):
+        matched = [r for r in run_trial(grid, trial)
+                   if r["belief_theta"] == r["theta"] and r["theta"] in plain.thetas]
+        assert matched == run_trial(plain, trial)
