@@ -24,8 +24,10 @@ HOME = "#ffffff"
 """Home / the start point (a black-edged marker)."""
 
 # Okabe-Ito: distinguishable with the common colour-vision deficiencies.
-_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442",
-            "#000000")
+# Black sixth: the sixth campaign method (seek) is the one that sits on top of the others at
+# 100 % success, where the pale sky blue disappeared among them.
+_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#000000", "#56B4E9",
+            "#F0E442")
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 _LINES: tuple[Any, ...] = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)),
                            (0, (1, 1)), (0, (3, 1, 1, 1)))

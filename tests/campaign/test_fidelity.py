@@ -140,3 +140,13 @@ def test_figures_draw_belief_equals_truth_only(tmp_path: Path,
     for rows in seen:
         assert rows and all(r["belief_theta"] == r["theta"] for r in rows)
         assert len(rows) == N * len(METHODS) * len(cfg.thetas)
+
+
+def test_visibility_words_follow_the_thetas_run() -> None:
+    assert figures._visibility_word(0.7, (0.7, 0.2)) == " (high visibility)"
+    assert figures._visibility_word(0.45, (0.7, 0.45, 0.2)) == " (intermediate visibility)"
+    assert figures._visibility_word(0.2, (0.7, 0.45, 0.2)) == " (low visibility)"
+    assert figures._visibility_word(0.45, (0.45,)) == ""
+    assert figures._each((0.7, 0.2)) == "both visibilities"
+    assert figures._each((0.7, 0.45, 0.2)) == "each visibility"
+    assert figures._each((0.45,)) == "θ = 0.45"

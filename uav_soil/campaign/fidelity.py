@@ -15,7 +15,7 @@ from typing import Any
 
 from uav_soil.campaign.claims import SPARSE, Claim, _ci, _Data, _p, evaluate_claims
 from uav_soil.campaign.config import CampaignConfig
-from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, write_figures
+from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, _each, write_figures
 from uav_soil.campaign.runner import Row
 from uav_soil.campaign.summary import (
     bound_markdown,
@@ -150,7 +150,7 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
     mismatch = has_mismatch(rows)
     beliefs = (f", belief thetas {', '.join(str(t) for t in cfg.belief_thetas)} (every "
                "belief in every world; the claims, the tables by theta and the figures use "
-               "the episodes whose belief is the world's theta, the mismatch table the rest)"
+               "the episodes whose belief is the world's theta, the mismatch table every pair)"
                if cfg.belief_thetas else "")
     lines = [
         "# Paper fidelity",
@@ -212,7 +212,7 @@ def fidelity_markdown(rows: Sequence[Row], cfg: CampaignConfig, meta: dict[str, 
                     f"1000 px = 100 m; log axis); {INTERVALS['distance']}.",
         "failures": "Fig. 9 stand-in: how the episodes on sparse maps (< 15 % soil) end, per "
                     "method and theta.",
-        "heuristic_lissajous": "heuristic+Lissajous in both visibilities: success (95 % "
+        "heuristic_lissajous": f"heuristic+Lissajous in {_each(cfg.thetas)}: success (95 % "
                                "Wilson interval) and mean steps of successes (95 % normal "
                                "interval) against abundance.",
     }

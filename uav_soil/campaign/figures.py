@@ -105,6 +105,21 @@ def _errorbars(ax: Any, x: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.nda
                 elinewidth=0.9, label=label)
 
 
+def _visibility_word(theta: float, thetas: Sequence[float]) -> str:
+    """The panel title's qualifier: high for the largest of several thetas, low for the
+    smallest, intermediate between; none for a single theta."""
+    if len(set(thetas)) < 2:
+        return ""
+    word = ("high" if theta == max(thetas) else "low" if theta == min(thetas)
+            else "intermediate")
+    return f" ({word} visibility)"
+
+
+def _each(thetas: Sequence[float]) -> str:
+    return "both visibilities" if len(thetas) == 2 else (
+        "each visibility" if len(thetas) > 2 else f"θ = {thetas[0]}")
+
+
 def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: str,
                   path: Path, scale: float = 1.0) -> None:
     plt = _pyplot()
@@ -123,8 +138,7 @@ def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: 
             dx = (i - (len(methods) - 1) / 2) * width / max(1, len(methods) - 1)
             _errorbars(ax, x + dx, y * scale, lo * scale, hi * scale, styles[m], m)
             lows.append(float(np.nanmin(lo * scale)))
-        ax.set_title(f"θ = {theta} ({'high' if theta >= 0.5 else 'low'} visibility)",
-                     fontsize=11)
+        ax.set_title(f"θ = {theta}{_visibility_word(theta, cfg.thetas)}", fontsize=11)
         ax.set_xlabel("soil abundance of the map (%)", fontsize=10)
         ax.set_xticks(100 * _EDGES)
         ax.grid(alpha=0.3)
@@ -254,7 +268,7 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
         ax.set_xticks(100 * _EDGES)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=9)
-    fig.suptitle(f"{method} in both visibilities", fontsize=11)
+    fig.suptitle(f"{method} in {_each(cfg.thetas)}", fontsize=11)
     _note(fig, "Points: 5-point abundance bins; bars: 95 % Wilson interval (success), 95 % "
           "normal interval of the mean (steps).")
     fig.tight_layout(rect=(0, 0.04, 1, 1))
