@@ -114,7 +114,9 @@ def test_mismatch_note_picks_the_worst_wrong_belief() -> None:
             r["status"] = "truncated"
     note = mismatch_note(summarize(rows, cfg))
     assert "lissajous 50.0 %" in note and "(belief 0.2, world 0.7)" in note
-    assert "seek+lissajous 100.0 %" in note
+    assert "seek+lissajous 100.0 % [" in note
+    assert "(the same in every cell, right belief included)" in note  # seek: all found
+    assert note.count("the same in every cell") == 1  # not lissajous
 
 
 def test_command_reproduces_world_and_belief_thetas() -> None:

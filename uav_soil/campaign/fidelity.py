@@ -132,11 +132,14 @@ def mismatch_note(summary: dict[str, Any]) -> str:
     parts = []
     cells = [c for c in summary.get("mismatch", []) if c["bin"] == "all" and c["n"]
              and c["belief"] != c["theta"]]
+    every = [c for c in summary.get("mismatch", []) if c["bin"] == "all" and c["n"]]
     for m in dict.fromkeys(c["method"] for c in cells):
         c = min((c for c in cells if c["method"] == m), key=lambda c: c["success_rate"])
         lo, hi = c["success_ci95"]
-        parts.append(f"{m} {_p(c['success_rate'])} [{_p(lo)}, {_p(hi)}] (belief "
-                     f"{c['belief']}, world {c['theta']})")
+        same = len({(x["found"], x["n"]) for x in every if x["method"] == m}) == 1
+        where = ("the same in every cell, right belief included" if same
+                 else f"belief {c['belief']}, world {c['theta']}")
+        parts.append(f"{m} {_p(c['success_rate'])} [{_p(lo)}, {_p(hi)}] ({where})")
     if not parts:
         return ""
     return "Lowest success with a wrong belief, per method: " + "; ".join(parts) + "."
