@@ -156,6 +156,14 @@ def _print_plan(plan: dict[str, Any]) -> None:
         "reserve -> "
         + ("fits" if plan["fits_endurance"] else "DOES NOT FIT"),
     ]
+    smp: Any = plan.get("sampling")
+    if smp:
+        lines[-1] += " (one search; the sampling flight's is below)"
+        lines.append(
+            f"sampling     {smp['cells']} cells, tour {smp['tour_length_m']:.0f} m; worst case "
+            f"{smp['worst_case_time_s']:.0f} s of usable {smp['usable_s']:.0f} s -> "
+            + ("fits" if smp["fits_endurance"] else
+               f"DOES NOT FIT ({smp['cells_that_fit']} of {smp['cells']} cells fit)"))
     if "fence" in plan:  # --upload-fence
         from uav_soil.agent._fence import describe_preview
         fence = describe_preview(plan["fence"], plan["fence_field_vertices"])
@@ -175,6 +183,11 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
           f"wall {summary.get('duration_wall_s', 0):.1f} s"
           + (f", vehicle {summary['duration_vehicle_s']:.1f} s"
              if summary.get("duration_vehicle_s") is not None else ""))
+    smp = summary.get("sampling")
+    if smp:
+        print(f"sampling     {smp['sampled']} of {smp['cells']} cells sampled, "
+              f"{smp['not_found']} not found, {smp['not_visited']} not visited, "
+              f"{smp['skipped']} skipped (samples.geojson, .csv, .kml, cells.geojson)")
     why = summary.get("not_found_reason")
     if why:
         print(f"why          {why['text']}")
@@ -197,6 +210,26 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     if mq:
         print(f"mqtt         {mq['text']}")
     print(f"artefacts    {run_dir}")
+
+
+def _sampling_check(mission: Mission) -> dict[str, Any]:
+    """The sampling plan's worst case against the endurance (``uav-soil plan``'s)."""
+    from uav_soil.field.budget import endurance_check
+    from uav_soil.plan import sampling_budget, sampling_plan
+
+    return endurance_check(sampling_plan(mission), sampling_budget(mission))
+
+
+def _refuse_sampling(mission: Mission, check: dict[str, Any]) -> None:
+    """A sampling mission whose worst case does not fit the endurance is refused before
+    take-off, saying how many cells (in tour order, with the way home) would fit."""
+    if not check["fits_endurance"]:
+        raise MissionError(mission.path, "vehicle.endurance_s",
+                           f"the sampling worst case ({check['worst_case_time_s']:.0f} s for "
+                           f"{check['cells']} cells) exceeds the usable endurance "
+                           f"({check['usable_s']:.0f} s); {check['cells_that_fit']} of "
+                           f"{check['cells']} cells fit: lower "
+                           "sampling.max_steps_per_sample, raise cell_m or the endurance")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -250,6 +283,9 @@ def run(args: argparse.Namespace) -> int:
         if url.split(":", 1)[0] not in ("udp", "udpout") or not host or not port.isdigit():
             raise ConfigError(f"--gcs {url!r}: expected udp:HOST:PORT, where the station listens")
     plan = plan_summary(mission)
+    check = _sampling_check(mission) if mission.sampling.scheme != "single" else None
+    if check is not None:
+        plan["sampling"] = check
     if args.upload_fence:  # the fence each autopilot would get, shown by --dry-run
         from uav_soil.agent._fence import fence_preview
         plan["fence"] = fence_preview(mission.area.shape, mission.area.geofence_margin_m)
@@ -260,7 +296,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print_plan(plan)
         return 0
-    if not plan["fits_endurance"]:
+    if check is not None:
+        _refuse_sampling(mission, check)
+    elif not plan["fits_endurance"]:
         raise MissionError(mission.path, "vehicle.endurance_s",
                            f"the worst case ({plan['worst_case_time_s']:.0f} s) exceeds the "
                            f"usable endurance ({plan['usable_s']:.0f} s of "
