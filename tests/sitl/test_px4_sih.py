@@ -10,6 +10,7 @@ same recipe, :class:`uav_soil.agent._sim.SimWorld`) to judge where the agent sto
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 from pathlib import Path
@@ -26,7 +27,19 @@ from tests.sitl.conftest import (
     wait_for_event,
 )
 
-SEEDS = [1, 2, 3, 5, 7]
+
+def _seeds(text: str | None) -> list[int]:
+    """``PX4_SIH_SEEDS``: comma-separated seeds or ranges (``1-10``); default five seeds."""
+    if not text:
+        return [1, 2, 3, 5, 7]
+    out: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        out.extend(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+SEEDS = _seeds(os.environ.get("PX4_SIH_SEEDS"))
 FLIGHT_TIMEOUT_S = 1800.0  # real time: ~3-4 s a step on PX4 SIH, up to 300 steps
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(FLIGHT_TIMEOUT_S + 300)]
