@@ -93,8 +93,14 @@ def test_track_is_every_position_message_from_the_ground_to_the_found_point(
     assert t == sorted(t) and t[0] == 0.0
     armed = [r for r in rows if r["armed"] == "1"]
     heights = [float(r["height_m"]) for r in armed]
-    assert min(heights) < 0.3  # take-off from the ground is in the record...
-    assert any(0.5 < h < 4.0 for h in heights)  # ...and the climb through the levels
+    before = rows[:rows.index(armed[0]) + 1]
+    assert min(float(r["height_m"]) for r in before) < 0.3  # on the ground before take-off
+    if speedup == 40:
+        # At 200x the simulator's 100 Hz (wall) telemetry cap leaves one position message per
+        # 2 vehicle seconds, so the climb may fall between two of them; every message that was
+        # sent is still recorded (below). At 40x the climb itself is in the record.
+        assert min(heights) < 0.3  # take-off from the ground is in the record...
+        assert any(0.5 < h < 4.0 for h in heights)  # ...and the climb through the levels
     # one row per position message the autopilot sent (its rate, not the agent's), from the
     # first one the agent could place (once it knew home)
     sent = _position_times(out / "flight.tlog")
