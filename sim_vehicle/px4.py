@@ -60,10 +60,9 @@ and ``duplicate-camera`` are scenarios: a vehicle left in Position, PX4's SITL c
 forwarding; ``double-ack`` is real on every mode change, but the autopilot tests require one
 ACK per command - the agent, MAVSDK and MAVProxy tests all pass with it on)."""
 DEFAULT_QUIRKS: frozenset[str] = REALISTIC_QUIRKS
-"""On unless told otherwise (``--px4-quirks none`` turns them off). Every existing test passes
-with home drift on, but the agent of issue 12 item 1 still judges height from two references
-and may stop below the band; if that must not show in ``--sim`` until it is fixed, this is the
-one line to set to ``frozenset()``."""
+"""On unless told otherwise (``--px4-quirks none`` turns them off). The agent keeps one height
+reference (its own home, fixed before arming), so home drift does not move its levels; a
+client that trusts ``relative_alt`` (MAVSDK's relative altitude) sees the drift, as on PX4."""
 
 STATUSTEXT_CHUNK = 50
 """Characters per STATUSTEXT."""

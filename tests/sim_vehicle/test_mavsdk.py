@@ -164,7 +164,12 @@ def test_mavsdk_flies_the_whole_mission(tmp_path: Path) -> None:
     for idx, expect_yaw in ((0, 90.0), (1, 180.0)):
         c = seen[idx]
         assert c.is_success
-        assert c.position.relative_altitude_m == pytest.approx(5.0, abs=0.3)
+        # relative to PX4's *current* home, which the PX4 flavour re-estimates after take-off
+        # as real PX4 does (docs/sim_vehicle.md): the AMSL altitude is checked against the
+        # fixed origin, the relative one only to within that drift
+        origin_alt_m = ready["world"]["home"][2]
+        assert c.position.absolute_altitude_m - origin_alt_m == pytest.approx(5.0, abs=0.3)
+        assert c.position.relative_altitude_m == pytest.approx(5.0, abs=2.5)
         assert c.file_url.startswith(camera_url)
         # The attitude quaternion carries the heading (MAVSDK converts it to Euler too).
         q = c.attitude_quaternion
@@ -180,9 +185,9 @@ def test_mavsdk_flies_the_whole_mission(tmp_path: Path) -> None:
         img = cv2.imdecode(np.frombuffer(result["images"][idx], np.uint8), cv2.IMREAD_UNCHANGED)
         assert img.shape == (25, 25) and set(np.unique(img)) <= {0, 255}, idx
         c = seen[idx]
-        n, e, _ = world.geodetic_to_ned(c.position.latitude_deg, c.position.longitude_deg,
+        n, e, d = world.geodetic_to_ned(c.position.latitude_deg, c.position.longitude_deg,
                                         c.position.absolute_altitude_m)
-        again = world.render(n, e, c.position.relative_altitude_m,
+        again = world.render(n, e, -d,  # height above the fixed origin, not the drifted home
                              c.attitude_euler_angle.yaw_deg % 360, rng)
         assert float(np.mean(again == img)) > 0.95, idx
     # The stopped line carries the counters; nothing was rejected on the happy path.
