@@ -143,6 +143,44 @@ def test_publish_queue_is_bounded_drop_oldest() -> None:
     assert [json.loads(d)["i"] for _, d, _, _ in b._queue] == list(range(15, 25))
 
 
+def test_retained_topics_are_current_before_online_is_announced() -> None:
+    """Seen in CI: a subscriber that read the retained topics on ``online = true`` still got
+    the last flight's ``status``, because this flight's queued one went out after ``online``."""
+    from uav_soil.agent._agent import Control
+    from uav_soil.agent._events import EventLog
+    from uav_soil.agent._mqtt import MqttBridge
+
+    class Recorder:  # the part of aiomqtt.Client the handshake uses, in order
+        def __init__(self) -> None:
+            self.sent: list[tuple[str, bytes, bool]] = []
+
+        async def subscribe(self, topic: str, qos: int = 0) -> None:
+            pass
+
+        async def publish(self, topic: str, payload: bytes, qos: int = 0, retain: bool = False,
+                          timeout: float | None = None) -> None:
+            self.sent.append((topic, payload, retain))
+
+    async def main() -> tuple[list[tuple[str, bytes, bool]], MqttBridge]:
+        b = MqttBridge("mqtt://127.0.0.1:1", "uav1", EventLog(None), vehicle=None,  # type: ignore[arg-type]
+                       control=Control())
+        b.publish("status", {"status": "running"}, qos=1)  # queued before the broker is up
+        b.publish("event", {"event": "start"})
+        rec = Recorder()
+        await b._handshake(rec)
+        return rec.sent, b
+
+    sent, b = asyncio.run(main())
+    topics = [t for t, _, _ in sent]
+    online = topics.index("uav-soil/uav1/online")
+    assert "uav-soil/uav1/status" in topics[:online]  # this flight's status, then online
+    assert json.loads(sent[topics.index("uav-soil/uav1/status")][1]) == {"status": "running"}
+    # the stale per-flight topics are deleted first, and the queued status is not sent twice
+    assert {("uav-soil/uav1/state", b""), ("uav-soil/uav1/found", b"")} <= {
+        (t, d) for t, d, _ in sent[:online]}
+    assert [t for t, *_ in b._queue] == ["uav-soil/uav1/event"]
+
+
 def test_unreachable_broker_never_blocks_the_flight(tmp_path: Path) -> None:
     from tests.agent.conftest import free_tcp_port, run_fly
 

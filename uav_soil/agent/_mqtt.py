@@ -217,8 +217,8 @@ class MqttBridge:
 
     async def _handshake(self, client: Any) -> None:
         """On every connection: commands in; on the first, delete the last flight's
-        per-flight retained topics; then the newest retained values not queued (a restarted
-        broker has lost them) and ``online``."""
+        per-flight retained topics; then the newest value of every retained topic (a restarted
+        broker has lost them; a queued one is not yet there) and ``online``."""
         await client.subscribe(f"{self.prefix}/cmd", qos=1)
         if not self._cleared:
             for sub in _PER_FLIGHT:
@@ -226,10 +226,16 @@ class MqttBridge:
                 if topic not in self._latest:
                     await client.publish(topic, b"", qos=1, retain=True, timeout=5.0)
             self._cleared = True
-        queued = {item[0] for item in self._queue}
+        # Every retained topic carries this flight's newest value before ``online`` says the
+        # agent is here, so a subscriber that trusts ``online`` never reads the last flight's
+        # (a queued value would otherwise go out only after ``online``); the queued older
+        # values of those topics are superseded by it.
         for topic, data in list(self._latest.items()):
-            if topic not in queued and not topic.endswith("/online"):
+            if not topic.endswith("/online"):
                 await client.publish(topic, data, qos=1, retain=True, timeout=5.0)
+                self.published += 1
+        for item in [it for it in self._queue if it[3] and it[0] in self._latest]:
+            self._queue.remove(item)
         await client.publish(f"{self.prefix}/online", b"true", qos=1, retain=True, timeout=5.0)
         self.connected = True
         self.connects += 1
