@@ -37,6 +37,7 @@ from uav_soil.world import (
     load_map_png,
     render_view,
 )
+from uav_soil.world.camera import crop_side_px
 
 __all__ = ["ImageMode", "World", "WorldConfig", "level_for_altitude"]
 
@@ -212,8 +213,8 @@ class World:
     def crop_px_for_altitude(self, alt_m: float) -> int:
         """Side in map pixels of the ground square the camera sees from ``alt_m``."""
         side = self.camera.footprint_m(max(alt_m, 0.0)) / self.res_m_px
-        # Round half up (with a hair of slack for float noise), as the paper's crop sides.
-        crop = math.floor(side + 0.5 + 1e-9)
+        # Round half up as the paper's crop sides, with the policy's own rounding (and slack).
+        crop = crop_side_px(side)
         return int(min(max(crop, 1), 4 * max(self.soil.width_px, self.soil.height_px)))
 
     def render(self, north_m: float, east_m: float, alt_m: float, yaw_deg: float,

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 from uav_soil.errors import ConfigError
 
-__all__ = ["LEVELS", "CameraModel", "Footprint", "level_to_zh", "zh_to_level"]
+__all__ = ["CROP_SLACK_PX", "LEVELS", "CameraModel", "Footprint", "crop_side_px", "level_to_zh",
+           "zh_to_level"]
 
 LEVELS = 10
 """The highest height level; ``zh = level / LEVELS``."""
@@ -29,8 +30,17 @@ def zh_to_level(zh: float) -> int:
     return int(round(zh * LEVELS))
 
 
-def _round_half_up(v: float) -> int:
-    return int(math.floor(v + 0.5))
+CROP_SLACK_PX = 1e-9
+"""A side this little under a half pixel still rounds up. The paper's sides at levels 2, 6 and
+10 are exactly 37.5, 62.5 and 87.5 px; computed from metres (a flight's h_max / h_min, the
+simulated camera's height) they land a few ulps either side, and the policy and the camera
+must cut the same crop."""
+
+
+def crop_side_px(side_px: float) -> int:
+    """A crop side in whole pixels: round half up (with :data:`CROP_SLACK_PX`), as the
+    paper's; the policy's footprint and sim_vehicle's camera both round with it."""
+    return int(math.floor(side_px + 0.5 + CROP_SLACK_PX))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,7 +68,7 @@ class Footprint:
 
     def crop_px(self, level: int) -> int:
         """Side of the map crop at a level: round-half-up of :meth:`side_px`."""
-        return _round_half_up(self.side_px(level))
+        return crop_side_px(self.side_px(level))
 
     def gamma(self, level: int) -> float:
         """Map pixels per image pixel at a level (the paper's gamma = crop side / 25)."""
