@@ -9,9 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from sim_vehicle.world import World, WorldConfig
 from tests.agent.conftest import MISSIONS, run_fly
-from uav_soil.agent import load_mission, parse_mission
+from uav_soil.agent import FlightPlanner, load_mission, parse_mission
 from uav_soil.errors import MissionError
+from uav_soil.world.camera import LEVELS, Footprint
 
 PAPER = MISSIONS / "paper-high-visibility.toml"
 
@@ -38,6 +40,28 @@ def test_paper_geometry_in_metres() -> None:
     assert hi.altitude.h_max_m == pytest.approx(7.578, abs=0.005)
     assert hi.res_m == pytest.approx(0.1, rel=1e-3)
     assert hi.sim.size_px * hi.sim.resolution_m_px == pytest.approx(hi.area.width_m)
+
+
+@pytest.mark.parametrize("name", ["paper-high-visibility", "paper-low-visibility"])
+def test_paper_missions_crop_each_level_as_the_simulated_camera_does(name: str) -> None:
+    # The flight's policy and sim_vehicle's camera (from the height the agent commands at
+    # each level) must cut the paper's crops, 25, 31, 38, 44, ... px, or a simulated flight
+    # sees other images than the campaign's episode. h_min 2.16506 (5 digits, 3.5 um low)
+    # put the camera's side 4e-5 px under 37.5, 62.5 and 87.5: 37, 62 and 87 px at levels 2,
+    # 6 and 10 against the policy's 38, 63 and 88.
+    m = load_mission(MISSIONS / f"{name}.toml")
+    world = World(WorldConfig(map_size_px=100, resolution_m_px=m.sim.resolution_m_px,
+                              hfov_deg=m.camera.hfov_deg))
+    levels = range(LEVELS + 1)
+    paper = [Footprint().crop_px(k) for k in levels]
+    assert paper == [25, 31, 38, 44, 50, 56, 63, 69, 75, 81, 88]
+    assert [FlightPlanner(m).footprint.crop_px(k) for k in levels] == paper
+    heights = [m.altitude.altitude(k) for k in levels]
+    assert [world.crop_px_for_altitude(h) for h in heights] == paper
+    assert [world.level_for_altitude(h) for h in heights] == list(levels)
+    assert (m.altitude.h_min_m, m.altitude.h_max_m) == pytest.approx(
+        (world.h_min_m, world.h_max_m), abs=1e-9)
+    assert m.res_m == pytest.approx(m.sim.resolution_m_px, rel=1e-9)
 
 
 def test_polygon_mission_is_converted_with_home_inside() -> None:
@@ -134,7 +158,7 @@ def test_unreadable_and_invalid_toml(tmp_path: Path) -> None:
 
 def test_cli_bad_mission_exits_2_and_flies_nothing(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text(PAPER.read_text().replace("h_max_m = 7.57772", "h_max_m = -1.0"))
+    bad.write_text(PAPER.read_text().replace("h_max_m = 7.5777222831138", "h_max_m = -1.0"))
     out = tmp_path / "run"
     r = run_fly("--sim", "--mission", str(bad), "--out", str(out), timeout=60)
     assert r.returncode == 2, r.stderr
