@@ -225,6 +225,28 @@ def test_px4_streams_link_node_status_time_estimate_and_event_sequence_over_udp(
         assert not bad
 
 
+def test_px4_messages_are_the_shared_definitions_with_px4s_wire_bytes() -> None:
+    """The simulator sends the classes the agent decodes (uav_soil.mavlink_px4), in the
+    simulator's dialect, with the published CRC extras and the bytes PX4 puts on the wire."""
+    from uav_soil import mavlink_px4
+
+    assert mavlink_px4.mavlink is M
+    sent = px4_messages.PX4_EXTRA_MESSAGES
+    assert sent == tuple(mavlink_px4.MESSAGE_CLASSES[i] for i in (8, 380, 410, 411))
+    assert [c.crc_extra for c in sent] == [117, 232, 160, 106]
+
+    class Sink:
+        buf = b""
+
+        def write(self, b: bytes) -> None:
+            self.buf += bytes(b)
+
+    sink = Sink()
+    M.MAVLink(sink, srcSystem=1, srcComponent=1).send(
+        px4_messages.EVENT(0, 0, 0x0501ABCD, 4321, 7, 0x33, [1, 2, 3]))
+    assert sink.buf.hex() == "fd1000000001019a0100cdab0105e110000007000000330102033534"
+
+
 def test_px4_takes_position_on_the_ground_but_cannot_arm_there() -> None:
     ap, wall = make()  # boots in Hold, as PX4 SIH
     run(ap, wall, 1.2)
