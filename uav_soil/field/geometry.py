@@ -28,8 +28,8 @@ from shapely.ops import nearest_points
 
 from uav_soil.errors import ConfigError
 
-__all__ = ["QUAD_SEGS", "FenceRings", "FieldShape", "RingNE", "bounds_ne", "fence_rings",
-           "polygon_parts", "trace_path"]
+__all__ = ["QUAD_SEGS", "FenceRings", "FieldShape", "PolygonMeasures", "RingNE", "bounds_ne",
+           "fence_rings", "polygon_parts", "trace_path"]
 
 RingNE = tuple[tuple[float, float], ...]
 """A ring as (north_m, east_m) vertices, not repeated at the end."""
@@ -60,6 +60,22 @@ def bounds_ne(geom: BaseGeometry) -> tuple[float, float, float, float]:
     return float(y0), float(y1), float(x0), float(x1)
 
 
+class PolygonMeasures:
+    """``area_m2`` and ``bounds_ne`` of a class's local ``polygon`` (a field, a cell)."""
+
+    polygon: BaseGeometry
+
+    @property
+    def area_m2(self) -> float:
+        """Area without the holes, square metres."""
+        return float(self.polygon.area)
+
+    @property
+    def bounds_ne(self) -> tuple[float, float, float, float]:
+        """(north_min_m, north_max_m, east_min_m, east_max_m) of the bounding box."""
+        return bounds_ne(self.polygon)
+
+
 def _ring_xy(ring_ne: Sequence[Sequence[float]]) -> list[tuple[float, float]]:
     return [(float(p[1]), float(p[0])) for p in ring_ne]
 
@@ -70,7 +86,7 @@ def _ring_ne(coords: object) -> RingNE:
 
 
 @dataclass(frozen=True, eq=False)
-class FieldShape:
+class FieldShape(PolygonMeasures):
     """A field: one polygon, possibly concave, possibly with holes, in local metres."""
 
     polygon: Polygon
@@ -130,16 +146,6 @@ class FieldShape:
     def holes_ne(self) -> tuple[RingNE, ...]:
         """The holes' rings, (north_m, east_m)."""
         return tuple(_ring_ne(r.coords) for r in self.polygon.interiors)
-
-    @property
-    def area_m2(self) -> float:
-        """Area without the holes, square metres."""
-        return float(self.polygon.area)
-
-    @property
-    def bounds_ne(self) -> tuple[float, float, float, float]:
-        """(north_min_m, north_max_m, east_min_m, east_max_m) of the bounding box."""
-        return bounds_ne(self.polygon)
 
     @property
     def vertex_count(self) -> int:

@@ -27,7 +27,7 @@ from shapely import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from uav_soil.errors import ConfigError
-from uav_soil.field.geometry import FieldShape, bounds_ne, polygon_parts, trace_path
+from uav_soil.field.geometry import FieldShape, PolygonMeasures, polygon_parts, trace_path
 from uav_soil.field.tour import nearest_neighbour_tour, two_opt
 
 __all__ = ["SCHEMES", "Cell", "SamplingPlan", "SamplingSpec", "Scheme", "SkippedCell",
@@ -83,8 +83,9 @@ class SamplingSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Cell:
-    """One cell (or zone) to sample, in visiting order."""
+class Cell(PolygonMeasures):
+    """One cell (or zone) to sample, in visiting order (``area_m2``, ``bounds_ne`` of its
+    polygon as a field's)."""
 
     id: int
     """1-based position in the tour (sample 1 is taken first)."""
@@ -101,16 +102,6 @@ class Cell:
     """Its area over a full cell's (grid) or over the field's share per zone (zones)."""
     merged: int = 0
     """How many small pieces were merged into it."""
-
-    @property
-    def area_m2(self) -> float:
-        """The cell's area, square metres."""
-        return float(self.polygon.area)
-
-    @property
-    def bounds_ne(self) -> tuple[float, float, float, float]:
-        """(north_min_m, north_max_m, east_min_m, east_max_m)."""
-        return bounds_ne(self.polygon)
 
     def bounds_px(self, res_m: float) -> tuple[float, float, float, float]:
         """``(x_min, y_min, x_max, y_max)`` in the agent's virtual pixels of ``res_m`` metres
