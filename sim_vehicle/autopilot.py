@@ -1,8 +1,10 @@
 """Autopilot logic: modes, arming checks, commands, parameters, failsafes and telemetry.
 
 Pure and sans-IO: :meth:`Autopilot.handle` takes a decoded message and returns the replies
-(from component 1); :meth:`Autopilot.step` advances one physics tick (failsafes -> control ->
-dynamics -> mode transitions); :meth:`Autopilot.message` builds a telemetry message on demand.
+(from component 1; routing and commands are :mod:`sim_vehicle.inbound`'s); :meth:`Autopilot.step`
+advances one physics tick (failsafes -> control -> dynamics -> mode transitions);
+:meth:`Autopilot.message` builds a telemetry message on demand. This module holds the state, the
+tick and the mode changes every part shares.
 Sim time comes from a :class:`~sim_vehicle.clock.SimClock`; the two things real autopilots
 time in *wall* time (offboard setpoint loss; heartbeats, in the vehicle) use a
 :class:`~sim_vehicle.clock.WallClock`.
@@ -20,14 +22,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sim_vehicle import dynamics, failsafes, protocol, setpoints, telemetry
+from sim_vehicle import dynamics, failsafes, inbound, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
 from sim_vehicle.failsafes import Action
 from sim_vehicle.fence import FENCE_LIMITS, GeoFence
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
-from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
+from sim_vehicle.mav import Msg, mavlink
 from sim_vehicle.params import ParamStore
 from sim_vehicle.px4 import EventLog, HomeEstimator, statustext_chunks
 from sim_vehicle.setpoints import Setpoint
@@ -36,19 +38,6 @@ from sim_vehicle.world import World
 __all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
 
 M = mavlink
-_CAMERA_MSGS = frozenset({259, 260, 261, 262, 263, 269, 270, 271})
-_CAMERA_CMDS = frozenset({M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CAPTURE,
-                          M.MAV_CMD_REQUEST_CAMERA_INFORMATION,
-                          M.MAV_CMD_REQUEST_CAMERA_SETTINGS,
-                          M.MAV_CMD_REQUEST_STORAGE_INFORMATION,
-                          M.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS,
-                          M.MAV_CMD_SET_CAMERA_MODE, M.MAV_CMD_VIDEO_START_CAPTURE,
-                          M.MAV_CMD_VIDEO_STOP_CAPTURE})
-_FORCE_DISARM = 21196
-_MISSION_MSGS = frozenset({M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
-                           M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
-                           M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
-                           M.MAVLINK_MSG_ID_MISSION_ITEM, M.MAVLINK_MSG_ID_MISSION_ACK})
 
 
 @dataclass
@@ -80,10 +69,6 @@ class Counters:
 
     def as_dict(self) -> dict[str, object]:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items()}
-
-
-def _finite(*v: float) -> bool:
-    return all(math.isfinite(x) for x in v)
 
 
 class Autopilot:
@@ -318,299 +303,13 @@ class Autopilot:
                        else "Disarmed: no takeoff")
             self.outbox.append(self.heartbeat())
 
-    # --- inbound -------------------------------------------------------------------------------
+    # --- inbound (sim_vehicle.inbound) ---------------------------------------------------------
 
     def handle(self, msg: Msg, src_sys: int, src_comp: int) -> list[Msg]:
         """React to one message; returns the replies (component 1) for the sender's link."""
-        t = msg.get_msgId()
-        tgt_sys = getattr(msg, "target_system", None)
-        if tgt_sys is not None and tgt_sys not in (0, self.sysid):
-            self.counters.wrong_target += 1
-            return []
-        tgt_comp = getattr(msg, "target_component", 0)
-        if t in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
-            if tgt_comp not in (0, COMPID_AUTOPILOT):
-                return []
-            return self._on_command(msg, src_sys, src_comp, tgt_comp)
-        if t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            setpoints.on_local_setpoint(self, msg)
-        elif t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            setpoints.on_global_setpoint(self, msg)
-        elif t == M.MAVLINK_MSG_ID_SET_MODE:
-            return self._on_set_mode_msg(msg, src_sys, src_comp)
-        elif t in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
-                   M.MAVLINK_MSG_ID_PARAM_SET):
-            if tgt_comp not in (0, COMPID_AUTOPILOT):
-                return []
-            return protocol.on_param(self, msg)
-        elif (t in _MISSION_MSGS
-              and int(getattr(msg, "mission_type", 0)) == M.MAV_MISSION_TYPE_FENCE):
-            if tgt_comp not in (0, COMPID_AUTOPILOT):
-                return []
-            return self.fence.on_message(msg, src_sys, src_comp)
-        elif t in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_COUNT,
-                   M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
-                   M.MAVLINK_MSG_ID_MISSION_REQUEST, M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
-            if tgt_comp not in (0, COMPID_AUTOPILOT):
-                return []
-            return protocol.on_mission(msg, src_sys, src_comp)
-        elif t == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
-            protocol.on_request_data_stream(self, msg)
-        elif t == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL and tgt_comp in (0, COMPID_AUTOPILOT):
-            return [protocol.ftp_nak(msg, src_sys, src_comp)]
-        return []
+        return inbound.handle(self, msg, src_sys, src_comp)
 
-    # setpoints
-
-    # commands
-
-    def _ack(self, command: int, result: int, src_sys: int, src_comp: int) -> Msg:
-        if result == M.MAV_RESULT_ACCEPTED:
-            self.counters.commands_accepted += 1
-        elif result == M.MAV_RESULT_UNSUPPORTED:
-            self.counters.commands_unsupported += 1
-        elif result != M.MAV_RESULT_IN_PROGRESS:
-            self.counters.commands_denied += 1
-        return M.MAVLink_command_ack_message(command, result, 0, 0, src_sys, src_comp)
-
-    def _on_command(self, m: Msg, src_sys: int, src_comp: int, tgt_comp: int) -> list[Msg]:
-        is_int = m.get_msgId() == M.MAVLINK_MSG_ID_COMMAND_INT
-        cmd = int(m.command)
-        params = [float(m.param1), float(m.param2), float(m.param3), float(m.param4)]
-        if is_int:
-            p5, p6, p7 = float(m.x), float(m.y), float(m.z)
-        else:
-            p5, p6, p7 = float(m.param5), float(m.param6), float(m.param7)
-        params += [p5, p6, p7]
-        if tgt_comp == 0 and (cmd in _CAMERA_CMDS or (
-                cmd == M.MAV_CMD_REQUEST_MESSAGE and _finite(params[0])
-                and int(params[0]) in _CAMERA_MSGS)):
-            return []  # broadcast camera requests are the camera's to answer
-        modes_before, armed_before = self.mode_changes, self.armed
-        result, extra = self._execute(cmd, params, is_int, m)
-        replies: list[Msg] = []
-        if self.mode_changes != modes_before or self.armed != armed_before:
-            replies.append(self.heartbeat())  # state first, so client caches are fresh
-        replies.append(self._ack(cmd, result, src_sys, src_comp))
-        if cmd == M.MAV_CMD_DO_SET_MODE and "double-ack" in self.quirks:
-            # PX4 main acknowledges DO_SET_MODE twice (seen on every one in SIH).
-            replies.append(M.MAVLink_command_ack_message(cmd, result, 0, 0, src_sys, src_comp))
-        replies.extend(extra)
-        return replies
-
-    def _execute(self, cmd: int, p: list[float], is_int: bool, m: Msg
-                 ) -> tuple[int, list[Msg]]:
-        ok, refuse = M.MAV_RESULT_ACCEPTED, self.flavour.refuse_result
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not math.isfinite(p[0]):
-                return M.MAV_RESULT_DENIED, []
-            if p[0] >= 0.5:
-                return self._arm(), []
-            return self._disarm(force=_finite(p[1]) and int(p[1]) == _FORCE_DISARM), []
-        if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            return self._takeoff(p[6]), []
-        if cmd == M.MAV_CMD_NAV_LAND:
-            if not self.armed:
-                return refuse, []
-            self._set_mode(Mode.LAND)
-            return ok, []
-        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return self._request_mode(Mode.RTL), []
-        if cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
-            return self._request_mode(Mode.HOLD), []
-        if cmd == M.MAV_CMD_DO_SET_MODE:
-            if not (math.isfinite(p[0]) and int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
-                return refuse, []
-            mode = self.flavour.decode_mode(p[1], p[2] if self.flavour.name == "px4" else 0)
-            if mode is None:
-                return refuse, []
-            return self._request_mode(mode), []
-        if cmd == M.MAV_CMD_DO_REPOSITION:
-            return self._reposition(p, is_int, m), []
-        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
-            if not (math.isfinite(p[1])):
-                return M.MAV_RESULT_DENIED, []
-            self._speed_limit = None if p[1] <= 0 else min(p[1], 50.0)
-            return ok, []
-        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            if not math.isfinite(p[0]):
-                return M.MAV_RESULT_DENIED, []
-            msg = self.message(int(p[0]))
-            return (ok, [msg]) if msg is not None else (M.MAV_RESULT_UNSUPPORTED, [])
-        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return ok, [self.message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)]
-        if cmd == M.MAV_CMD_GET_HOME_POSITION:
-            return ok, [self.message(M.MAVLINK_MSG_ID_HOME_POSITION)]
-        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            if not (_finite(p[0], p[1]) and 0 <= p[0] < 2**24):
-                return M.MAV_RESULT_DENIED, []
-            if self.message(int(p[0])) is None:
-                return M.MAV_RESULT_UNSUPPORTED, []
-            self.requested_intervals[int(p[0])] = p[1]
-            return ok, []
-        return M.MAV_RESULT_UNSUPPORTED, []
-
-    def _arm(self) -> int:
-        if self.armed:
-            return M.MAV_RESULT_ACCEPTED
-        refuse = self.flavour.refuse_result
-        if not self.ekf_ready:
-            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: position estimate not ready")
-            return M.MAV_RESULT_TEMPORARILY_REJECTED if self.flavour.name == "px4" else refuse
-        if self.state.battery_frac <= self.p("bat_low_frac", 0.15):
-            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
-            return refuse
-        if not self.fence.inside(*self.state.pos_ned_m, self.fence_alt_m):
-            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
-            return refuse
-        if self.mode == Mode.MANUAL and self.flavour.name == "px4":
-            # PX4 without RC: a manual mode fails the health checks; Hold/Loiter arms.
-            text = "Arming denied: Resolve system health failures first\t"  # PX4's own tab
-            self._text(M.MAV_SEVERITY_CRITICAL, text)
-            self.outbox.append(self.events.event("commander_arm_denied_resolve_failures",
-                                                 self.clock.time_boot_ms))
-            return M.MAV_RESULT_TEMPORARILY_REJECTED
-        if self.mode in (Mode.LAND, Mode.RTL):
-            self._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
-            return refuse
-        self.armed = True
-        if self.home.on_arm():
-            self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
-        self._ground_since = self.clock.time_s
-        self._bat_low_latched = self._bat_crit_latched = False
-        s = self.state
-        self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
-        self._hold_yaw = s.yaw_deg
-        return M.MAV_RESULT_ACCEPTED
-
-    def _disarm(self, *, force: bool) -> int:
-        if not self.armed:
-            return M.MAV_RESULT_ACCEPTED
-        if self.in_air and not force:
-            self._text(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return self.flavour.refuse_result
-        self.armed = False
-        return M.MAV_RESULT_ACCEPTED
-
-    def _takeoff(self, p7: float) -> int:
-        refuse = self.flavour.refuse_result
-        if not self.armed:
-            return refuse
-        if self.flavour.takeoff_in_mode is not None and self.mode != self.flavour.takeoff_in_mode:
-            self._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: switch to GUIDED first")
-            return refuse
-        if math.isfinite(p7):
-            alt = p7 - self.world.home[2] if self.flavour.takeoff_alt_amsl else p7
-        else:
-            alt = math.nan
-        if not (math.isfinite(alt) and alt >= 0.5):
-            alt = self.p("takeoff_alt_m", 2.5)
-            if not alt >= 0.5:
-                return refuse
-        if alt >= self.fence_alt_m:
-            self._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: above the fence")
-            return refuse
-        s = self.state
-        self._takeoff_down_m = -alt
-        if self.flavour.takeoff_in_mode is None:
-            self._set_mode(Mode.TAKEOFF)
-            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
-        else:
-            if self.in_air:
-                return refuse  # ArduPilot: takeoff only from the ground
-            self._taking_off = True
-            self.setpoint = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], -alt), None, None,
-                                     math.inf)
-        return M.MAV_RESULT_ACCEPTED
-
-    def _request_mode(self, mode: Mode) -> int:
-        refuse = self.flavour.refuse_result
-        if mode == self.mode:
-            return M.MAV_RESULT_ACCEPTED
-        px4 = self.flavour.name == "px4"
-        if mode == Mode.MANUAL:
-            if px4 and self.armed:
-                self._text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
-                return refuse  # on the ground PX4 takes Position/Manual (and cannot arm there)
-            if self.in_air:
-                # STABILIZE without RC: the RC failsafe lands at once.
-                failsafes.fire(self, Action.LAND, "no_rc")
-                return M.MAV_RESULT_ACCEPTED
-        if mode == Mode.OFFBOARD:
-            if px4:
-                sp = self.setpoint
-                if sp is None or self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 1.0):
-                    self._text(M.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoints")
-                    return refuse
-            elif not self.ekf_ready:
-                self._text(M.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position")
-                return refuse
-        if mode in (Mode.HOLD, Mode.RTL, Mode.LAND, Mode.TAKEOFF) and not self.ekf_ready:
-            return refuse
-        if mode in (Mode.RTL, Mode.LAND) and not self.armed:
-            return refuse
-        if mode == Mode.TAKEOFF:
-            if not self.armed:
-                return refuse
-            self._takeoff_down_m = -self.p("takeoff_alt_m", 2.5)
-        self._set_mode(mode)
-        return M.MAV_RESULT_ACCEPTED
-
-    def _reposition(self, p: list[float], is_int: bool, m: Msg) -> int:
-        refuse = self.flavour.refuse_result
-        if not (self.armed and self.in_air):
-            return refuse
-        n0, e0, d0 = self.state.pos_ned_m
-        lat0, lon0, alt0 = self.world.ned_to_geodetic(n0, e0, d0)
-        if is_int:
-            x, y = int(m.x), int(m.y)
-            lat = lat0 if x in (0, 2**31 - 1) else x / 1e7
-            lon = lon0 if y in (0, 2**31 - 1) else y / 1e7
-            frame = int(m.frame)
-        else:
-            lat = p[4] if math.isfinite(p[4]) else lat0
-            lon = p[5] if math.isfinite(p[5]) else lon0
-            frame = M.MAV_FRAME_GLOBAL
-        z = p[6]
-        if not math.isfinite(z):
-            alt = alt0
-        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            alt = self.home_lla[2] + z
-        else:
-            alt = z
-        if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
-            setpoints.reject(self, "nonfinite")
-            return M.MAV_RESULT_DENIED
-        target = self.world.geodetic_to_ned(lat, lon, alt)
-        if not self.fence.inside(*target, self.fence_alt_m):
-            setpoints.reject(self, "fence")
-            return M.MAV_RESULT_DENIED
-        speed = p[0]
-        self._speed_limit = speed if math.isfinite(speed) and speed > 0 else self._speed_limit
-        self._set_mode(Mode.HOLD)
-        self._hold_ned = (target[0], target[1], min(target[2], 0.0))
-        if math.isfinite(p[3]):
-            self._hold_yaw = math.degrees(p[3]) % 360.0
-        return M.MAV_RESULT_ACCEPTED
-
-    def _on_set_mode_msg(self, m: Msg, src_sys: int, src_comp: int) -> list[Msg]:
-        # The SET_MODE message (pymavlink's set_mode for ArduPilot): custom_mode carries it all.
-        before = self.mode_changes
-        if not int(m.base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            result = self.flavour.refuse_result
-        else:
-            cm = int(m.custom_mode)
-            if self.flavour.name == "px4":
-                mode = self.flavour.decode_mode((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
-            else:
-                mode = self.flavour.decode_mode(cm, 0)
-            result = (self._request_mode(mode) if mode is not None
-                      else self.flavour.refuse_result)
-        out = [self.heartbeat()] if self.mode_changes != before else []
-        return [*out, self._ack(M.MAVLINK_MSG_ID_SET_MODE, result, src_sys, src_comp)]
-
-    # parameters, missions, streams
-
+    # --- outbound ------------------------------------------------------------------------------
 
     def heartbeat(self) -> Msg:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
