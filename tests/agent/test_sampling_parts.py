@@ -138,17 +138,17 @@ def test_a_transit_from_the_margins_edge_goes_around_the_pond(tmp_path: Path) ->
     """Seen in flight: the vehicle settled on the pond's margin within a rounding, the
     in-field path refused that end, and a straight line across the pond breached the fence.
     The end is moved slightly deeper instead; the path never crosses the pond."""
-    from types import SimpleNamespace
-
     from tests.agent.test_sampling_flight import POND_NE, _mission
-    from uav_soil.agent._sampling import _in_field_path
+    from uav_soil.agent._route import in_field_path
 
     m = load_mission(_mission(tmp_path))
     emitted: list[str] = []
-    flight = SimpleNamespace(m=m, events=SimpleNamespace(
-        emit=lambda kind, **_: emitted.append(kind)))
+
+    def emit(kind: str, **_: object) -> None:
+        emitted.append(kind)
+
     start = (-0.05183, 19.0059109)  # east of the pond, on its 5 m margin (from a flight)
-    path = _in_field_path(flight, start, (0.0, -40.0))  # type: ignore[arg-type]
+    path = in_field_path(m.area, start, (0.0, -40.0), emit)
     assert path[0] == start and path[-1] == (0.0, -40.0)
     pond = shapely.Polygon([(e, n) for n, e in POND_NE])
     line = shapely.LineString([(e, n) for n, e in path])
@@ -156,5 +156,5 @@ def test_a_transit_from_the_margins_edge_goes_around_the_pond(tmp_path: Path) ->
     assert line.distance(pond) > m.area.geofence_margin_m - 0.3
     assert emitted == ["transit_deeper"]
     # a point well inside needs no help, and the path is the plan's kind of path
-    direct = _in_field_path(flight, (-13.0, -50.0), (-13.0, 50.0))  # type: ignore[arg-type]
+    direct = in_field_path(m.area, (-13.0, -50.0), (-13.0, 50.0), emit)
     assert direct == [(-13.0, -50.0), (-13.0, 50.0)] and emitted == ["transit_deeper"]

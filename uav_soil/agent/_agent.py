@@ -25,6 +25,7 @@ from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
 from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
+from uav_soil.agent._route import move_legs, split_path
 from uav_soil.agent._sim import SimProcess
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import (
@@ -77,6 +78,7 @@ class FlightResult:
 class _Stats:
     steps: int = 0
     clamped: int = 0
+    detours: int = 0
     distance_m: float = 0.0
     last_pos: tuple[float, float, float] | None = None
     t0_wall: float = field(default_factory=time.monotonic)
@@ -140,14 +142,37 @@ class _Flight:
 
     # -- the decision loop -----------------------------------------------------------------
 
+    @property
+    def piece_m(self) -> float:
+        """The longest horizontal piece one settle may fly: half the step timeout at cruise
+        speed (so it fits even in real time), at least 5 m."""
+        return max(5.0, 0.5 * self.m.safety.step_timeout_s * self.m.speeds.horizontal_m_s)
+
     async def move_to(self, sp: Setpoint) -> bool:
         """Command a setpoint and wait (kicking the streamer) until the vehicle has settled
-        on it (:class:`~uav_soil.agent._record.Settling`). Heights here and in the capture
+        on it (:class:`~uav_soil.agent._record.Settling`). A straight line there that would
+        cross a hole or cut a concave edge is flown round it, corner by corner, at the
+        setpoint's height (:mod:`uav_soil.agent._route`). Heights here and in the capture
         are one reference: metres above the agent's home (docs/flying.md)."""
         sp, clamped = self.pl.clamp(sp)
         if clamped:
             self.stats.clamped += 1
             self.events.emit("clamped", setpoint=_sp(sp))
+        tel = self.v.tel
+        if tel.position_known:
+            here = (tel.north_m, tel.east_m)
+            legs = move_legs(self.m.area, here, (sp.north_m, sp.east_m), self.events.emit)
+            if len(legs) > 1:
+                self.stats.detours += 1
+                self.events.emit("step_detour", start=here, corners=legs[:-1],
+                                 setpoint=_sp(sp))
+                for n, e in split_path([here, *legs[:-1]], self.piece_m):
+                    if not await self._settle(Setpoint(n, e, sp.down_m, sp.yaw_deg)):
+                        return False
+        return await self._settle(sp)
+
+    async def _settle(self, sp: Setpoint) -> bool:
+        """Send ``sp`` (already clamped and routed) and wait until settled on it."""
         self.v.set_target(sp)
         streamer = self.v.streamer
         sent_before = streamer.sent
@@ -539,7 +564,7 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
             mission.search.spec.name, "url": url,
         "autopilot": vehicle.autopilot if vehicle else None,
         "sysid": vehicle.sysid or None if vehicle else None,
-        "steps": st.steps, "clamped_setpoints": st.clamped,
+        "steps": st.steps, "clamped_setpoints": st.clamped, "detours": st.detours,
         "no_progress_steps": st.no_progress,
         "distance_m": st.distance_m,
         "distance_source": "every position message while armed (track.csv)",

@@ -27,9 +27,7 @@ plan's ``skipped`` pieces).
 from __future__ import annotations
 
 import datetime as dt
-import itertools
 import json
-import math
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -39,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uav_soil.agent._planner import FlightPlanner, Setpoint
-from uav_soil.errors import ConfigError, VehicleError
+from uav_soil.agent._route import in_field_path, split_path
 from uav_soil.field.sampling import Cell, SamplingPlan
 from uav_soil.field.writers import (
     PointRecord,
@@ -207,41 +205,9 @@ async def _transit(flight: _Flight, field_pl: FlightPlanner, target_ne: tuple[fl
     yaw = m.search.yaw_deg
     here = field_pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m, yaw))[0]
     await flight.move_to(here)
-    path = _in_field_path(flight, (here.north_m, here.east_m), target_ne)
-    # one move_to must fit its step timeout even in real time: half of it at cruise speed
-    piece_m = max(5.0, 0.5 * m.safety.step_timeout_s * m.speeds.horizontal_m_s)
-    for (n0, e0), (n1, e1) in itertools.pairwise(path):
-        k = max(1, math.ceil(math.hypot(n1 - n0, e1 - e0) / piece_m))
-        for i in range(1, k + 1):
-            f = i / k
-            await flight.move_to(Setpoint(n0 + f * (n1 - n0), e0 + f * (e1 - e0), -height_m,
-                                          yaw))
-
-
-_DEEPER_M = 0.25
-"""A path end on the inset's edge (within rounding) is moved this much deeper to plan."""
-
-
-def _in_field_path(flight: _Flight, a_ne: tuple[float, float], b_ne: tuple[float, float]
-                   ) -> list[tuple[float, float]]:
-    """The shortest path a → b that stays the geofence margin inside the field. An end on
-    the margin's edge by a rounding is moved slightly deeper first (a short step); no path
-    at all is a VehicleError (the agent returns home) rather than a straight line that could
-    cross a hole."""
-    shape, margin = flight.m.area.shape, flight.m.area.geofence_margin_m
-    try:
-        return shape.path(a_ne, b_ne, margin)
-    except ConfigError:
-        pass
-    a2, b2 = (shape.clamp(*p, margin + _DEEPER_M) for p in (a_ne, b_ne))
-    try:
-        path = shape.path(a2, b2, margin)
-    except ConfigError as exc:
-        raise VehicleError(f"no path {margin:g} m inside the field from (N {a_ne[0]:+.1f}, "
-                           f"E {a_ne[1]:+.1f}) to (N {b_ne[0]:+.1f}, E {b_ne[1]:+.1f}): "
-                           f"{exc}") from exc
-    flight.events.emit("transit_deeper", start=a2, end=b2)
-    return [a_ne, *path, b_ne]
+    path = in_field_path(m.area, (here.north_m, here.east_m), target_ne, flight.events.emit)
+    for n, e in split_path(path, flight.piece_m):
+        await flight.move_to(Setpoint(n, e, -height_m, yaw))
 
 
 async def _hold(flight: _Flight, seconds: float) -> None:
