@@ -72,3 +72,58 @@ def test_the_compiled_loop_runs_seek_compiled() -> None:
 
     assert seek.seek_step_compiled is not None
     assert seek.seek_step_compiled.py_func is seek.seek_step
+
+
+@pytest.mark.parametrize("dst", [25, 20, 32])
+def test_area_resize_is_opencvs_inter_area(dst: int) -> None:
+    """Every shrink the loop may meet, on binary masks and on any grey, equals cv2.resize."""
+    import cv2
+
+    from uav_soil.search._fast_run import area_table
+
+    rng = np.random.default_rng(dst)
+    out = np.zeros((dst, dst), np.uint8)
+    buf, acc = np.zeros(dst, np.float32), np.zeros(dst, np.float32)
+    modes = set()
+    for k in range(dst, 4 * dst + 3):
+        mode, di, si, al = area_table(k, dst)
+        modes.add(mode if mode < 2 else 2)
+        for trial in range(60):
+            if trial % 3 == 0:
+                src = rng.integers(0, 256, (k + 7, k + 9), dtype=np.uint8)
+            else:
+                src = np.where(rng.random((k + 7, k + 9)) < rng.random(), 255, 0).astype(
+                    np.uint8)
+            x0, y0 = int(rng.integers(0, 10)), int(rng.integers(0, 8))
+            _fast._area_resize(src, x0, y0, mode, di, si, al, out, buf, acc)
+            ref = cv2.resize(src[y0:y0 + k, x0:x0 + k], (dst, dst),
+                             interpolation=cv2.INTER_AREA)
+            assert np.array_equal(out, ref), (k, dst, mode, trial)
+    assert modes == {1, 2, -1}  # the copy, the integer and the weighted paths all ran
+
+
+def test_hypot_is_pythons() -> None:
+    """The compiled loop's waypoint distance is math.hypot's, to the last bit."""
+    import math
+
+    rng = np.random.default_rng(11)
+    for scale in (1e-3, 1.0, 40.0, 1e3):
+        xs = rng.normal(0.0, scale, 50_000)
+        ys = rng.normal(0.0, scale, 50_000) * rng.choice([1.0, 1e-4, 0.0], 50_000)
+        for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
+            assert _fast._hypot(x, y) == math.hypot(x, y), (x, y)
+    assert _fast._hypot(0.0, 0.0) == 0.0 and _fast._hypot(-3.0, 4.0) == 5.0
+
+
+def test_a_full_view_cache_changes_nothing() -> None:
+    """A map whose episodes see more views than the cache holds gives the same results."""
+    from uav_soil.campaign import runner
+
+    cfg = CampaignConfig(trials=6, seed=5)
+    ref = [run_trial(cfg, t) for t in range(6)]
+    old = runner._VIEWS_PER_MAP
+    try:
+        runner._VIEWS_PER_MAP = 3
+        assert [run_trial(cfg, t) for t in range(6)] == ref
+    finally:
+        runner._VIEWS_PER_MAP = old

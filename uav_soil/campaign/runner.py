@@ -24,7 +24,7 @@ import numpy as np
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search import _fast
-from uav_soil.search._fast_run import run_fast
+from uav_soil.search._fast_run import ViewCache, run_fast
 from uav_soil.search.bound import search_bound
 from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
@@ -119,6 +119,10 @@ def fast_available() -> bool:
     return _fast.AVAILABLE
 
 
+_VIEWS_PER_MAP = 4096
+"""Views one map's episodes may cache (~2.5 MB); a map's 12 episodes see a few hundred."""
+
+
 def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list[Row]:
     """All method × theta (× belief) episodes of one trial, in config order (theta outer,
     then belief, then method), each with the map's full-knowledge bound.
@@ -135,7 +139,7 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
                          start_level=ep0.start_level, found_max_level=ep0.found_max_level,
                          max_steps=ep0.max_steps)
     rows: list[Row] = []
-    views: dict[tuple[int, int, int], np.ndarray] = {}  # shared by this map's episodes
+    views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP)  # this map's episodes
     for theta in cfg.thetas:
         for belief in cfg.belief_thetas or (theta,):
             heuristic = s.heuristics[belief]

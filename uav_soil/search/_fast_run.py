@@ -8,29 +8,95 @@ import functools
 import math
 from typing import Any
 
-import cv2
 import numpy as np
 
 from uav_soil.search._fast import (
-    _DEEPEST,
     _DONE,
-    _EXPLORE,
     _N_FIXED,
     _N_FS,
     _N_IST,
     _N_LV,
     _STATUS_NAMES,
     AVAILABLE,
-    _explore,
-    _observe_decide,
+    _cached_view,
+    _episode,
     _toward,
 )
 from uav_soil.search.heuristic import largest_blob
 from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
-from uav_soil.world.view import render_view
 
-__all__ = ["run_fast"]
+__all__ = ["ViewCache", "area_table", "run_fast"]
+
+
+def area_table(src_px: int, dst_px: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """How OpenCV's INTER_AREA shrinks a ``src_px`` square to ``dst_px`` (one channel):
+    (mode, output index, source index, float32 weight) for :func:`_fast._area_resize`.
+
+    The scale is computed as OpenCV does (1 / (dst / src)); an integer scale takes its
+    block-average path (mode = the factor), a copy is mode 1, anything else (mode -1) the
+    weighted path, whose per-axis weights are listed here: for each output pixel, the
+    partial source pixel before, the whole ones, and the partial one after."""
+    if src_px == dst_px:
+        return 1, _EMPTY_I, _EMPTY_I, _EMPTY_A
+    scale = 1.0 / (dst_px / src_px)
+    iscale = int(round(scale))
+    if abs(scale - iscale) < 2.220446049250313e-16:
+        return iscale, _EMPTY_I, _EMPTY_I, _EMPTY_A
+    rows: list[tuple[int, int, float]] = []  # (output, source, weight)
+    for d in range(dst_px):
+        f1 = d * scale
+        f2 = f1 + scale
+        cell = min(scale, src_px - f1)
+        s2 = min(math.floor(f2), src_px - 1)
+        s1 = min(math.ceil(f1), s2)
+        if s1 - f1 > 1e-3:
+            rows.append((d, s1 - 1, (s1 - f1) / cell))
+        for sx in range(s1, s2):
+            rows.append((d, sx, 1.0 / cell))
+        if f2 - s2 > 1e-3:
+            rows.append((d, s2, min(min(f2 - s2, 1.0), cell) / cell))
+    di, si, al = zip(*rows, strict=True)
+    return (-1, np.array(di, np.int64), np.array(si, np.int64),
+            np.array(al, np.float64).astype(np.float32))
+
+
+_EMPTY_I = np.zeros(0, np.int64)
+_EMPTY_A = np.zeros(0, np.float32)
+
+
+@functools.lru_cache(maxsize=32)
+def _view_tables(crop: tuple[int, ...], n_img: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every level's resize table packed: (crop sides, modes, [di; si], weights, offsets)."""
+    parts = [area_table(k, n_img) for k in crop]
+    offsets = np.cumsum([0] + [p[1].size for p in parts]).astype(np.int64)
+    tab_i = np.stack((np.concatenate([p[1] for p in parts]),
+                      np.concatenate([p[2] for p in parts])))
+    tab_a = np.concatenate([p[3] for p in parts]).astype(np.float32)
+    out = (np.array(crop, np.int64), np.array([p[0] for p in parts], np.int64), tab_i,
+           tab_a, offsets)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+class ViewCache:
+    """The resized views one map's episodes have rendered, keyed by (crop side, x0, y0):
+    INTER_AREA at a non-integer scale costs microseconds, and a map's episodes start alike.
+    Make one per map (it holds views of that map only)."""
+
+    __slots__ = ("fill", "keys", "slots", "store")
+
+    def __init__(self, *, image_px: int = 25, capacity: int = 4096) -> None:
+        if capacity < 1 or image_px < 1:
+            raise ValueError(f"ViewCache needs capacity >= 1 and image_px >= 1, got "
+                             f"{capacity} and {image_px}")
+        size = 1 << (2 * capacity - 1).bit_length()  # at most half full
+        self.keys = np.full(size, -1, np.int64)
+        self.slots = np.zeros(size, np.int64)
+        self.store = np.empty((capacity + 1, image_px, image_px), np.uint8)
+        self.fill = np.zeros(1, np.int64)
 
 
 @functools.lru_cache(maxsize=32)
@@ -65,13 +131,13 @@ def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
 
 def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
              obs_rng: np.random.Generator, policy_rng: np.random.Generator,
-             views: dict[tuple[int, int, int], np.ndarray] | None = None,
+             views: ViewCache | None = None,
              seek: Any = None) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
     cover the case (numba missing).
 
-    ``views`` caches resized views by (crop side, x0, y0) between the episodes of one map
-    (INTER_AREA at a non-integer scale costs up to ~16 µs); pass a fresh dict per map.
+    ``views`` caches resized views between the episodes of one map; pass a fresh
+    :class:`ViewCache` per map (or None).
     ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults)."""
     if not AVAILABLE:
         return None
@@ -93,51 +159,75 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     # At most one decision draw per step; random(n) yields what n random() calls would.
     pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
     mask = world.mask
+    if views is None:
+        views = ViewCache(image_px=n_img, capacity=config.max_steps + 1)
+    if views.store.shape[1] != n_img:
+        raise ValueError(f"ViewCache of {views.store.shape[1]} px images for a "
+                         f"{n_img} px camera")
+    if seek_call is None:
+        _compiled_loop(mask, fl, it, work, waypoints, pol, obs_rng, config, crop, base_alpha,
+                       views)
+    else:
+        _seek_loop(mask, fl, it, work, obs_rng, config, crop, base_alpha, views, seek_call)
+    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
+            int(it[0]))
+
+
+def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
+                   waypoints: np.ndarray, pol: np.ndarray, obs_rng: np.random.Generator,
+                   config: Any, crop: tuple[int, ...], base_alpha: np.ndarray,
+                   views: ViewCache) -> None:
+    """naive, heuristic and ours: the whole loop compiled; Python only for the rare
+    deepest-pixel step of a C-shaped blob (the policy's own OpenCV code)."""
+    n_img = config.footprint.image_px
+    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, n_img)
+    kmax = max(crop)
+    scratch = np.zeros((kmax, kmax), np.uint8)
+    buf = np.zeros(n_img, np.float32)
+    acc = np.zeros(n_img, np.float32)
+    nu_sd = float(config.visibility.nu_sd)
+    first = True
+    while True:
+        code = _episode(mask, fl, it, work, waypoints, pol, obs_rng, nu_sd, base_alpha,
+                        crop_k, modes, tab_i, tab_a, tab_lo, views.keys, views.slots,
+                        views.store, views.fill, scratch, buf, acc, first)
+        first = False
+        if code == _DONE:
+            return
+        binary = work[0, 1:-1, 1:-1] != 0  # _DEEPEST
+        sighting = largest_blob(binary)
+        assert sighting is not None, "the compiled loop asked for the deepest pixel of nothing"
+        u, v = _deepest_point(binary, sighting.contour)
+        if _toward(u, v, fl, it) == _DONE:
+            return
+
+
+def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
+               obs_rng: np.random.Generator, config: Any, crop: tuple[int, ...],
+               base_alpha: np.ndarray, views: ViewCache, seek_call: Any) -> None:
+    """seek: the compiled view, the draws in Python, its compiled step (``_fast_seek``)."""
+    n_img = config.footprint.image_px
+    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, n_img)
+    kmax = max(crop)
+    scratch = np.zeros((kmax, kmax), np.uint8)
+    buf = np.zeros(n_img, np.float32)
+    acc = np.zeros(n_img, np.float32)
     nu_sd = config.visibility.nu_sd
     normal, uniform = obs_rng.normal, obs_rng.random
-    shape = (n_img, n_img)
-    uni = np.empty(shape)
+    uni = np.empty((n_img, n_img))
     first = True
-    h_px, w_px = mask.shape
     while True:
         level = int(it[0])
-        k = crop[level]
-        # render_view's interior case inline (round() as there); the rest goes through it.
-        x0, y0 = round(float(fl[0])) - k // 2, round(float(fl[1])) - k // 2
-        if x0 >= 0 and y0 >= 0 and x0 + k <= w_px and y0 + k <= h_px:
-            if k == n_img:
-                view = mask[y0:y0 + k, x0:x0 + k]
-            elif views is None:
-                view = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                  interpolation=cv2.INTER_AREA)
-            else:
-                key = (k, x0, y0)
-                view = views.get(key)
-                if view is None:
-                    view = views[key] = cv2.resize(mask[y0:y0 + k, x0:x0 + k], shape,
-                                                   interpolation=cv2.INTER_AREA)
-        else:
-            view = render_view(mask, float(fl[0]), float(fl[1]), k, out_px=n_img)
+        view = _cached_view(mask, float(fl[0]), float(fl[1]), level, crop_k, modes, tab_i,
+                            tab_a, tab_lo, views.keys, views.slots, views.store, views.fill,
+                            scratch, buf, acc)
         # VisibilityModel.observe's draws: nu, then the noise uniforms.
         alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
         uniform(out=uni)  # fills in place: the same numbers as random(shape)
-        if seek_call is None:
-            code = _observe_decide(view, alpha, uni, first, fl, it, waypoints, pol, work)
-        else:
-            code = seek_call(view, alpha, uni, first, fl, it, work)
+        code = seek_call(view, alpha, uni, first, fl, it, work)
         first = False
-        if code == _EXPLORE:
-            code = _explore(math.hypot(float(fl[3]), float(fl[4])), fl, it)
-        elif code == _DEEPEST:
-            binary = work[0, 1:-1, 1:-1] != 0
-            sighting = largest_blob(binary)
-            assert sighting is not None
-            u, v = _deepest_point(binary, sighting.contour)
-            code = _toward(u, v, fl, it)
         if code == _DONE:
-            break
-    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
-            int(it[0]))
+            return
 
 
 _NO_DRAWS = np.zeros(1)
