@@ -54,14 +54,6 @@ def _njit(f: Any) -> Any:
 
 
 @_njit
-def _direction(dr: int, dc: int) -> int:
-    for k in range(8):
-        if _DR[k] == dr and _DC[k] == dc:
-            return k
-    return -1
-
-
-@_njit
 def _exterior(pad: np.ndarray, ext: np.ndarray, qr: np.ndarray, qc: np.ndarray) -> None:
     """Mark the background reachable from the frame through 4-connected background."""
     hp, wp = pad.shape
@@ -112,30 +104,39 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
     around it): out = (area, centroid u, centroid v).
 
     Same choice as heuristic.largest_blob: contours with area 0 are ignored and the first of
-    equal largest areas in OpenCV's order (the last found in raster order) wins.
+    equal largest areas in OpenCV's order (the last found in raster order) wins. The planes
+    are walked as flat arrays (a neighbour is an offset; the frame keeps every offset
+    inside), and the border follower carries its position and heading instead of
+    recovering them.
     """
     hp, wp = pad.shape
     h, w = hp - 2, wp - 2
-    lab[:, :] = 0
+    flat = pad.reshape(hp * wp)
+    seen = lab.reshape(hp * wp)
+    seen[:] = 0
+    # E, SE, S, SW, W, NW, N, NE as flat offsets (the order of _DR, _DC)
+    offs = (1, wp + 1, wp, wp - 1, -1, -wp - 1, -wp, -wp + 1)
     have_ext = False
     best_area = 0.0
     found = False
     for i in range(1, h + 1):
+        row = i * wp
         for j in range(1, w + 1):
-            if pad[i, j] == 0 or lab[i, j] != 0:
+            p = row + j
+            if flat[p] == 0 or seen[p] != 0:
                 continue
-            # A new 8-connected component; (i, j) is its first pixel in raster order.
-            lab[i, j] = 1
-            qr[0], qc[0] = i, j
+            # A new 8-connected component; p is its first pixel in raster order.
+            seen[p] = 1
+            qr[0] = p
             n, head = 1, 0
             while head < n:
-                r, c = qr[head], qc[head]
+                q = qr[head]
                 head += 1
                 for k in range(8):
-                    rr, cc = r + _DR[k], c + _DC[k]
-                    if pad[rr, cc] != 0 and lab[rr, cc] == 0:
-                        lab[rr, cc] = 1
-                        qr[n], qc[n] = rr, cc
+                    nb = q + offs[k]
+                    if flat[nb] != 0 and seen[nb] == 0:
+                        seen[nb] = 1
+                        qr[n] = nb
                         n += 1
             # External unless the background left of its first pixel is enclosed (a blob in
             # another blob's hole). A straight run of background from it to the frame (left,
@@ -146,38 +147,40 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
                     have_ext = True
                 if ext[i, j - 1] == 0:
                     continue
-            # Border following (Suzuki & Abe) from (i, j), coming from its left neighbour.
-            d = 4
-            i1 = j1 = -1
+            # Border following (Suzuki & Abe) from p, coming from its left neighbour.
+            k1 = -1
             for t in range(8):
-                k = (d + t) % 8
-                if pad[i + _DR[k], j + _DC[k]] != 0:
-                    i1, j1 = i + _DR[k], j + _DC[k]
+                k = (4 + t) % 8
+                if flat[p + offs[k]] != 0:
+                    k1 = k
                     break
-            if i1 < 0:
+            if k1 < 0:
                 continue  # a single pixel: area 0
+            p1 = p + offs[k1]
             # Shoelace sums in integers (x = column, y = row), as OpenCV's moments.
             a00 = 0
             a10 = 0
             a01 = 0
-            i2, j2 = i1, j1
-            i3, j3 = i, j
+            p3 = p
+            r3, c3 = i, j
+            back = k1  # heading from p3 back to the previous border pixel
             px, py = j - 1, i - 1
             x0, y0 = px, py
             while True:
-                k0 = _direction(i2 - i3, j2 - j3)
-                i4 = j4 = -1
+                k4 = -1
                 for t in range(1, 9):
-                    k = (k0 - t) % 8
-                    rr, cc = i3 + _DR[k], j3 + _DC[k]
-                    if pad[rr, cc] != 0:
-                        i4, j4 = rr, cc
+                    k = (back - t) % 8
+                    if flat[p3 + offs[k]] != 0:
+                        k4 = k
                         break
-                if i4 == i and j4 == j and i3 == i1 and j3 == j1:
+                p4 = p3 + offs[k4]
+                if p4 == p and p3 == p1:
                     break
-                i2, j2 = i3, j3
-                i3, j3 = i4, j4
-                nx, ny = j3 - 1, i3 - 1
+                p3 = p4
+                r3 += _DR[k4]
+                c3 += _DC[k4]
+                back = (k4 + 4) % 8
+                nx, ny = c3 - 1, r3 - 1
                 dxy = px * ny - nx * py
                 a00 += dxy
                 a10 += dxy * (px + nx)
@@ -293,8 +296,8 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     arrays because numba's call overhead grows with the number of arguments.
     """
     fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
-    ist, lab, qr, qc = _int_parts(it, work.shape[1])
-    pad, ext = work[0], work[1]
+    ist, _, qr, qc = _int_parts(it, work.shape[1])
+    pad, ext, lab = work[0], work[1], work[2]
     if _observe_end(view, alpha, uni, first, prm, ist, pad):
         return _DONE
     level = ist[0]
@@ -639,6 +642,6 @@ def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
     pad = np.zeros((h + 2, w + 2), np.uint8)
     pad[1:-1, 1:-1] = binary != 0
     n = (h + 2) * (w + 2)
-    ok = _blob(pad, np.zeros((h + 2, w + 2), np.int64), np.zeros((h + 2, w + 2), np.uint8),
+    ok = _blob(pad, np.zeros((h + 2, w + 2), np.uint8), np.zeros((h + 2, w + 2), np.uint8),
                np.zeros(n, np.int64), np.zeros(n, np.int64), out)
     return (float(out[0]), float(out[1]), float(out[2])) if ok else None

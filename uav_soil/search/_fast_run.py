@@ -155,7 +155,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     fl[0], fl[1] = world.center_px
     it = np.zeros(_N_IST + 3 * side * side, np.int64)
     it[0] = config.start_level
-    work = np.zeros((2, side, side), np.uint8)
+    work = np.zeros((3, side, side), np.uint8)  # thresholded image, exterior, labels
     # At most one decision draw per step; random(n) yields what n random() calls would.
     pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
     mask = world.mask
