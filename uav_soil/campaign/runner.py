@@ -30,6 +30,7 @@ from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
 from uav_soil.search.seek import SeekConfig
+from uav_soil.world.camera import LEVELS
 from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map
 from uav_soil.world.visibility import VisibilityModel
 
@@ -138,14 +139,20 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
                                                      fp.image_px * fp.image_px),
                          start_level=ep0.start_level, found_max_level=ep0.found_max_level,
                          max_steps=ep0.max_steps)
+    obs_rng = np.random.default_rng(streams.observation)
+    policy_rng = np.random.default_rng(streams.policy)
+    obs_state, policy_state = obs_rng.bit_generator.state, policy_rng.bit_generator.state
     rows: list[Row] = []
-    views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP)  # this map's episodes
+    views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP,  # this map's episodes
+                      crop_px=fp.crop_px(LEVELS))
     for theta in cfg.thetas:
         for belief in cfg.belief_thetas or (theta,):
             heuristic = s.heuristics[belief]
             for spec in s.specs:
-                obs_rng = np.random.default_rng(streams.observation)
-                policy_rng = np.random.default_rng(streams.policy)
+                # Every episode starts both streams afresh (common random numbers): the same
+                # Generators rewound, as new ones would be but cheaper to hand to numba.
+                obs_rng.bit_generator.state = obs_state
+                policy_rng.bit_generator.state = policy_state
                 wps = s.waypoints(spec, world)
                 # The compiled loop gives run_episode's results bit for bit (tests/campaign)
                 # for every method when numba is installed.

@@ -86,17 +86,22 @@ class ViewCache:
     INTER_AREA at a non-integer scale costs microseconds, and a map's episodes start alike.
     Make one per map (it holds views of that map only)."""
 
-    __slots__ = ("fill", "keys", "slots", "store")
+    __slots__ = ("acc", "buf", "fill", "keys", "scratch", "slots", "store")
 
-    def __init__(self, *, image_px: int = 25, capacity: int = 4096) -> None:
-        if capacity < 1 or image_px < 1:
-            raise ValueError(f"ViewCache needs capacity >= 1 and image_px >= 1, got "
-                             f"{capacity} and {image_px}")
+    def __init__(self, *, image_px: int = 25, capacity: int = 4096, crop_px: int = 128
+                 ) -> None:
+        if capacity < 1 or image_px < 1 or crop_px < image_px:
+            raise ValueError(f"ViewCache needs capacity >= 1, image_px >= 1 and crop_px >= "
+                             f"image_px, got {capacity}, {image_px} and {crop_px}")
         size = 1 << (2 * capacity - 1).bit_length()  # at most half full
         self.keys = np.full(size, -1, np.int64)
         self.slots = np.zeros(size, np.int64)
         self.store = np.empty((capacity + 1, image_px, image_px), np.uint8)
         self.fill = np.zeros(1, np.int64)
+        # the renderer's work space: a crop at the map's edge and two float32 rows
+        self.scratch = np.zeros((crop_px, crop_px), np.uint8)
+        self.buf = np.zeros(image_px, np.float32)
+        self.acc = np.zeros(image_px, np.float32)
 
 
 @functools.lru_cache(maxsize=32)
@@ -160,10 +165,11 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
     mask = world.mask
     if views is None:
-        views = ViewCache(image_px=n_img, capacity=config.max_steps + 1)
-    if views.store.shape[1] != n_img:
-        raise ValueError(f"ViewCache of {views.store.shape[1]} px images for a "
-                         f"{n_img} px camera")
+        views = ViewCache(image_px=n_img, capacity=config.max_steps + 1, crop_px=max(crop))
+    if views.store.shape[1] != n_img or views.scratch.shape[0] < max(crop):
+        raise ValueError(f"ViewCache of {views.store.shape[1]} px images and "
+                         f"{views.scratch.shape[0]} px crops for a {n_img} px camera "
+                         f"cropping up to {max(crop)} px")
     if seek_call is None:
         _compiled_loop(mask, fl, it, work, waypoints, pol, obs_rng, config, crop, base_alpha,
                        views)
@@ -179,12 +185,8 @@ def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nd
                    views: ViewCache) -> None:
     """naive, heuristic and ours: the whole loop compiled; Python only for the rare
     deepest-pixel step of a C-shaped blob (the policy's own OpenCV code)."""
-    n_img = config.footprint.image_px
-    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, n_img)
-    kmax = max(crop)
-    scratch = np.zeros((kmax, kmax), np.uint8)
-    buf = np.zeros(n_img, np.float32)
-    acc = np.zeros(n_img, np.float32)
+    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
+    scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
     first = True
     while True:
@@ -208,10 +210,7 @@ def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarra
     """seek: the compiled view, the draws in Python, its compiled step (``_fast_seek``)."""
     n_img = config.footprint.image_px
     crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, n_img)
-    kmax = max(crop)
-    scratch = np.zeros((kmax, kmax), np.uint8)
-    buf = np.zeros(n_img, np.float32)
-    acc = np.zeros(n_img, np.float32)
+    scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = config.visibility.nu_sd
     normal, uniform = obs_rng.normal, obs_rng.random
     uni = np.empty((n_img, n_img))
