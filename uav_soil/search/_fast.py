@@ -125,19 +125,37 @@ def _blob(pad: np.ndarray, lab: np.ndarray, ext: np.ndarray, qr: np.ndarray,
             p = row + j
             if flat[p] == 0 or seen[p] != 0:
                 continue
-            # A new 8-connected component; p is its first pixel in raster order.
-            seen[p] = 1
+            # A new 8-connected component; p is its first pixel in raster order. Span
+            # fill: mark a pixel's whole run (1), then queue one pixel of every run touching
+            # it in the rows above and below, diagonals included. A queued pixel is marked
+            # 2, so no pixel is queued twice and the queue never outgrows the image.
+            seen[p] = 2
             qr[0] = p
-            n, head = 1, 0
-            while head < n:
-                q = qr[head]
-                head += 1
-                for k in range(8):
-                    nb = q + offs[k]
-                    if flat[nb] != 0 and seen[nb] == 0:
-                        seen[nb] = 1
-                        qr[n] = nb
-                        n += 1
+            n = 1
+            while n > 0:
+                n -= 1
+                q = qr[n]
+                if seen[q] == 1:
+                    continue
+                lo = q
+                while flat[lo - 1] != 0:
+                    lo -= 1
+                hi = q
+                while flat[hi + 1] != 0:
+                    hi += 1
+                for x in range(lo, hi + 1):
+                    seen[x] = 1
+                for d in (-wp, wp):
+                    in_run = False
+                    for x in range(lo - 1 + d, hi + 2 + d):
+                        if flat[x] == 0 or seen[x] == 1:
+                            in_run = False
+                        elif not in_run:
+                            in_run = True
+                            if seen[x] == 0:
+                                seen[x] = 2
+                                qr[n] = x
+                                n += 1
             # External unless the background left of its first pixel is enclosed (a blob in
             # another blob's hole). A straight run of background from it to the frame (left,
             # up or down) settles it without the flood fill.
