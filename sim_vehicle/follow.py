@@ -5,9 +5,10 @@ its telemetry (``udpout:HOST:PORT`` sends to an autopilot that waits for us inst
 GLOBAL_POSITION_INT (position, height above home) and ATTITUDE (attitude, yaw) of
 ``--sysid`` component 1, requests those streams with SET_MESSAGE_INTERVAL (ArduPilot sends
 nothing unasked), and serves the camera protocol as component 100 of that system both on the
-followed link and on every ``--out``. The map is centred on the autopilot's home: taken from
-its HOME_POSITION (requested until it arrives; updates followed while on the ground, frozen
-once airborne, as PX4 re-estimates home in flight), or fixed with ``--home``. Until the pose
+followed link and on every ``--out``. The map is centred on the autopilot's home: the first
+HOME_POSITION it sends (requested until it arrives), kept for the whole session as the agent
+keeps it, or fixed with ``--home``. PX4 re-sets home at arming and re-estimates its altitude
+in flight; following those would put the camera's ground where the agent's is not. Until the pose
 and home are known a capture is TEMPORARILY_REJECTED.
 """
 
@@ -57,11 +58,13 @@ class FollowCamera:
                  wall: WallClock | None = None, home_from_autopilot: bool = False) -> None:
         self.world = World(world_config)
         self.home_from_autopilot = home_from_autopilot
-        """Anchor the map at the autopilot's HOME_POSITION (the default of ``camera``;
-        ``--home`` turns it off). Followed while the vehicle is on the ground, then frozen:
-        PX4 keeps re-estimating home in flight, the soil does not move."""
+        """Anchor the map at the autopilot's first HOME_POSITION (the default of ``camera``;
+        ``--home`` turns it off) and keep it: the agent measures every height from the first
+        home it hears, so the camera's ground is the agent's; the soil does not move when
+        PX4 re-sets or re-estimates home."""
         self.home_known = not home_from_autopilot
         self.home_updates = 0
+        """HOME_POSITIONs heard after the first that moved home (ignored; PX4's re-sets)."""
         self.mode, self.follow_addr = parse_follow_url(follow)
         self.sysid = sysid
         self.link_config = link
@@ -95,8 +98,8 @@ class FollowCamera:
         else:
             yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
         q = euler_to_quaternion(0.0, 0.0, yaw)
-        # With home from the autopilot the ground is the home it had at take-off, so the
-        # footprint does not follow PX4's in-flight home re-estimates; relative_alt is passed on.
+        # With home from the autopilot the ground is its first home, as the agent's, so the
+        # footprint does not follow PX4's home re-sets; relative_alt is passed on.
         height = alt_amsl - self.world.home[2] if self.home_from_autopilot else \
             g.relative_alt / 1000
         return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt_amsl, height_m=height,
@@ -126,16 +129,16 @@ class FollowCamera:
         return [(COMPID_CAMERA, m) for m in self.camera.handle(msg, src_sys, src_comp)]
 
     def _on_home(self, msg: Msg) -> None:
-        g = self._gpi
-        if self.home_known and g is not None and g.relative_alt > 1000:
-            return  # airborne: keep the home the flight started from
         lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+        if self.home_known:
+            if (lat, lon, alt) != tuple(self.world.home):
+                self.home_updates += 1  # re-set or re-estimated: the first one stays
+            return
         try:
             self.world.rehome(lat, lon, alt)
         except ValueError:
             return
         self.home_known = True
-        self.home_updates += 1
 
     async def start(self) -> dict[str, object]:
         loop = asyncio.get_running_loop()

@@ -254,3 +254,38 @@ def test_duplicate_camera_forwards_a_follower_s_traffic_as_px4_sitl_does() -> No
         cam.request_stop()
         t.join(timeout=5)
         agent.close()
+
+
+def test_follower_keeps_the_first_home_as_the_agent_does() -> None:
+    """The agent measures every height from the first HOME_POSITION it hears and keeps it;
+    PX4 re-sets home at arming (and re-estimates its altitude). A follower that took the
+    later home put its camera's ground up to ~0.5 m off the agent's on real PX4 SIH, so the
+    images came from another height than the agent believed. The follower keeps the first."""
+    from sim_vehicle.mav import mavlink as mv
+
+    cam = FollowCamera(world_config=small_world(), follow="udpin:127.0.0.1:0", sysid=1,
+                       link=LinkConfig(bind=("127.0.0.1", 0), outs=()),
+                       out=open("/dev/null", "w"), home_from_autopilot=True)  # noqa: SIM115
+    enc, dec = mv.MAVLink(None, srcSystem=1, srcComponent=1), mv.MAVLink(None)
+
+    def feed(msg: object) -> None:
+        cam._on_message(dec.decode(bytearray(msg.pack(enc))), ("127.0.0.1", 14540))  # type: ignore[attr-defined]
+
+    def home(alt_m: float, lat_e7: int = 473977432) -> object:
+        return mv.MAVLink_home_position_message(lat_e7, 85455939, round(alt_m * 1000), 0, 0, 0,
+                                                [1.0, 0.0, 0.0, 0.0], 0, 0, 0)
+
+    def gpi(alt_m: float, rel_m: float) -> object:
+        return mv.MAVLink_global_position_int_message(1000, 473977432, 85455939,
+                                                      round(alt_m * 1000), round(rel_m * 1000),
+                                                      0, 0, 0, 0)
+
+    feed(home(489.4))
+    feed(gpi(489.4, 0.0))
+    feed(home(489.1, lat_e7=473977460))  # the re-set at arming, still on the ground
+    feed(gpi(493.4, 4.3))  # airborne: 4 m above the first home
+    feed(home(489.9))  # an in-flight re-estimate
+    assert cam.world.home[2] == pytest.approx(489.4, abs=1e-6)
+    assert cam.world.home[0] == pytest.approx(47.3977432, abs=1e-9)
+    pose = cam.pose()
+    assert pose is not None and pose.height_m == pytest.approx(4.0, abs=1e-6)
