@@ -49,7 +49,7 @@ from uav_soil.field.writers import (
 from uav_soil.frames import LocalFrame
 
 if TYPE_CHECKING:
-    from uav_soil.agent._agent import _Flight
+    from uav_soil.agent._flight import _Flight
     from uav_soil.agent._sim import SimWorld
 
 __all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
