@@ -16,7 +16,7 @@ from sim_vehicle.http import ImageStore
 from sim_vehicle.mav import mavlink as M
 from sim_vehicle.vehicle import Vehicle
 from sim_vehicle.world import World
-from tests.sim_vehicle.helpers import Gcs, sim_thread, small_world
+from tests.sim_vehicle.helpers import Gcs, sim_thread, small_world, wait_until
 
 NAN, INF = float("nan"), float("inf")
 SPECIALS = [NAN, INF, -INF, 0.0, -0.0, 1e38, -1e38, 3.4e38, 1e-45, 1.0, -1.0, 2**31]
@@ -152,8 +152,24 @@ def test_udp_fuzz_burst_simulator_keeps_answering(gcs: Gcs, gcs_port: int) -> No
                 s.sendto(pkt, target)
                 if i % 200 == 0:
                     time.sleep(0.005)  # do not overflow the receive buffer
+        # Let it work through the burst first (on a loaded machine that takes seconds, and
+        # a command sent meanwhile can be dropped with a full socket buffer), then ask as a
+        # ground station does: a few attempts.
+        settled = [st.vehicle.bad_packets, time.monotonic()]
+
+        def burst_done() -> bool:
+            n = st.vehicle.bad_packets
+            if n != settled[0]:
+                settled[:] = [n, time.monotonic()]
+            return time.monotonic() - settled[1] > 0.5
+
+        assert wait_until(burst_done, 30.0)
         assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
-        ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)
+        ack = None
+        for _ in range(3):
+            ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148, timeout_s=3.0)
+            if ack is not None:
+                break
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
         assert gcs.recv("AUTOPILOT_VERSION", 5.0) is not None
         assert st.vehicle.bad_packets > 100
