@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from sim_vehicle.mav import mavlink as M
-from tests.sim_vehicle.helpers import Gcs, sim_thread
+from tests.sim_vehicle.helpers import Gcs, sim_thread, wait_until
 
 NAN = float("nan")
 HOLD, RTL, LAND, OFFBOARD = (4, 3), (4, 5), (4, 6), (6, 0)
@@ -90,8 +90,9 @@ def test_nan_and_out_of_fence_setpoints_over_udp_are_counted(gcs: Gcs, gcs_port:
             setpoint(gcs, NAN, 0.0, -5.0)
             setpoint(gcs, 0.0, 0.0, float("inf"))
             setpoint(gcs, 9000.0, 0.0, -5.0)
-        gcs.recv("HEARTBEAT", 1.0)
         c = st.vehicle.autopilot.counters
+        # every packet counted once it is processed (seconds, on a loaded machine)
+        wait_until(lambda: c.setpoints_nonfinite + c.setpoints_out_of_fence >= 30, 10.0)
         assert c.setpoints_accepted == 1
         assert (c.setpoints_nonfinite, c.setpoints_out_of_fence) == (20, 10)
         # The refused stream does not keep OFFBOARD alive: switching is refused once stale.
