@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -319,3 +321,57 @@ def test_the_shipped_zone_mission_flies_its_zones(tmp_path: Path) -> None:
     for f in feats:
         n, e = _local(f["properties"]["lat"], f["properties"]["lon"])
         assert mission.area.shape.contains(n, e), (n, e)
+
+
+def test_pause_holds_in_a_transit_between_cells(tmp_path: Path, mqtt_broker: Any) -> None:
+    """An MQTT pause sent as the second cell starts holds the vehicle in the transit to it
+    (it was honoured only at that cell's first search step), and resume flies on."""
+    import asyncio
+
+    import aiomqtt
+
+    mission_path = _mission(tmp_path, on_found="hover", speedup=10.0)  # vehicle "field1"
+    out = tmp_path / "run"
+
+    async def main() -> list[dict]:
+        seen: list[dict] = []
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/field1/event", qos=0)
+            await c.subscribe("uav-soil/field1/step", qos=1)
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--mission", str(mission_path), "--mqtt", mqtt_broker.url,
+                         "--out", str(out)),
+                stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+            try:
+                async with asyncio.timeout(150):
+                    async for m in c.messages:
+                        p = json.loads(m.payload)
+                        seen.append(p)
+                        kinds = [e.get("event") for e in seen]
+                        if p.get("event") == "cell_start" and "cell_end" in kinds \
+                                and "paused" not in kinds:
+                            await c.publish("uav-soil/field1/cmd", b"pause", qos=1)
+                        elif p.get("event") == "paused":
+                            await asyncio.sleep(1.0)
+                            await c.publish("uav-soil/field1/cmd", b"resume", qos=1)
+                        elif p.get("event") == "step" and "resumed" in kinds:
+                            await c.publish("uav-soil/field1/cmd", b"abort", qos=1)
+                            break
+                await asyncio.wait_for(proc.wait(), 60)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+        return seen
+
+    seen = asyncio.run(main())
+    kinds = [e.get("event") for e in seen]
+    i_start = kinds.index("cell_start", kinds.index("cell_end"))
+    i_pause = kinds.index("paused")
+    steps_between = [k for k in kinds[i_start:i_pause] if k == "step"]
+    assert not steps_between, kinds  # held before the cell's first search step
+    cell = seen[i_start]
+    hold = seen[i_pause]["hold"]  # where it held: on the way, not at the cell's centre
+    assert math.hypot(hold["north_m"] - cell["north_m"], hold["east_m"] - cell["east_m"]) > 5.0
+    assert seen[i_pause]["phase"].startswith("to "), seen[i_pause]
+    assert i_pause < kinds.index("resumed") < len(kinds) - 1

@@ -153,6 +153,13 @@ class _Flight:
         while True:
             await self.v.guard()
             self._check_control()
+            if self.control.paused:  # hold where it is now (mid-move, in a transit too)
+                await self._paused()
+                self.v.set_target(sp)  # resumed: on to the same setpoint, a fresh wait
+                sent_before, sent_at = streamer.sent, None
+                end = time.monotonic() + self.m.safety.step_timeout_s
+                settle = Settling(sp, tol_m=self.m.speeds.arrive_tolerance_m)
+                continue
             if sent_at is None and streamer.sent > sent_before:
                 sent_at = time.monotonic()
             if settle.settled(tel, sent_at):
@@ -171,19 +178,21 @@ class _Flight:
     async def _paused(self) -> None:
         if not self.control.paused:
             return
-        self.events.emit("paused", step=self.stats.steps)
-        self.phase = "paused"
+        phase, self.phase = self.phase, "paused"
         tel = self.v.tel
         if tel.position_known:  # hold here; an unknown position keeps the current target
-            self.v.set_target(self.pl.clamp(Setpoint(tel.north_m, tel.east_m, tel.down_m,
-                                                     self.m.search.yaw_deg))[0])
+            hold = self.pl.clamp(Setpoint(tel.north_m, tel.east_m, tel.down_m,
+                                          self.m.search.yaw_deg))[0]
+            self.v.set_target(hold)
+            self.events.emit("paused", step=self.stats.steps, phase=phase, hold=_sp(hold))
         else:
+            self.events.emit("paused", step=self.stats.steps, phase=phase, hold=None)
             self.events.emit("pause_position_unknown", step=self.stats.steps)
         while self.control.paused:
             self._check_control()
             await self.v.sleep(0.05)
         self.events.emit("resumed", step=self.stats.steps)
-        self.phase = "searching"
+        self.phase = phase
 
     async def take_off(self) -> None:
         """Connect, check, take off to the start height and start the setpoint stream."""
