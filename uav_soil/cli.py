@@ -27,14 +27,23 @@ from uav_soil.errors import (
 
 __all__ = ["OneLineParser", "main"]
 
-# Each module defines register(subparsers); its parser sets ``func(args) -> int``.
-_COMMANDS = (
-    "uav_soil.demo",
-    "uav_soil.campaign.cli",
-    "uav_soil.agent.cli",
-    "uav_soil.plan",
-    "uav_soil.web.cli",
-    "uav_soil.shipped",
+# Each module defines register(subparsers); its parsers set ``func(args) -> int``. Next to
+# each module, the commands it registers and their one-line help, so that ``uav-soil --help``
+# and a run of one command import no other command's module (tests/test_startup.py checks
+# that these match what the modules register).
+_COMMANDS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
+    ("uav_soil.demo", (("demo", "run one search episode and draw it over its map"),)),
+    ("uav_soil.campaign.cli", (
+        ("experiment", "run the paper's Monte Carlo campaign"),
+        ("fidelity", "write the paper-fidelity report from a campaign directory"))),
+    ("uav_soil.agent.cli", (
+        ("fly", "fly the soil search over MAVLink (simulator, SITL or a real autopilot)"),)),
+    ("uav_soil.plan", (
+        ("plan", "write a mission's sampling plan for review (QGroundControl, KML, ...)"),)),
+    ("uav_soil.web.cli", (
+        ("view", "replay a finished flight (a fly --out folder) in the browser"),)),
+    ("uav_soil.shipped", (
+        ("missions", "list the shipped mission files, or copy one out to edit"),)),
 )
 
 
@@ -49,20 +58,38 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_module(argv: Sequence[str]) -> str | None:
+    """The module registering the command named in ``argv`` (its first word that is not an
+    option); None for no or an unknown command."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return next((module for module, cmds in _COMMANDS if any(n == word for n, _ in cmds)),
+                None)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The command line's parser. Without ``argv`` every command is complete; with it only
+    the module of the command ``argv`` names is imported, and the other commands are
+    placeholders carrying their help line (all ``uav-soil --help`` shows of them)."""
     parser = OneLineParser(
         prog="uav-soil",
         description="Soil-sample search by drone: the paper's heuristic, its Monte Carlo "
         "campaign, and a MAVLink mission agent.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in _COMMANDS:
-        importlib.import_module(name).register(sub)
+    chosen = None if argv is None else _command_module(argv)
+    for module, commands in _COMMANDS:
+        if argv is None or module == chosen:
+            importlib.import_module(module).register(sub)
+        else:
+            for name, help_line in commands:
+                sub.add_parser(name, help=help_line)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         code = int(args.func(args))
