@@ -76,6 +76,9 @@ INTERVALS = {
 }
 """What the error bars of each per-abundance figure mean (also in its caption)."""
 _DPI = 110
+_PAD = 0.15
+"""Inches between a figure's edge (or the next axes) and the y labels: tight_layout's default
+pad (1.08 × the 10 pt font)."""
 
 
 def _pyplot() -> Any:
@@ -85,6 +88,33 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _place_row(fig: Any, axes: Sequence[Any], *, top: float, bottom: float,
+               gap: float = _PAD) -> None:
+    """Lay out a row of axes: fixed margins in inches at the ``top`` and ``bottom``; the left
+    and right margins and the gaps fitted to the y tick labels and label of each axes and the
+    x tick labels sticking out of its right edge, plus ``_PAD`` at the figure's edges and
+    ``gap`` between axes.
+
+    What tight_layout did, for the only things that vary here, without measuring every
+    artist; the figure then also has no layout engine left for savefig to run again."""
+    w_in, h_in = fig.get_size_inches()
+    fig.subplots_adjust(left=0.1, right=0.9, top=1 - top / h_in, bottom=bottom / h_in)
+    renderer = fig.canvas.get_renderer()
+    lefts, rights = [], []
+    for ax in axes:
+        box = ax.get_window_extent(renderer)
+        y = ax.yaxis.get_tightbbox(renderer)
+        x = ax.xaxis.get_tightbbox(renderer)
+        lefts.append(0.0 if y is None else max(0.0, (box.x0 - y.x0) / fig.dpi))
+        rights.append(0.0 if x is None else max(0.0, (x.x1 - box.x1) / fig.dpi))
+    left, right = lefts[0] + _PAD, rights[-1] + _PAD
+    n = len(axes)
+    between = max((r + lf for r, lf in zip(rights, lefts[1:], strict=False)), default=0.0) + gap
+    width = (w_in - left - right - (n - 1) * between) / n
+    fig.subplots_adjust(left=left / w_in, right=1 - right / w_in,
+                        wspace=between / width if n > 1 else 0.0)
 
 
 def _note(fig: Any, text: str) -> None:
@@ -159,7 +189,9 @@ def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: 
           f"sideways per method; {INTERVALS[value]}"
           + (" (successes only)." if value != "success" else "."))
     n_rows = math.ceil(len(methods) / 3)
-    fig.tight_layout(rect=(0, 0.06 + 0.045 * n_rows, 1, 1))
+    # the legend's rows and the note below the axes, then the x tick labels and label
+    _place_row(fig, axes[0], top=0.35,
+               bottom=5.0 * (0.06 + 0.045 * n_rows) + 0.57, gap=0.2)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -199,7 +231,7 @@ def _visibility(cfg: CampaignConfig, path: Path, seed: int) -> None:
         ax.legend(fontsize=9, loc="lower center" if ax is fp_ax else "center right")
     fig.suptitle(f"Visibility model ({cfg.visibility} constants), 400 simulated views per "
                  "height", fontsize=11)
-    fig.tight_layout()
+    _place_row(fig, (fn_ax, fp_ax), top=0.65, bottom=0.585)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -239,9 +271,11 @@ def _failures(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
     per_bar = (f"{min(counts)}" if min(counts) == max(counts)
                else f"{min(counts)}–{max(counts)}")
     ax.set_title(f"Outcomes in sparse maps (< 15 % soil, {per_bar} maps per bar)", fontsize=11)
-    ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3,
-              frameon=False)
-    fig.tight_layout()
+    _place_row(fig, (ax,), top=0.35, bottom=1.085)
+    # the legend 0.65 in below the axes, clear of the x label whatever the number of bars
+    ax_h = fig.subplotpars.top - fig.subplotpars.bottom
+    ax.legend(fontsize=9, loc="upper center", ncol=3, frameon=False,
+              bbox_to_anchor=(0.5, -0.65 / (ax_h * fig.get_size_inches()[1])))
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -271,7 +305,7 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
     fig.suptitle(f"{method} in {_each(cfg.thetas)}", fontsize=11)
     _note(fig, "Points: 5-point abundance bins; bars: 95 % Wilson interval (success), 95 % "
           "normal interval of the mean (steps).")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    _place_row(fig, axes, top=0.453, bottom=0.777)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
