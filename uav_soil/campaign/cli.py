@@ -4,6 +4,7 @@ fidelity report generated from a campaign directory)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import sys
@@ -139,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     allow_fork()  # before any cv2 call: local workers are then forked from this process
     from tqdm import tqdm
 
-    from uav_soil.campaign.figures import write_figures
+    from uav_soil.campaign.figures import FigureDrawer
     from uav_soil.campaign.runner import fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 
@@ -189,34 +190,38 @@ def run(args: argparse.Namespace) -> int:
 
         return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet, workers=workers)
     n_trials = len(cfg.trial_indices)
-    compile_s = 0.0
-    t0 = time.perf_counter()
-    if not args.plain and fast_available():
-        from uav_soil.campaign._compile import cache_is_warm, warm_up
+    # The figures that need no episodes are drawn while the campaign runs, in a process that
+    # imports matplotlib meanwhile; the others as soon as the rows are there.
+    drawer = None if args.no_figures else FigureDrawer(
+        out, cfg, processes=min(workers, 2) if args.backend == "local" else 1)
+    with drawer or contextlib.nullcontext():
+        compile_s = 0.0
+        t0 = time.perf_counter()
+        if not args.plain and fast_available():
+            from uav_soil.campaign._compile import cache_is_warm, warm_up
 
-        if cache_is_warm() is False:
-            # compile once here, announced, rather than silently in every worker
-            warm_up(None if args.quiet else sys.stderr)
-            compile_s = time.perf_counter() - t0
-            t0 = time.perf_counter()
-        elif args.backend == "local" and workers > 1:
-            warm_up()  # load the compiled loop once here; the forked workers inherit it
-    bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
-               disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
-    try:
-        rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
-                            batch_size=args.batch_size, progress=bar.update,
-                            use_fast=not args.plain)
-    finally:
-        bar.close()
-    wall = time.perf_counter() - t0
-    write_rows(out / "results.csv", rows)
-    summary = summarize(rows, cfg)
-    summary["wall_s"] = wall
-    write_summary(out, summary, cfg)
-    if not args.no_figures:
-        write_figures(out, rows, cfg, processes=min(workers, 2) if args.backend == "local"
-                      else 1)
+            if cache_is_warm() is False:
+                # compile once here, announced, rather than silently in every worker
+                warm_up(None if args.quiet else sys.stderr)
+                compile_s = time.perf_counter() - t0
+                t0 = time.perf_counter()
+            elif args.backend == "local" and workers > 1:
+                warm_up()  # load the compiled loop once here; the forked workers inherit it
+        bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
+                   disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
+        try:
+            rows = run_campaign(cfg, workers=workers, backend=args.backend, address=args.address,
+                                batch_size=args.batch_size, progress=bar.update,
+                                use_fast=not args.plain)
+        finally:
+            bar.close()
+        wall = time.perf_counter() - t0
+        write_rows(out / "results.csv", rows)
+        summary = summarize(rows, cfg)
+        summary["wall_s"] = wall
+        write_summary(out, summary, cfg)
+        if drawer is not None:
+            drawer.write(rows)
     meta["wall_s"] = wall
     meta["compile_s"] = compile_s
     meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None

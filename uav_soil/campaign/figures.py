@@ -1,15 +1,20 @@
 """PNG figures standing in for the paper's Figures 5–9 (matplotlib, Agg backend).
 
 matplotlib is imported only where a figure is drawn: ``uav-soil experiment`` draws its figures
-in processes forked after the campaign, so the command itself never pays for the import.
+in processes forked from one that imports matplotlib while the campaign runs (FigureDrawer),
+so the command itself never pays for the import.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import multiprocessing
-from collections.abc import Callable, Sequence
+import os
+import signal
+from collections.abc import Sequence
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +27,7 @@ from uav_soil.campaign.summary import matched_rows, wilson
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.visibility import VisibilityModel
 
-__all__ = ["FIGURES", "INTERVALS", "M_PER_PX", "write_figures"]
+__all__ = ["FIGURES", "INTERVALS", "M_PER_PX", "FigureDrawer", "write_figures"]
 
 FIGURES = {
     "visibility": "fig5_visibility.png",
@@ -310,44 +315,154 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
     plt.close(fig)
 
 
+def _draw(key: str, out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> None:
+    """Draw figure ``key`` of FIGURES into ``out_dir`` (``rows``: the matched episodes)."""
+    path = out_dir / FIGURES[key]
+    if key == "visibility":
+        _visibility(cfg, path, cfg.seed)
+    elif key == "success":
+        _vs_abundance(rows, cfg, "success", "success (%)", path)
+    elif key == "steps":
+        _vs_abundance(rows, cfg, "steps", "mean steps of successes", path)
+    elif key == "distance":
+        _vs_abundance(rows, cfg, "distance",
+                      f"mean distance of successes (m, at {M_PER_PX} m/px)", path,
+                      scale=M_PER_PX)
+    elif key == "failures":
+        _failures(rows, cfg, path)
+    else:
+        _heuristic_lissajous(rows, cfg, path)
+
+
+_FROM_CONFIG = ("visibility",)
+"""Figures drawn from the config alone: a FigureDrawer draws them while the campaign runs."""
+_FROM_ROWS = ("steps", "success", "distance", "heuristic_lissajous", "failures")
+"""Figures drawn from the episodes, the slowest first."""
+
+
+def _draw_quietly(key: str, out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> None:
+    try:
+        _draw(key, out_dir, rows, cfg)
+    except Exception:  # the command draws it again itself, where its traceback belongs
+        os._exit(1)
+
+
+def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
+           parent: int) -> None:
+    """A FigureDrawer's process: import matplotlib, then draw each figure in a process forked
+    from this one (it inherits matplotlib and the rows: nothing imported or sent twice), at
+    most ``processes`` at a time, as soon as what it needs is here. Sends back the keys of
+    the figures that failed."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's; it ends this
+    plt = _pyplot()
+    warm = plt.figure(figsize=(1, 1))  # load the font once here rather than in every child
+    warm.text(0.5, 0.5, "θ = 0.7 (%)")
+    warm.canvas.draw()
+    plt.close(warm)
+    ctx = multiprocessing.get_context("fork")
+    todo = list(_FROM_CONFIG)
+    rows: Sequence[Row] | None = None
+    running: dict[Any, tuple[str, Any]] = {}
+    failed: list[str] = []
+    while todo or running or rows is None:
+        while todo and len(running) < processes:
+            key = todo.pop(0)
+            child = ctx.Process(target=_draw_quietly, args=(key, out_dir, rows, cfg),
+                                name=f"figure {key}")
+            child.start()
+            running[child.sentinel] = (key, child)
+        ready = wait([conn, *running], timeout=1.0)
+        stop = os.getppid() != parent  # the command is gone (killed)
+        for r in ready:
+            if r is conn:
+                try:
+                    msg = conn.recv()
+                except EOFError:
+                    msg = None
+                if msg is None:  # the command stopped early: no more figures
+                    stop = True
+                else:
+                    rows = msg
+                    todo += _FROM_ROWS
+            else:
+                key, child = running.pop(r)
+                child.join()
+                if child.exitcode != 0:
+                    failed.append(key)
+        if stop:
+            for _, child in running.values():
+                child.terminate()
+            return
+    conn.send(failed)
+
+
+class FigureDrawer:
+    """Draws the figures of one run. With ``processes > 1`` (and when this process may fork:
+    ``runner.allow_fork`` was called) it forks a process at once that imports matplotlib and
+    draws the figures that need no episodes, while the campaign runs; :meth:`write` then
+    hands it the rows, and it draws the rest in up to ``processes`` processes at a time.
+    Otherwise :meth:`write` draws them all here. Use it as a context manager: leaving it
+    early stops the drawing."""
+
+    def __init__(self, out_dir: Path, cfg: CampaignConfig, processes: int = 1) -> None:
+        from uav_soil.campaign import runner
+
+        self.out_dir, self.cfg = Path(out_dir), cfg
+        self._conn: Connection | None = None
+        self._server: Any = None
+        if processes > 1 and runner._FORK_SAFE:
+            ctx = multiprocessing.get_context("fork")
+            self._conn, theirs = ctx.Pipe()
+            self._server = ctx.Process(target=_serve, name="figures", args=(
+                theirs, self.out_dir, cfg, processes, os.getpid()))
+            self._server.start()
+            theirs.close()
+
+    def write(self, rows: Sequence[Row]) -> list[Path]:
+        """Write every figure (the episodes whose belief is the world's theta: a
+        ``--belief-thetas`` run's others are the mismatch table's); returns their paths."""
+        rows = matched_rows(rows)
+        todo: list[str] = list(FIGURES)
+        if self._conn is not None:
+            try:
+                self._conn.send(rows)
+                failed = set(self._conn.recv())
+                todo = [k for k in todo if k in failed]
+            except (EOFError, OSError):  # the drawing process died: draw everything here
+                pass
+            self.close()
+        for key in todo:  # here, so that a failure shows its own traceback
+            _draw(key, self.out_dir, rows, self.cfg)
+        return [self.out_dir / v for v in FIGURES.values()]
+
+    def close(self) -> None:
+        """Stop the drawing process (at once when :meth:`write` was not called)."""
+        if self._conn is not None:
+            with contextlib.suppress(OSError):
+                self._conn.send(None)
+            self._conn.close()
+            self._conn = None
+        if self._server is not None:
+            self._server.join(timeout=5.0)
+            if self._server.exitcode is None:
+                self._server.terminate()
+                self._server.join()
+            self._server = None
+
+    def __enter__(self) -> FigureDrawer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig, *,
                   processes: int = 1) -> list[Path]:
     """Write every figure into ``out_dir``; returns the paths written.
 
-    ``processes > 1`` draws them in that many forked processes (when this process may fork:
-    ``runner.allow_fork`` was called), which then share the rows without copying them.
-    Only the episodes whose belief is the world's theta are drawn (a ``--belief-thetas``
-    run's other episodes are the mismatch table's)."""
-    rows = matched_rows(rows)
-    paths = {k: out_dir / v for k, v in FIGURES.items()}
-    jobs: list[Callable[[], None]] = [
-        lambda: _visibility(cfg, paths["visibility"], cfg.seed),
-        lambda: _vs_abundance(rows, cfg, "success", "success (%)", paths["success"]),
-        lambda: _vs_abundance(rows, cfg, "steps", "mean steps of successes", paths["steps"]),
-        lambda: _vs_abundance(rows, cfg, "distance",
-                              f"mean distance of successes (m, at {M_PER_PX} m/px)",
-                              paths["distance"], scale=M_PER_PX),
-        lambda: _failures(rows, cfg, paths["failures"]),
-        lambda: _heuristic_lissajous(rows, cfg, paths["heuristic_lissajous"]),
-    ]
-    from uav_soil.campaign import runner
-
-    if processes > 1 and runner._FORK_SAFE:
-        ctx = multiprocessing.get_context("fork")
-        children = [ctx.Process(target=_run_jobs, args=(jobs[i::processes],))
-                    for i in range(processes)]
-        for c in children:
-            c.start()
-        for c in children:
-            c.join()
-        failed = [i for i, c in enumerate(children) if c.exitcode != 0]
-        for i in failed:  # draw again here, so that a failure shows its own traceback
-            _run_jobs(jobs[i::processes])
-    else:
-        _run_jobs(jobs)
-    return list(paths.values())
-
-
-def _run_jobs(jobs: Sequence[Callable[[], None]]) -> None:
-    for job in jobs:
-        job()
+    ``processes > 1`` draws them in up to that many forked processes (when this process may
+    fork: ``runner.allow_fork`` was called); see FigureDrawer to start drawing before the
+    rows are there. Only the episodes whose belief is the world's theta are drawn (a
+    ``--belief-thetas`` run's other episodes are the mismatch table's)."""
+    with FigureDrawer(out_dir, cfg, processes) as drawer:
+        return drawer.write(rows)
