@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import platform
 import sys
@@ -190,6 +191,10 @@ def run(args: argparse.Namespace) -> int:
 
         return run_sampling_cli(cfg, args.cell_px, out, quiet=args.quiet, workers=workers)
     n_trials = len(cfg.trial_indices)
+    # What is loaded so far lives until exit: out of the garbage collector's sight, the forked
+    # processes' collections neither walk nor copy it, and the exit's does not walk it (numba
+    # leaves enough objects for that to take a quarter of a second).
+    gc.freeze()
     # The figures that need no episodes are drawn while the campaign runs, in a process that
     # imports matplotlib meanwhile; the others as soon as the rows are there.
     drawer = None if args.no_figures else FigureDrawer(
@@ -207,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
                 t0 = time.perf_counter()
             elif args.backend == "local" and workers > 1:
                 warm_up()  # load the compiled loop once here; the forked workers inherit it
+        gc.freeze()  # the compiled loop too, before the workers are forked
         bar = tqdm(total=n_trials, unit="trial", file=sys.stderr,
                    disable=args.quiet or not sys.stderr.isatty(), desc="experiment")
         try:
