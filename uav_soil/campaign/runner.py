@@ -211,7 +211,8 @@ def _init_worker() -> None:
 
 def _iter_local(cfg_json: dict[str, Any], parts: list[tuple[int, ...]], workers: int,
                 use_fast: bool) -> Iterator[tuple[int, list[Row]]]:
-    if workers == 1:
+    workers = min(workers, len(parts))  # a process per batch at most; one batch runs here
+    if workers <= 1:
         for part in parts:
             yield len(part), run_batch(cfg_json, part, use_fast)
         return
