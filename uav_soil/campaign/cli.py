@@ -222,12 +222,14 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bar.close()
         wall = time.perf_counter() - t0
+        if drawer is not None:
+            drawer.start(rows)  # the figures are drawn while the tables are written
         write_rows(out / "results.csv", rows)
         summary = summarize(rows, cfg)
         summary["wall_s"] = wall
         write_summary(out, summary, cfg)
         if drawer is not None:
-            drawer.write(rows)
+            drawer.wait()
     meta["wall_s"] = wall
     meta["compile_s"] = compile_s
     meta["episodes_per_s"] = len(rows) / wall if wall > 0 else None

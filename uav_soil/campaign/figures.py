@@ -399,10 +399,10 @@ def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
 class FigureDrawer:
     """Draws the figures of one run. With ``processes > 1`` (and when this process may fork:
     ``runner.allow_fork`` was called) it forks a process at once that imports matplotlib and
-    draws the figures that need no episodes, while the campaign runs; :meth:`write` then
-    hands it the rows, and it draws the rest in up to ``processes`` processes at a time.
-    Otherwise :meth:`write` draws them all here. Use it as a context manager: leaving it
-    early stops the drawing."""
+    draws the figures that need no episodes, while the campaign runs; :meth:`start` then
+    hands it the rows, and it draws the rest in up to ``processes`` processes at a time
+    until :meth:`wait` (or :meth:`write`: both) returns. Otherwise :meth:`wait` draws them
+    all here. Use it as a context manager: leaving it early stops the drawing."""
 
     def __init__(self, out_dir: Path, cfg: CampaignConfig, processes: int = 1) -> None:
         from uav_soil.campaign import runner
@@ -410,6 +410,7 @@ class FigureDrawer:
         self.out_dir, self.cfg = Path(out_dir), cfg
         self._conn: Connection | None = None
         self._server: Any = None
+        self._rows: list[Row] | None = None
         if processes > 1 and runner._FORK_SAFE:
             ctx = multiprocessing.get_context("fork")
             self._conn, theirs = ctx.Pipe()
@@ -421,18 +422,34 @@ class FigureDrawer:
     def write(self, rows: Sequence[Row]) -> list[Path]:
         """Write every figure (the episodes whose belief is the world's theta: a
         ``--belief-thetas`` run's others are the mismatch table's); returns their paths."""
-        rows = matched_rows(rows)
+        self.start(rows)
+        return self.wait()
+
+    def start(self, rows: Sequence[Row]) -> None:
+        """Hand the drawing process the rows and return at once (:meth:`wait` for the
+        figures); without a drawing process, only keep them for :meth:`wait`."""
+        self._rows = matched_rows(rows)
+        if self._conn is not None:
+            try:
+                self._conn.send(self._rows)
+            except OSError:  # the drawing process died: wait() draws everything here
+                self.close()
+
+    def wait(self) -> list[Path]:
+        """Wait for the figures of the rows given to :meth:`start`; draws here the ones the
+        drawing process did not (all of them without one). Returns their paths."""
+        if self._rows is None:
+            raise RuntimeError("FigureDrawer.wait() before start()")
         todo: list[str] = list(FIGURES)
         if self._conn is not None:
             try:
-                self._conn.send(rows)
                 failed = set(self._conn.recv())
                 todo = [k for k in todo if k in failed]
             except (EOFError, OSError):  # the drawing process died: draw everything here
                 pass
             self.close()
         for key in todo:  # here, so that a failure shows its own traceback
-            _draw(key, self.out_dir, rows, self.cfg)
+            _draw(key, self.out_dir, self._rows, self.cfg)
         return [self.out_dir / v for v in FIGURES.values()]
 
     def close(self) -> None:
