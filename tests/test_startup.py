@@ -26,6 +26,20 @@ def test_a_small_campaign_imports_neither_gymnasium_nor_matplotlib(tmp_path: Pat
     assert out.split() == ["0", "False", "False"]
 
 
+def test_a_small_campaign_draws_its_figures_in_other_processes(tmp_path: Path) -> None:
+    """A default run this small keeps its campaign in the command, yet its figures are drawn
+    in forked processes on the usable CPUs: the command never imports matplotlib."""
+    from uav_soil.campaign.figures import FIGURES
+    from uav_soil.campaign.runner import default_workers
+
+    out = _py("import sys\nfrom uav_soil.cli import main\n"
+              f"code = main(['experiment', '--trials', '2', '--quiet', "
+              f"'--out', {str(tmp_path / 'run')!r}])\n"
+              "print(code, 'matplotlib' in sys.modules)", tmp_path)
+    assert out.split() == ["0", str(default_workers() == 1)]
+    assert {p.name for p in (tmp_path / "run").glob("*.png")} == set(FIGURES.values())
+
+
 def test_env_registers_in_either_import_order(tmp_path: Path) -> None:
     make = ("env = gym.make('uav_soil/SoilSearch-v0', theta=0.2)\n"
             "print(env.reset(seed=0)[0]['image'].shape)")

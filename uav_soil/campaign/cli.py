@@ -135,6 +135,13 @@ def _auto_workers(episodes: int) -> int:
     return 1 if episodes < SMALL_RUN_EPISODES else default_workers()
 
 
+def _figure_processes(workers: int | None) -> int:
+    from uav_soil.campaign.figures import FIGURES
+    from uav_soil.campaign.runner import default_workers
+
+    return min(len(FIGURES), workers or default_workers())
+
+
 def run(args: argparse.Namespace) -> int:
     from uav_soil.campaign.runner import allow_fork
 
@@ -196,9 +203,11 @@ def run(args: argparse.Namespace) -> int:
     # leaves enough objects for that to take a quarter of a second).
     gc.freeze()
     # The figures that need no episodes are drawn while the campaign runs, in a process that
-    # imports matplotlib meanwhile; the others as soon as the rows are there.
-    drawer = None if args.no_figures else FigureDrawer(
-        out, cfg, processes=min(workers, 2) if args.backend == "local" else 1)
+    # imports matplotlib meanwhile; the others as soon as the rows are there, on the usable
+    # CPUs unless --workers says otherwise (a small run's campaign stays in this process, but
+    # its figures still take a second or two of drawing to share).
+    drawer = None if args.no_figures else FigureDrawer(out, cfg, processes=_figure_processes(
+        args.workers) if args.backend == "local" else 1)
     with drawer or contextlib.nullcontext():
         compile_s = 0.0
         t0 = time.perf_counter()
