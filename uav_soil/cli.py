@@ -89,8 +89,11 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[1:]
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser(argv).parse_args(argv)  # imports the command's module
+    except KeyboardInterrupt:
+        print("uav-soil: interrupted", file=sys.stderr)
+        return 130
     try:
         code = int(args.func(args))
     except KeyboardInterrupt:

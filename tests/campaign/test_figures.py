@@ -64,6 +64,8 @@ def test_figures_drawn_in_processes_are_the_serial_ones(tmp_path: Path) -> None:
 
 
 def test_a_drawer_left_early_stops_at_once(tmp_path: Path) -> None:
+    """Leaving it before the rows (an error, Ctrl-C) ends the drawing process while it is
+    still importing matplotlib, without a word, and no figure of the rows is drawn."""
     code = (
         "import time\n"
         "from uav_soil.campaign.runner import allow_fork\n"
@@ -74,10 +76,10 @@ def test_a_drawer_left_early_stops_at_once(tmp_path: Path) -> None:
         f"with FigureDrawer({str(tmp_path)!r}, CampaignConfig(trials=1), processes=2) as d:\n"
         "    server = d._server\n"
         "    time.sleep(0.2)\n"
-        "print(server.exitcode, time.perf_counter() - t0 < 4.0)\n")
+        "print(server.exitcode is not None, time.perf_counter() - t0 < 2.0)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["0", "True"]
+    assert r.stdout.split() == ["True", "True"]
     assert not r.stderr
     assert not list(tmp_path.glob("fig6*"))

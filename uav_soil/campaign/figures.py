@@ -7,7 +7,6 @@ so the command itself never pays for the import.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
 import multiprocessing
@@ -341,6 +340,8 @@ _FROM_ROWS = ("steps", "success", "distance", "heuristic_lissajous", "failures")
 
 
 def _draw_quietly(key: str, out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the drawing process's handler
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # forked with it blocked
     try:
         _draw(key, out_dir, rows, cfg)
     except Exception:  # the command draws it again itself, where its traceback belongs
@@ -353,6 +354,17 @@ def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
     from this one (it inherits matplotlib and the rows: nothing imported or sent twice), at
     most ``processes`` at a time, as soon as what it needs is here. Sends back the keys of
     the figures that failed."""
+    running: dict[Any, tuple[str, Any]] = {}
+
+    def stop(*_signal: object) -> None:  # the command ends this process with SIGTERM
+        children = [child for _, child in running.values()]
+        for child in children:
+            child.terminate()
+        for child in children:
+            child.join(timeout=1.0)
+        os._exit(1)
+
+    signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's; it ends this
     plt = _pyplot()
     warm = plt.figure(figsize=(1, 1))  # load the font once here rather than in every child
@@ -362,17 +374,19 @@ def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
     ctx = multiprocessing.get_context("fork")
     todo = list(_FROM_CONFIG)
     rows: Sequence[Row] | None = None
-    running: dict[Any, tuple[str, Any]] = {}
     failed: list[str] = []
     while todo or running or rows is None:
         while todo and len(running) < processes:
             key = todo.pop(0)
             child = ctx.Process(target=_draw_quietly, args=(key, out_dir, rows, cfg),
                                 name=f"figure {key}")
+            # no SIGTERM between the fork and the child's entry in running
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
             child.start()
             running[child.sentinel] = (key, child)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
         ready = wait([conn, *running], timeout=1.0)
-        stop = os.getppid() != parent  # the command is gone (killed)
+        done = os.getppid() != parent  # the command is gone (killed)
         for r in ready:
             if r is conn:
                 try:
@@ -380,7 +394,7 @@ def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
                 except EOFError:
                     msg = None
                 if msg is None:  # the command stopped early: no more figures
-                    stop = True
+                    done = True
                 else:
                     rows = msg
                     todo += _FROM_ROWS
@@ -389,10 +403,8 @@ def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
                 child.join()
                 if child.exitcode != 0:
                     failed.append(key)
-        if stop:
-            for _, child in running.values():
-                child.terminate()
-            return
+        if done:
+            stop()
     conn.send(failed)
 
 
@@ -411,6 +423,7 @@ class FigureDrawer:
         self._conn: Connection | None = None
         self._server: Any = None
         self._rows: list[Row] | None = None
+        self._answered = False
         if processes > 1 and runner._FORK_SAFE:
             ctx = multiprocessing.get_context("fork")
             self._conn, theirs = ctx.Pipe()
@@ -444,6 +457,7 @@ class FigureDrawer:
         if self._conn is not None:
             try:
                 failed = set(self._conn.recv())
+                self._answered = True
                 todo = [k for k in todo if k in failed]
             except (EOFError, OSError):  # the drawing process died: draw everything here
                 pass
@@ -453,16 +467,17 @@ class FigureDrawer:
         return [self.out_dir / v for v in FIGURES.values()]
 
     def close(self) -> None:
-        """Stop the drawing process (at once when :meth:`write` was not called)."""
+        """Stop the drawing process: at once unless :meth:`wait` has its answer (it then
+        ends by itself)."""
         if self._conn is not None:
-            with contextlib.suppress(OSError):
-                self._conn.send(None)
             self._conn.close()
             self._conn = None
         if self._server is not None:
+            if not self._answered:
+                self._server.terminate()  # it stops its children too
             self._server.join(timeout=5.0)
             if self._server.exitcode is None:
-                self._server.terminate()
+                self._server.kill()
                 self._server.join()
             self._server = None
 
