@@ -7,6 +7,7 @@ so the command itself never pays for the import.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 import multiprocessing
@@ -48,8 +49,13 @@ def _binned(rows: Sequence[Row], method: str, theta: float, value: str
     sel = [r for r in rows if r["method"] == method and r["theta"] == theta]
     # A bin with a handful of maps (measured abundance just under 5 %) is noise, not a point.
     min_n = 10 if len(sel) >= 500 else 1
-    for lo_e, hi_e in itertools.pairwise(_EDGES):
-        b = [r for r in sel if lo_e <= r["abundance"] < hi_e]
+    edges = _EDGES.tolist()
+    groups: list[list[Row]] = [[] for _ in edges[1:]]
+    for r in sel:  # one pass: bin i holds edges[i] <= abundance < edges[i + 1]
+        i = bisect.bisect_right(edges, r["abundance"]) - 1
+        if 0 <= i < len(groups):
+            groups[i].append(r)
+    for (lo_e, hi_e), b in zip(itertools.pairwise(_EDGES), groups, strict=True):
         if len(b) < min_n:
             continue
         found = [r for r in b if r["status"] == "found"]
