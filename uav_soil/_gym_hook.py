@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.abc
-import importlib.machinery
 import importlib.util
 import sys
 from collections.abc import Sequence
+from importlib.machinery import ModuleSpec
 from types import ModuleType
 from typing import Any
 
@@ -22,12 +21,13 @@ def register_in(gym: ModuleType) -> None:
                      max_episode_steps=None, disable_env_checker=False)
 
 
-class _AfterImport(importlib.abc.MetaPathFinder):
+class _AfterImport:
     """A finder that lets the normal machinery find ``gymnasium`` and registers the env once
-    its module has run."""
+    its module has run. (A meta path finder needs only ``find_spec``: not subclassing
+    importlib.abc.MetaPathFinder spares every command importing importlib.resources.)"""
 
     def find_spec(self, fullname: str, path: Sequence[str] | None,
-                  target: ModuleType | None = None) -> importlib.machinery.ModuleSpec | None:
+                  target: ModuleType | None = None) -> ModuleSpec | None:
         if fullname != "gymnasium":
             return None
         sys.meta_path.remove(self)  # one shot, and find the real spec without us
