@@ -1,15 +1,20 @@
 """PNG figures standing in for the paper's Figures 5–9 (matplotlib, Agg backend).
 
 matplotlib is imported only where a figure is drawn: ``uav-soil experiment`` draws its figures
-in processes forked after the campaign, so the command itself never pays for the import.
+in processes forked from one that imports matplotlib while the campaign runs (FigureDrawer),
+so the command itself never pays for the import.
 """
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 import multiprocessing
-from collections.abc import Callable, Sequence
+import os
+import signal
+from collections.abc import Sequence
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +27,7 @@ from uav_soil.campaign.summary import matched_rows, wilson
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.visibility import VisibilityModel
 
-__all__ = ["FIGURES", "INTERVALS", "M_PER_PX", "write_figures"]
+__all__ = ["FIGURES", "INTERVALS", "M_PER_PX", "FigureDrawer", "write_figures"]
 
 FIGURES = {
     "visibility": "fig5_visibility.png",
@@ -44,8 +49,13 @@ def _binned(rows: Sequence[Row], method: str, theta: float, value: str
     sel = [r for r in rows if r["method"] == method and r["theta"] == theta]
     # A bin with a handful of maps (measured abundance just under 5 %) is noise, not a point.
     min_n = 10 if len(sel) >= 500 else 1
-    for lo_e, hi_e in itertools.pairwise(_EDGES):
-        b = [r for r in sel if lo_e <= r["abundance"] < hi_e]
+    edges = _EDGES.tolist()
+    groups: list[list[Row]] = [[] for _ in edges[1:]]
+    for r in sel:  # one pass: bin i holds edges[i] <= abundance < edges[i + 1]
+        i = bisect.bisect_right(edges, r["abundance"]) - 1
+        if 0 <= i < len(groups):
+            groups[i].append(r)
+    for (lo_e, hi_e), b in zip(itertools.pairwise(_EDGES), groups, strict=True):
         if len(b) < min_n:
             continue
         found = [r for r in b if r["status"] == "found"]
@@ -76,6 +86,9 @@ INTERVALS = {
 }
 """What the error bars of each per-abundance figure mean (also in its caption)."""
 _DPI = 110
+_PAD = 0.15
+"""Inches between a figure's edge (or the next axes) and the y labels: tight_layout's default
+pad (1.08 × the 10 pt font)."""
 
 
 def _pyplot() -> Any:
@@ -85,6 +98,33 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _place_row(fig: Any, axes: Sequence[Any], *, top: float, bottom: float,
+               gap: float = _PAD) -> None:
+    """Lay out a row of axes: fixed margins in inches at the ``top`` and ``bottom``; the left
+    and right margins and the gaps fitted to the y tick labels and label of each axes and the
+    x tick labels sticking out of its right edge, plus ``_PAD`` at the figure's edges and
+    ``gap`` between axes.
+
+    What tight_layout did, for the only things that vary here, without measuring every
+    artist; the figure then also has no layout engine left for savefig to run again."""
+    w_in, h_in = fig.get_size_inches()
+    fig.subplots_adjust(left=0.1, right=0.9, top=1 - top / h_in, bottom=bottom / h_in)
+    renderer = fig.canvas.get_renderer()
+    lefts, rights = [], []
+    for ax in axes:
+        box = ax.get_window_extent(renderer)
+        y = ax.yaxis.get_tightbbox(renderer)
+        x = ax.xaxis.get_tightbbox(renderer)
+        lefts.append(0.0 if y is None else max(0.0, (box.x0 - y.x0) / fig.dpi))
+        rights.append(0.0 if x is None else max(0.0, (x.x1 - box.x1) / fig.dpi))
+    left, right = lefts[0] + _PAD, rights[-1] + _PAD
+    n = len(axes)
+    between = max((r + lf for r, lf in zip(rights, lefts[1:], strict=False)), default=0.0) + gap
+    width = (w_in - left - right - (n - 1) * between) / n
+    fig.subplots_adjust(left=left / w_in, right=1 - right / w_in,
+                        wspace=between / width if n > 1 else 0.0)
 
 
 def _note(fig: Any, text: str) -> None:
@@ -159,7 +199,9 @@ def _vs_abundance(rows: Sequence[Row], cfg: CampaignConfig, value: str, ylabel: 
           f"sideways per method; {INTERVALS[value]}"
           + (" (successes only)." if value != "success" else "."))
     n_rows = math.ceil(len(methods) / 3)
-    fig.tight_layout(rect=(0, 0.06 + 0.045 * n_rows, 1, 1))
+    # the legend's rows and the note below the axes, then the x tick labels and label
+    _place_row(fig, axes[0], top=0.35,
+               bottom=5.0 * (0.06 + 0.045 * n_rows) + 0.57, gap=0.2)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -199,7 +241,7 @@ def _visibility(cfg: CampaignConfig, path: Path, seed: int) -> None:
         ax.legend(fontsize=9, loc="lower center" if ax is fp_ax else "center right")
     fig.suptitle(f"Visibility model ({cfg.visibility} constants), 400 simulated views per "
                  "height", fontsize=11)
-    fig.tight_layout()
+    _place_row(fig, (fn_ax, fp_ax), top=0.65, bottom=0.585)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -239,9 +281,11 @@ def _failures(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -> None:
     per_bar = (f"{min(counts)}" if min(counts) == max(counts)
                else f"{min(counts)}–{max(counts)}")
     ax.set_title(f"Outcomes in sparse maps (< 15 % soil, {per_bar} maps per bar)", fontsize=11)
-    ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3,
-              frameon=False)
-    fig.tight_layout()
+    _place_row(fig, (ax,), top=0.35, bottom=1.085)
+    # the legend 0.65 in below the axes, clear of the x label whatever the number of bars
+    ax_h = fig.subplotpars.top - fig.subplotpars.bottom
+    ax.legend(fontsize=9, loc="upper center", ncol=3, frameon=False,
+              bbox_to_anchor=(0.5, -0.65 / (ax_h * fig.get_size_inches()[1])))
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -271,49 +315,192 @@ def _heuristic_lissajous(rows: Sequence[Row], cfg: CampaignConfig, path: Path) -
     fig.suptitle(f"{method} in {_each(cfg.thetas)}", fontsize=11)
     _note(fig, "Points: 5-point abundance bins; bars: 95 % Wilson interval (success), 95 % "
           "normal interval of the mean (steps).")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    _place_row(fig, axes, top=0.453, bottom=0.777)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
+
+
+def _draw(key: str, out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> None:
+    """Draw figure ``key`` of FIGURES into ``out_dir`` (``rows``: the matched episodes)."""
+    path = out_dir / FIGURES[key]
+    if key == "visibility":
+        _visibility(cfg, path, cfg.seed)
+    elif key == "success":
+        _vs_abundance(rows, cfg, "success", "success (%)", path)
+    elif key == "steps":
+        _vs_abundance(rows, cfg, "steps", "mean steps of successes", path)
+    elif key == "distance":
+        _vs_abundance(rows, cfg, "distance",
+                      f"mean distance of successes (m, at {M_PER_PX} m/px)", path,
+                      scale=M_PER_PX)
+    elif key == "failures":
+        _failures(rows, cfg, path)
+    else:
+        _heuristic_lissajous(rows, cfg, path)
+
+
+_FROM_CONFIG = ("visibility",)
+"""Figures drawn from the config alone: a FigureDrawer draws them while the campaign runs."""
+_FROM_ROWS = ("steps", "success", "distance", "heuristic_lissajous", "failures")
+"""Figures drawn from the episodes, the slowest first."""
+
+
+def _draw_quietly(key: str, out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the drawing process's handler
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # forked with it blocked
+    try:
+        _draw(key, out_dir, rows, cfg)
+    except Exception:  # the command draws it again itself, where its traceback belongs
+        os._exit(1)
+
+
+def _serve(conn: Connection, out_dir: Path, cfg: CampaignConfig, processes: int,
+           parent: int) -> None:
+    """A FigureDrawer's process: import matplotlib, then draw each figure in a process forked
+    from this one (it inherits matplotlib and the rows: nothing imported or sent twice), at
+    most ``processes`` at a time, as soon as what it needs is here. Sends back the keys of
+    the figures that failed."""
+    running: dict[Any, tuple[str, Any]] = {}
+
+    def stop(*_signal: object) -> None:  # the command ends this process with SIGTERM
+        children = [child for _, child in running.values()]
+        for child in children:
+            child.terminate()
+        for child in children:
+            child.join(timeout=1.0)
+        os._exit(1)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the command's; it ends this
+    plt = _pyplot()
+    warm = plt.figure(figsize=(1, 1))  # load the font once here rather than in every child
+    warm.text(0.5, 0.5, "θ = 0.7 (%)")
+    warm.canvas.draw()
+    plt.close(warm)
+    ctx = multiprocessing.get_context("fork")
+    todo = list(_FROM_CONFIG)
+    rows: Sequence[Row] | None = None
+    failed: list[str] = []
+    while todo or running or rows is None:
+        while todo and len(running) < processes:
+            key = todo.pop(0)
+            child = ctx.Process(target=_draw_quietly, args=(key, out_dir, rows, cfg),
+                                name=f"figure {key}")
+            # no SIGTERM between the fork and the child's entry in running
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+            child.start()
+            running[child.sentinel] = (key, child)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+        ready = wait([conn, *running], timeout=1.0)
+        done = os.getppid() != parent  # the command is gone (killed)
+        for r in ready:
+            if r is conn:
+                try:
+                    msg = conn.recv()
+                except EOFError:
+                    msg = None
+                if msg is None:  # the command stopped early: no more figures
+                    done = True
+                else:
+                    rows = msg
+                    todo += _FROM_ROWS
+            else:
+                key, child = running.pop(r)
+                child.join()
+                if child.exitcode != 0:
+                    failed.append(key)
+        if done:
+            stop()
+    conn.send(failed)
+
+
+class FigureDrawer:
+    """Draws the figures of one run. With ``processes > 1`` (and when this process may fork:
+    ``runner.allow_fork`` was called) it forks a process at once that imports matplotlib and
+    draws the figures that need no episodes, while the campaign runs; :meth:`start` then
+    hands it the rows, and it draws the rest in up to ``processes`` processes at a time
+    until :meth:`wait` (or :meth:`write`: both) returns. Otherwise :meth:`wait` draws them
+    all here. Use it as a context manager: leaving it early stops the drawing."""
+
+    def __init__(self, out_dir: Path, cfg: CampaignConfig, processes: int = 1) -> None:
+        from uav_soil.campaign import runner
+
+        self.out_dir, self.cfg = Path(out_dir), cfg
+        self._conn: Connection | None = None
+        self._server: Any = None
+        self._rows: list[Row] | None = None
+        self._answered = False
+        if processes > 1 and runner._FORK_SAFE:
+            ctx = multiprocessing.get_context("fork")
+            self._conn, theirs = ctx.Pipe()
+            self._server = ctx.Process(target=_serve, name="figures", args=(
+                theirs, self.out_dir, cfg, processes, os.getpid()))
+            self._server.start()
+            theirs.close()
+
+    def write(self, rows: Sequence[Row]) -> list[Path]:
+        """Write every figure (the episodes whose belief is the world's theta: a
+        ``--belief-thetas`` run's others are the mismatch table's); returns their paths."""
+        self.start(rows)
+        return self.wait()
+
+    def start(self, rows: Sequence[Row]) -> None:
+        """Hand the drawing process the rows and return at once (:meth:`wait` for the
+        figures); without a drawing process, only keep them for :meth:`wait`."""
+        self._rows = matched_rows(rows)
+        if self._conn is not None:
+            try:
+                self._conn.send(self._rows)
+            except OSError:  # the drawing process died: wait() draws everything here
+                self.close()
+
+    def wait(self) -> list[Path]:
+        """Wait for the figures of the rows given to :meth:`start`; draws here the ones the
+        drawing process did not (all of them without one). Returns their paths."""
+        if self._rows is None:
+            raise RuntimeError("FigureDrawer.wait() before start()")
+        todo: list[str] = list(FIGURES)
+        if self._conn is not None:
+            try:
+                failed = set(self._conn.recv())
+                self._answered = True
+                todo = [k for k in todo if k in failed]
+            except (EOFError, OSError):  # the drawing process died: draw everything here
+                pass
+            self.close()
+        for key in todo:  # here, so that a failure shows its own traceback
+            _draw(key, self.out_dir, self._rows, self.cfg)
+        return [self.out_dir / v for v in FIGURES.values()]
+
+    def close(self) -> None:
+        """Stop the drawing process: at once unless :meth:`wait` has its answer (it then
+        ends by itself)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._server is not None:
+            if not self._answered:
+                self._server.terminate()  # it stops its children too
+            self._server.join(timeout=5.0)
+            if self._server.exitcode is None:
+                self._server.kill()
+                self._server.join()
+            self._server = None
+
+    def __enter__(self) -> FigureDrawer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def write_figures(out_dir: Path, rows: Sequence[Row], cfg: CampaignConfig, *,
                   processes: int = 1) -> list[Path]:
     """Write every figure into ``out_dir``; returns the paths written.
 
-    ``processes > 1`` draws them in that many forked processes (when this process may fork:
-    ``runner.allow_fork`` was called), which then share the rows without copying them.
-    Only the episodes whose belief is the world's theta are drawn (a ``--belief-thetas``
-    run's other episodes are the mismatch table's)."""
-    rows = matched_rows(rows)
-    paths = {k: out_dir / v for k, v in FIGURES.items()}
-    jobs: list[Callable[[], None]] = [
-        lambda: _visibility(cfg, paths["visibility"], cfg.seed),
-        lambda: _vs_abundance(rows, cfg, "success", "success (%)", paths["success"]),
-        lambda: _vs_abundance(rows, cfg, "steps", "mean steps of successes", paths["steps"]),
-        lambda: _vs_abundance(rows, cfg, "distance",
-                              f"mean distance of successes (m, at {M_PER_PX} m/px)",
-                              paths["distance"], scale=M_PER_PX),
-        lambda: _failures(rows, cfg, paths["failures"]),
-        lambda: _heuristic_lissajous(rows, cfg, paths["heuristic_lissajous"]),
-    ]
-    from uav_soil.campaign import runner
-
-    if processes > 1 and runner._FORK_SAFE:
-        ctx = multiprocessing.get_context("fork")
-        children = [ctx.Process(target=_run_jobs, args=(jobs[i::processes],))
-                    for i in range(processes)]
-        for c in children:
-            c.start()
-        for c in children:
-            c.join()
-        failed = [i for i, c in enumerate(children) if c.exitcode != 0]
-        for i in failed:  # draw again here, so that a failure shows its own traceback
-            _run_jobs(jobs[i::processes])
-    else:
-        _run_jobs(jobs)
-    return list(paths.values())
-
-
-def _run_jobs(jobs: Sequence[Callable[[], None]]) -> None:
-    for job in jobs:
-        job()
+    ``processes > 1`` draws them in up to that many forked processes (when this process may
+    fork: ``runner.allow_fork`` was called); see FigureDrawer to start drawing before the
+    rows are there. Only the episodes whose belief is the world's theta are drawn (a
+    ``--belief-thetas`` run's other episodes are the mismatch table's)."""
+    with FigureDrawer(out_dir, cfg, processes) as drawer:
+        return drawer.write(rows)
