@@ -17,9 +17,10 @@ Figures, not a test: nothing here asserts a speed.
 
 ``--end-to-end N`` times whole commands side by side, as a user meets them: the reference as
 its own process (``--reference-run N``: N trials of the paper's 4 methods x 2 thetas over all
-workers, pool start included) against ``uav-soil experiment --trials N`` (the default 5
-methods, so 25 % more episodes, plus the CSV, summary and figures), and prints both wall
-times and their ratio.
+workers, pool start included) against ``uav-soil experiment --trials N`` (the default 6
+methods, so 50 % more episodes, plus the CSV, summary and figures) and against the same
+command with the paper's 4 methods (the reference's episodes), and prints the wall times and
+ratios.
 """
 
 from __future__ import annotations
@@ -210,18 +211,26 @@ def _timed(cmd: list[str]) -> float:
 
 
 def end_to_end(trials: int, workers: int) -> None:
+    """The reference command against ``uav-soil experiment`` twice: its default (6 methods,
+    CSV, summary, figures) and the same work as the reference (the paper's 4 methods)."""
+    default = CampaignConfig(trials=trials)
+    per_trial = len(default.methods) * len(default.thetas)
     with tempfile.TemporaryDirectory() as d:
         # warm numba's cache first, as a second run of a user's would be
         subprocess.run([sys.executable, "-m", "uav_soil.cli", "experiment", "--warm"],
                        check=True, capture_output=True)
-        ours = _timed([sys.executable, "-m", "uav_soil.cli", "experiment", "--trials",
-                       str(trials), "--workers", str(workers), "--out", d, "--quiet"])
+        base = [sys.executable, "-m", "uav_soil.cli", "experiment", "--trials", str(trials),
+                "--workers", str(workers), "--quiet"]
+        ours = _timed([*base, "--out", f"{d}/default"])
+        same = _timed([*base, "--out", f"{d}/paper", "--methods", *PAPER_METHODS])
         ref = _timed([sys.executable, __file__, "--reference-run", str(trials), "--workers",
                       str(workers)])
+    n_ref = len(PAPER_METHODS) * len(THETAS) * trials
     print(f"end to end, {trials} trials, {workers} workers: reference {ref:.1f} s "
-          f"({8 * trials} episodes), `uav-soil experiment --trials {trials}` {ours:.1f} s "
-          f"({10 * trials} episodes, CSV, summary and figures): {ref / ours:.1f}x",
-          flush=True)
+          f"({n_ref} episodes); `uav-soil experiment --trials {trials}` {ours:.1f} s "
+          f"({per_trial * trials} episodes, CSV, summary and figures): {ref / ours:.1f}x; "
+          f"the same with the paper's 4 methods ({n_ref} episodes, as the reference) "
+          f"{same:.1f} s: {ref / same:.1f}x", flush=True)
 
 
 def main() -> None:
