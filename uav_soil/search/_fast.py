@@ -599,7 +599,11 @@ def _cached_view(mask: np.ndarray, x: float, y: float, level: int, crop_k: np.nd
     k = crop_k[level]
     x0 = int(np.rint(x)) - k // 2
     y0 = int(np.rint(y)) - k // 2
-    key = (k * 65536 + (x0 + 32768)) * 65536 + (y0 + 32768)
+    # A key per (k, x0, y0) for any map size: |x0|, |y0| < kmax off the map at most (the
+    # position itself is on it), so each part has its own range.
+    kmax = crop_k.max()
+    h, w = mask.shape
+    key = (k * (w + 2 * kmax) + (x0 + kmax)) * (h + 2 * kmax) + (y0 + kmax)
     size = cache_keys.shape[0]
     slot = (key * 0x9E3779B1) & (size - 1)
     while cache_keys[slot] != -1:
