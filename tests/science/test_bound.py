@@ -138,3 +138,31 @@ def test_every_method_stays_in_the_action_model_and_no_true_find_beats_the_bound
             if r.status == "found":
                 assert b.steps is not None and r.steps >= b.steps
                 assert r.distance_px >= b.distance_px - 1e-9
+
+
+def test_compiled_window_gives_the_numpy_paths_bound(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one-pass compiled window (numba) and the numpy window give the same Bound, to the
+    last bit: maps of every abundance, starts at the edge and in a corner, no soil at all."""
+    from uav_soil.search import bound as B
+
+    if B._nearest_compiled is None:
+        pytest.skip("numba is not installed")
+    fp = Footprint()
+    rng = np.random.default_rng(8)
+    cases = []
+    for _ in range(40):
+        w = generate_map(rng)
+        cases.append((w.mask, w.center_px))
+    edge = np.zeros((300, 400), np.uint8)
+    edge[280:, 380:] = 255
+    cases += [(edge, (2.0, 3.0)), (edge, (399.0, 0.0)), (edge, (150.4, 120.6)),
+              (np.zeros((200, 200), np.uint8), (100.0, 100.0))]
+    kw = dict(footprint=fp, found_min_soil=594, start_level=5)
+    compiled = [B.search_bound(m, s, **kw) for m, s in cases]
+    monkeypatch.setattr(B, "_nearest_compiled", None)
+    plain = [B.search_bound(m, s, **kw) for m, s in cases]
+    assert [(b.steps, b.target) for b in compiled] == [(b.steps, b.target) for b in plain]
+    for a, b in zip(compiled, plain, strict=True):
+        assert a.distance_px == b.distance_px or (math.isnan(a.distance_px)
+                                                  and math.isnan(b.distance_px))
+    assert plain[-1].steps is None and any(b.steps is not None for b in plain)

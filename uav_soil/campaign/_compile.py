@@ -20,14 +20,15 @@ _MAX_WARM_TRIALS = 20
 def cache_is_warm() -> bool | None:
     """Whether every compiled function of the episode loop has a current cache entry for this
     machine (None when numba is missing or its cache cannot be inspected)."""
-    from uav_soil.search import _fast
+    from uav_soil.search import _fast, bound, seek
 
     if not _fast.AVAILABLE:
         return None
     try:
         from numba.core.registry import CPUDispatcher
 
-        dispatchers: list[Any] = [v for v in vars(_fast).values()
+        dispatchers: list[Any] = [v for module in (_fast, bound, seek)
+                                  for v in vars(module).values()
                                   if isinstance(v, CPUDispatcher)]
         # numba's index loader returns {} for a missing or stale (source changed) index.
         return bool(dispatchers) and all(

@@ -51,6 +51,11 @@ from uav_soil.world.camera import LEVELS, Footprint
 
 __all__ = ["ActionModel", "Bound", "found_pixels", "search_bound"]
 
+try:  # optional: the same numbers without it (the window's numpy path), only slower
+    import numba as _numba
+except ImportError:  # pragma: no cover - exercised when numba is not installed
+    _numba = None  # type: ignore[assignment]
+
 
 @dataclass(frozen=True, kw_only=True)
 class ActionModel:
@@ -147,6 +152,20 @@ def search_bound(mask: np.ndarray, start: tuple[float, float], *, footprint: Foo
     h, w = mask.shape
     r = 64
     while True:
+        if _nearest_compiled is not None:
+            x0, y0 = max(cx - r, 0), max(cy - r, 0)
+            x1, y1 = min(cx + r + 1, w), min(cy + r + 1, h)
+            near = _nearest_compiled(mask, x0, y0, x1, y1, footprint.image_px,
+                                     found_min_soil, float(sx), float(sy))
+            covers_map = x0 == 0 and y0 == 0 and (x1, y1) == (w, h)
+            if near[0] >= 0:
+                d_euc, d_inf, tx, ty = near[1], near[2], int(near[3]), int(near[4])
+                if d_euc <= r - 1 or covers_map:
+                    break
+            elif covers_map:
+                return Bound(None, math.nan, None)
+            r *= 2
+            continue
         found, x0, y0 = _found_near(mask, cx, cy, r, footprint.image_px, found_min_soil)
         ys, xs = np.nonzero(found)
         covers_map = x0 == 0 and y0 == 0 and found.shape == (h, w)
@@ -160,6 +179,7 @@ def search_bound(mask: np.ndarray, start: tuple[float, float], *, footprint: Foo
                 cheb = np.maximum(ex, ey)
                 i = int(np.argmin(cheb))
                 d_inf = float(cheb[i])
+                tx, ty = int(xs[i]) + x0, int(ys[i]) + y0
                 break
         elif covers_map:
             return Bound(None, math.nan, None)
@@ -168,5 +188,46 @@ def search_bound(mask: np.ndarray, start: tuple[float, float], *, footprint: Foo
     if steps > max_steps:
         return Bound(None, math.nan, None)
     z = max(0.0, footprint.side_px(start_level) - footprint.side_px(found_max_level))
-    return Bound(int(steps), math.sqrt(d_euc * d_euc + z * z),
-                 (int(xs[i]) + x0, int(ys[i]) + y0))
+    return Bound(int(steps), math.sqrt(d_euc * d_euc + z * z), (tx, ty))
+
+
+def _nearest(mask: np.ndarray, x0: int, y0: int, x1: int, y1: int, k: int, min_soil: int,
+             sx: float, sy: float) -> tuple[int, float, float, int, int]:
+    """The window's true finds in one pass, as the numpy path computes them: (any found ? 1
+    : -1, least Euclidean distance, the Chebyshev distance of the first (raster order)
+    Chebyshev-nearest found pixel, and that pixel's x, y). Window counts from a summed-area
+    table of the mask around it (outside the map is not soil)."""
+    h, w = mask.shape
+    lo = k // 2
+    n_r, n_c = y1 - y0, x1 - x0
+    rows, cols = n_r + k, n_c + k
+    ii = np.zeros((rows + 1, cols + 1), np.int64)
+    for rr in range(rows):
+        my = y0 - lo + rr
+        acc = 0
+        for cc in range(cols):
+            mx = x0 - lo + cc
+            if 0 <= my < h and 0 <= mx < w and mask[my, mx] != 0:
+                acc += 1
+            ii[rr + 1, cc + 1] = ii[rr, cc + 1] + acc
+    best_e = math.inf
+    best_c = math.inf
+    tx = ty = -1
+    for rr in range(n_r):
+        for cc in range(n_c):
+            n = ii[rr + k, cc + k] - ii[rr, cc + k] - ii[rr + k, cc] + ii[rr, cc]
+            if n < min_soil:
+                continue
+            ex = max(abs((cc + x0) - sx) - 0.5, 0.0)
+            ey = max(abs((rr + y0) - sy) - 0.5, 0.0)
+            e = math.sqrt(ex * ex + ey * ey)
+            if e < best_e:
+                best_e = e
+            c = max(ex, ey)
+            if c < best_c:
+                best_c, tx, ty = c, cc + x0, rr + y0
+    return (1 if tx >= 0 else -1), best_e, best_c, tx, ty
+
+
+_nearest_compiled = (_numba.njit(cache=True, nogil=True)(_nearest) if _numba is not None
+                     else None)
