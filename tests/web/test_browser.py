@@ -85,6 +85,10 @@ def test_live_flight_watched_paused_and_aborted_from_the_page(browser: Any,
         pilot.page.wait_for_timeout(2000)
         n1 = pilot.page.evaluate("() => window.uavView.latencies.length")
         assert n1 - n0 >= 8, (n0, n1)
+        # "N ms behind" is measured on the agent's clock (Date.now against t_wall): never
+        # ahead of it (performance.timeOrigin + now() ran ~40 ms behind the wall clock here)
+        lat = pilot.page.evaluate(f"() => window.uavView.latencies.slice({n0}, {n1})")
+        assert min(lat) > -2.0, lat
 
         # without the token: no controls, and the API refuses
         assert _state(viewer)["control"] is False

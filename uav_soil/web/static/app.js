@@ -452,7 +452,8 @@
       if (!S || S.mode === "replay") return;
       apply(m);
       if (m.type === "tel" && typeof m.t_wall === "number") {
-        lastLatency = performance.timeOrigin + performance.now() - 1000 * m.t_wall;
+        // the same clock as the agent's t_wall (performance.timeOrigin drifts from it)
+        lastLatency = Date.now() - 1000 * m.t_wall;
         latencies.push(lastLatency); if (latencies.length > 5000) latencies.shift();
       }
       render();
