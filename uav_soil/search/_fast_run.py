@@ -37,6 +37,9 @@ def area_table(src_px: int, dst_px: int) -> tuple[int, np.ndarray, np.ndarray, n
     block-average path (mode = the factor), a copy is mode 1, anything else (mode -1) the
     weighted path, whose per-axis weights are listed here: for each output pixel, the
     partial source pixel before, the whole ones, and the partial one after."""
+    if src_px < dst_px:
+        raise ValueError(f"INTER_AREA enlarges ({src_px} -> {dst_px} px) by another rule; "
+                         "only shrinking is reproduced here")
     if src_px == dst_px:
         return 1, _EMPTY_I, _EMPTY_I, _EMPTY_A
     scale = 1.0 / (dst_px / src_px)
@@ -155,6 +158,8 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
                                            world.height_px)
     n_img = config.footprint.image_px
+    if min(crop) < n_img:
+        return None  # a crop smaller than the image: the plain path's resize enlarges it
     side = n_img + 2
     fl = template.copy()
     fl[0], fl[1] = world.center_px
