@@ -17,35 +17,27 @@ import numpy as np
 from shapely.geometry import Point, Polygon
 
 from tests.agent.conftest import REPO, run_fly
+from tests.agent.test_sampling_flight import FIELD_NE, HOME, MAP_PX, POND_NE, _ring_lonlat
 from uav_soil.frames import GeoPoint, LocalFrame
-
-HOME = (47.397742, 8.545594, 488.0)
-RES_M = 0.25
-MAP_PX = 721
-FIELD_NE = [(-20.0, -60.0), (-20.0, 60.0), (20.0, 60.0), (20.0, -60.0)]
-POND_NE = [(-6.0, 6.0), (-6.0, 14.0), (6.0, 14.0), (6.0, 6.0)]
-
-
-def _ring(frame: LocalFrame, ring: list[tuple[float, float]]) -> list[list[float]]:
-    out = [[g.lon_deg, g.lat_deg] for g in (frame.to_geodetic(n, e) for n, e in ring)]
-    return [*out, out[0]]
 
 
 def _mission(tmp: Path) -> Path:
     frame = LocalFrame(GeoPoint(*HOME))
     field = {"type": "Feature", "properties": {"name": "pond field"}, "geometry": {
-        "type": "Polygon", "coordinates": [_ring(frame, FIELD_NE),
-                                           _ring(frame, POND_NE[::-1])]}}
+        "type": "Polygon", "coordinates": [_ring_lonlat(frame, FIELD_NE),
+                                           _ring_lonlat(frame, POND_NE[::-1])]}}
     (tmp / "field.geojson").write_text(json.dumps(field))
     cv2.imwrite(str(tmp / "soil.png"), np.zeros((MAP_PX, MAP_PX), np.uint8))
     text = (REPO / "uav_soil/missions/grid-sampling.toml").read_text()
     start = text.index("[sampling]")
     end = text.index("[altitude]")
     text = text[:start] + text[end:]  # one search over the whole field
-    text = text.replace('boundary = "fields/demo-farm.geojson"', 'boundary = "field.geojson"')
-    text = text.replace('method = "ours+lissajous"', 'method = "lissajous"')
-    text = text.replace("max_steps = 25", "max_steps = 30")
-    text = text.replace("size_px = 800", f'size_px = {MAP_PX}\nmap = "soil.png"')
+    for old, new in (('boundary = "fields/demo-farm.geojson"', 'boundary = "field.geojson"'),
+                     ('method = "ours+lissajous"', 'method = "lissajous"'),
+                     ("max_steps = 25", "max_steps = 30"),
+                     ("size_px = 800", f'size_px = {MAP_PX}\nmap = "soil.png"')):
+        assert old in text
+        text = text.replace(old, new)
     p = tmp / "pond.toml"
     p.write_text(text)
     return p

@@ -245,11 +245,10 @@ def _float_parts(fl: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 @_njit
-def _int_parts(it: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                   np.ndarray]:
+def _int_parts(it: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The integer state and the two flood-fill queues (the labels are ``work[2]``)."""
     n = side * side
-    lab = it[_N_IST:_N_IST + n].reshape((side, side))
-    return it[:_N_IST], lab, it[_N_IST + n:_N_IST + 2 * n], it[_N_IST + 2 * n:_N_IST + 3 * n]
+    return it[:_N_IST], it[_N_IST:_N_IST + n], it[_N_IST + n:_N_IST + 2 * n]
 
 
 @_njit
@@ -314,7 +313,7 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
     arrays because numba's call overhead grows with the number of arguments.
     """
     fs, prm, side, gamma, fprob, _, blob = _float_parts(fl)
-    ist, _, qr, qc = _int_parts(it, work.shape[1])
+    ist, qr, qc = _int_parts(it, work.shape[1])
     pad, ext, lab = work[0], work[1], work[2]
     if _observe_end(view, alpha, uni, first, prm, ist, pad):
         return _DONE

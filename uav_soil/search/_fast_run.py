@@ -163,7 +163,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     side = n_img + 2
     fl = template.copy()
     fl[0], fl[1] = world.center_px
-    it = np.zeros(_N_IST + 3 * side * side, np.int64)
+    it = np.zeros(_N_IST + 2 * side * side, np.int64)  # state, then two queues
     it[0] = config.start_level
     work = np.zeros((3, side, side), np.uint8)  # thresholded image, exterior, labels
     # At most one decision draw per step; random(n) yields what n random() calls would.
