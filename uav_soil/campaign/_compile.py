@@ -21,13 +21,14 @@ def cache_is_warm() -> bool | None:
     """Whether every compiled function of the episode loop has a current cache entry for this
     machine (None when numba is missing or its cache cannot be inspected)."""
     from uav_soil.search import _fast, bound, seek
+    from uav_soil.world import _upsample
 
     if not _fast.AVAILABLE:
         return None
     try:
         from numba.core.registry import CPUDispatcher
 
-        dispatchers: list[Any] = [v for module in (_fast, bound, seek)
+        dispatchers: list[Any] = [v for module in (_fast, bound, seek, _upsample)
                                   for v in vars(module).values()
                                   if isinstance(v, CPUDispatcher)]
         # numba's index loader returns {} for a missing or stale (source changed) index.

@@ -39,7 +39,7 @@ class MapConfig:
     generator: Generator = "fast"
     """``literal``: full-resolution float blur as the paper; ``fast``: the same field drawn,
     thresholded and closed at a fifth of the resolution, then upsampled (same abundance and
-    blob statistics, tests/campaign/test_maps.py; ~1.5 ms instead of ~80 ms a map)."""
+    blob statistics, tests/campaign/test_maps.py; ~1 ms instead of ~80 ms a map)."""
     max_draws: int = 200
     """Redraws allowed for the no-spawn-in-soil rule before giving up."""
 
@@ -144,9 +144,14 @@ class _FastGenerator:
     field with the closing element scaled by 1/5 (15 px -> 3) and thresholding the upsampled
     result is the closing done at the coarse scale; the 15 px closing barely changes these
     maps anyway. The threshold is the quantile of the coarse field (the same distribution).
+    The bicubic upsample and the threshold are one compiled pass (``_upsample``: OpenCV's
+    bicubic arithmetic, the same on every machine); the centre pixel is evaluated alone
+    first, so a draw with soil under the start costs no upsample.
     """
 
     def __init__(self, cfg: MapConfig) -> None:
+        from uav_soil.world._upsample import CubicThreshold
+
         f = _FAST_FACTOR
         self.cfg = cfg
         self.low_px = -(-cfg.size_px // f)
@@ -156,30 +161,22 @@ class _FastGenerator:
         k = int(round(cfg.close_px / f))
         self.close = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k | 1, k | 1))
                       if k >= 2 else None)
-        # The centre pixel's cubic taps, to test it on a small block before upsampling all.
-        c = cfg.size_px // 2
-        base = int(math.floor((c + 0.5) / f - 0.5))
-        self.b0, self.b1 = max(0, base - 3), min(self.low_px, base + 5)
-        self.centre_in_block = c - self.b0 * f
+        self.upsample = CubicThreshold(src_px=self.low_px, factor=f, size_px=cfg.size_px)
 
     def draw(self, rng: np.random.Generator, abundance: float) -> np.ndarray | None:
         """A mask, or None when the centre would be soil (the caller redraws)."""
-        cfg, f = self.cfg, _FAST_FACTOR
+        from uav_soil.world._upsample import quantile32
+
         noise = rng.random((self.low_px, self.low_px), dtype=np.float32)
         low = cv2.sepFilter2D(noise, -1, self.kernel, self.kernel)
-        level = float(np.quantile(low, 1.0 - abundance))
+        level = quantile32(low, 1.0 - abundance)
         if self.close is not None:
             low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self.close)
-        b0, b1, ci = self.b0, self.b1, self.centre_in_block
-        block = low[b0:b1, b0:b1]
-        up = cv2.resize(block, ((b1 - b0) * f, (b1 - b0) * f), interpolation=cv2.INTER_CUBIC)
-        if up[ci, ci] > level:
+        c = self.cfg.size_px // 2
+        if self.upsample.value(low, c, c) > np.float32(level):
             return None
-        full = cv2.resize(low, (self.low_px * f, self.low_px * f),
-                          interpolation=cv2.INTER_CUBIC)[: cfg.size_px, : cfg.size_px]
-        mask = cv2.compare(full, level, cv2.CMP_GT)  # type: ignore[call-overload]
-        c = cfg.size_px // 2
-        return None if mask[c, c] else np.ascontiguousarray(mask)
+        mask = self.upsample.mask(low, level)
+        return None if mask[c, c] else mask
 
 
 @functools.lru_cache(maxsize=8)

@@ -93,12 +93,16 @@ class VisibilityModel:
 
     def error_rates(self, level: int, rng: np.random.Generator, *, trials: int = 2000
                     ) -> tuple[float, float]:
-        """(false-negative, false-positive) pixel rates at a level, by simulation (Fig. 5)."""
+        """(false-negative, false-positive) pixel rates at a level, by simulation (Fig. 5):
+        ``trials`` observations each of an all-soil and an all-ground 25 x 25 view, with the
+        blend and threshold of :meth:`observe` (drawn in one batch, not view by view)."""
         side = 25
-        soil = np.full((side, side), 255, np.uint8)
-        ground = np.zeros((side, side), np.uint8)
-        fn = fp = 0.0
-        for _ in range(trials):
-            fn += 1.0 - float(self.observe(soil, level, rng).mean())
-            fp += float(self.observe(ground, level, rng).mean())
-        return fn / trials, fp / trials
+        alpha = np.clip(self.base_alpha(level) + rng.normal(0.0, self.nu_sd, size=(trials, 2)),
+                        0.0, 1.0)
+        noise_on = rng.random((trials, 2, side * side)) < self.noise_fraction
+        base = np.array([255.0, 0.0]) * (1.0 - alpha)  # a soil view's grey, a ground view's
+        seen_clean = np.rint(base) >= self.threshold
+        seen_noisy = np.rint(base + 255.0 * alpha) >= self.threshold
+        seen = np.where(noise_on, seen_noisy[..., None], seen_clean[..., None])
+        share = seen.mean(axis=2)
+        return float(np.mean(1.0 - share[:, 0])), float(np.mean(share[:, 1]))
