@@ -127,3 +127,69 @@ def test_a_full_view_cache_changes_nothing() -> None:
         assert [run_trial(cfg, t) for t in range(6)] == ref
     finally:
         runner._VIEWS_PER_MAP = old
+
+
+def test_the_raw_stream_gives_numpys_normal_and_uniform_draws() -> None:
+    """The loop's own reading of a PCG64 stream's outputs: standard_normal (the ziggurat,
+    its rare tail and wedge branches included) and random() as the Generator draws them."""
+    from uav_soil.search._fast_run import ObservationDraws
+
+    rng = np.random.default_rng(2024)
+    before = rng.bit_generator.state
+    draws = ObservationDraws(image_px=25).start(rng)
+    assert rng.bit_generator.state == before  # drawn from a copy
+    while draws.raw.size < 400_000:
+        draws.extend()
+    ref = np.random.default_rng(2024)
+    cur = np.zeros(1, np.int64)
+    wanted = ref.standard_normal(200_000)
+    got = np.array([_fast._standard_normal(draws.raw, cur) for _ in range(200_000)])
+    assert np.array_equal(got, wanted)
+    assert int(cur[0]) > 200_000  # some draws took the slow branches (more outputs)
+    assert np.abs(wanted).max() > 3.6541528853610087  # the tail branch (idx 0) ran
+    n = int(cur[0])
+    uniforms = (draws.raw[n:n + 1000] >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    assert np.array_equal(uniforms, ref.random(1000))
+    # out of outputs: NaN, and the cursor stays for the caller to refill and redo
+    cur[0] = draws.raw.size
+    assert np.isnan(_fast._standard_normal(draws.raw, cur)) and cur[0] == draws.raw.size
+
+
+def test_episodes_refilling_their_draws_mid_step_are_unchanged() -> None:
+    """Draws a step's worth at a time (every refill path, the normal's included) and alone
+    (no shared draws) give run_episode's results, and leave obs_rng where it leaves it."""
+    from uav_soil.campaign import runner
+    from uav_soil.search import _fast_run
+    from uav_soil.search.episode import EpisodeConfig, run_episode
+    from uav_soil.search.patterns import PatternConfig, make_pattern
+    from uav_soil.search.policy import HeuristicConfig, MethodSpec
+    from uav_soil.world import generate_map
+
+    cfg = CampaignConfig(trials=8, seed=3, thetas=(0.2,))
+    ref = [run_trial(cfg, t, use_fast=False) for t in range(8)]
+    old = _fast_run.ObservationDraws.CHUNK
+    try:
+        _fast_run.ObservationDraws.CHUNK = 627  # one step and one spare output
+        runner._SETUPS.clear()
+        assert [run_trial(cfg, t) for t in range(8)] == ref
+    finally:
+        _fast_run.ObservationDraws.CHUNK = old
+        runner._SETUPS.clear()
+    world = generate_map(np.random.default_rng(8))
+    ec, hc = EpisodeConfig(), HeuristicConfig()
+    for method in ("heuristic+lissajous", "expanding_square", "ours+lissajous"):
+        spec = MethodSpec.parse(method)
+        a_obs, a_pol = np.random.default_rng(4), np.random.default_rng(5)
+        b_obs, b_pol = np.random.default_rng(4), np.random.default_rng(5)
+        r = run_episode(world, spec, config=ec, obs_rng=a_obs, policy_rng=a_pol,
+                        heuristic=hc)
+        wps = make_pattern(spec.pattern, PatternConfig(), world.center_px,
+                           (0.0, 0.0, world.width_px - 1.0, world.height_px - 1.0))
+        fast = _fast_run.run_fast(world, spec, ec, hc, wps, b_obs, b_pol)
+        assert fast == (r.status, r.steps, r.distance_px, r.final_x, r.final_y,
+                        r.final_level), method
+        assert b_obs.bit_generator.state == a_obs.bit_generator.state, method
+    # another bit generator: not this path (the plain one then runs)
+    mt = np.random.Generator(np.random.MT19937(1))
+    assert _fast_run.run_fast(world, MethodSpec.parse("lissajous"), ec, hc, wps, mt,
+                              np.random.default_rng(2)) is None

@@ -24,7 +24,7 @@ import numpy as np
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search import _fast
-from uav_soil.search._fast_run import ViewCache, run_fast
+from uav_soil.search._fast_run import ObservationDraws, ViewCache, run_fast
 from uav_soil.search.bound import search_bound
 from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
@@ -90,6 +90,8 @@ class _Setup:
             for t in {*cfg.thetas, *cfg.belief_thetas}
         }
         self.seek = SeekConfig()
+        self.draws = ObservationDraws(image_px=next(iter(self.episode_configs.values()))
+                                      .footprint.image_px)
         self._waypoints: dict[tuple[str, int, int], np.ndarray] = {}
 
     def waypoints(self, spec: MethodSpec, world: SoilMap) -> np.ndarray:
@@ -142,6 +144,9 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     obs_rng = np.random.default_rng(streams.observation)
     policy_rng = np.random.default_rng(streams.policy)
     obs_state, policy_state = obs_rng.bit_generator.state, policy_rng.bit_generator.state
+    # the observation noise every compiled episode reads: drawn once, not once an episode
+    draws = (s.draws.start(obs_rng) if s.use_fast and ObservationDraws.supports(obs_rng)
+             else None)
     rows: list[Row] = []
     views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP,  # this map's episodes
                       crop_px=fp.crop_px(LEVELS))
@@ -157,7 +162,8 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
                 # The compiled loop gives run_episode's results bit for bit (tests/campaign)
                 # for every method when numba is installed.
                 fast = run_fast(world, spec, s.episode_configs[theta], heuristic, wps,
-                                obs_rng, policy_rng, views, seek=s.seek) if s.use_fast else None
+                                obs_rng, policy_rng, views, seek=s.seek,
+                                draws=draws) if s.use_fast else None
                 if fast is None:
                     r = run_episode(world, spec, config=s.episode_configs[theta],
                                     obs_rng=obs_rng, policy_rng=policy_rng, heuristic=heuristic,

@@ -1,17 +1,19 @@
 """A compiled episode loop for the search methods (numba, optional).
 
 Bit-identical to :func:`uav_soil.search.episode.run_episode` for the same Generators: the
-random draws are the same calls in the same order (``normal`` then ``random(25, 25)`` per
-observation from the observation stream; one ``random()`` per dive/explore decision from the
-policy stream, drawn ahead in one call, which yields the same numbers), the view is still
-rendered by :func:`render_view` (OpenCV's INTER_AREA), every per-level constant comes from
-the same Python functions, and the distance to a waypoint is computed with Python's
-``math.hypot`` (numba's differs in the last bit). What the compiled part replaces is the
-Python overhead: the blend and threshold, the found test, the largest external contour with
-its area and centroid (border following on the binary image, exact in integer arithmetic,
-checked against cv2.findContours/contourArea/moments in the tests) and the decision rules
-(naive, heuristic, ours; ours' rare deepest-pixel step is handed back to the policy's own
-OpenCV code; seek's rule is its own source compiled, see ``_fast_seek``).
+random draws are the same numbers in the same order (``normal`` then ``random(25, 25)`` per
+observation from the observation stream, read off its raw PCG64 outputs with numpy's own
+ziggurat and 53-bit rule: a trial's episodes all start from the same state, so the outputs
+are drawn once a trial and shared, ``_fast_run.ObservationDraws``; one ``random()`` per
+dive/explore decision from the policy stream, drawn ahead in one call, which yields the same
+numbers), the view is OpenCV's INTER_AREA reproduced (``_area_resize``), every per-level
+constant comes from the same Python functions, and the distance to a waypoint is computed
+with Python's ``math.hypot`` (numba's differs in the last bit). What the compiled part
+replaces is the Python overhead: the blend and threshold, the found test, the largest
+external contour with its area and centroid (border following on the binary image, exact in
+integer arithmetic, checked against cv2.findContours/contourArea/moments in the tests) and
+the decision rules (naive, heuristic, ours; ours' rare deepest-pixel step is handed back to
+the policy's own OpenCV code; seek's rule is its own source compiled, see ``_fast_seek``).
 
 Without numba, :func:`uav_soil.search._fast_run.run_fast` returns None and callers use the
 plain path.
@@ -40,13 +42,34 @@ except ImportError:  # pragma: no cover - exercised when numba is not installed
     numba = None  # type: ignore[assignment]
     AVAILABLE = False
 
-_RUNNING, _DONE, _EXPLORE, _DEEPEST = 0, 1, 2, 3
+_RUNNING, _DONE, _EXPLORE, _DEEPEST, _REFILL = 0, 1, 2, 3, 4
 _ST_RUNNING, _ST_FOUND, _ST_TRUNCATED, _ST_OOB = 0, 1, 2, 3
 _STATUS_NAMES = ("running", "found", "truncated", "out_of_bounds")
 
 # Clockwise neighbours in image axes (row down): E, SE, S, SW, W, NW, N, NE.
 _DR = np.array([0, 1, 1, 1, 0, -1, -1, -1], np.int64)
 _DC = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
+
+
+try:  # the ziggurat tables of numpy's standard_normal, as numba ships them for its own
+    from numba.np.random._constants import fi_double as _ZIG_F
+    from numba.np.random._constants import ki_double as _ZIG_K
+    from numba.np.random._constants import wi_double as _ZIG_W
+    from numba.np.random._constants import ziggurat_nor_inv_r as _ZIG_INV_R
+    from numba.np.random._constants import ziggurat_nor_r as _ZIG_R
+
+    RAW_DRAWS = AVAILABLE
+except ImportError:  # pragma: no cover - a numba without them: the plain path
+    RAW_DRAWS = False
+    _ZIG_F = _ZIG_W = np.zeros(256)
+    _ZIG_K = np.zeros(256, np.uint64)
+    _ZIG_INV_R = _ZIG_R = 0.0
+
+_TO_DOUBLE = 1.0 / 9007199254740992.0
+"""PCG64's next_double: the top 53 bits of a 64-bit output times 2**-53."""
+# unsigned constants: a signed one would make numba shift and mask in int64
+_U1, _U8, _U11 = np.uint64(1), np.uint64(8), np.uint64(11)
+_U255, _U52 = np.uint64(0xFF), np.uint64(0x000FFFFFFFFFFFFF)
 
 
 def _njit(f: Any) -> Any:
@@ -624,30 +647,87 @@ def _cached_view(mask: np.ndarray, x: float, y: float, level: int, crop_k: np.nd
 
 
 @_njit
+def _standard_normal(raw: np.ndarray, cur: np.ndarray) -> float:
+    """numpy's Generator.standard_normal (its ziggurat, as numba implements it) from the
+    raw 64-bit outputs ``raw[cur[0]:]``, advancing ``cur[0]``; NaN, with ``cur[0]``
+    untouched, when ``raw`` runs out first."""
+    i = cur[0]
+    n = raw.size
+    while True:
+        if i >= n:
+            return math.nan
+        r = raw[i]
+        i += 1
+        idx = r & _U255
+        r >>= _U8
+        sign = r & _U1
+        rabs = (r >> _U1) & _U52
+        x = rabs * _ZIG_W[idx]
+        if sign != 0:
+            x = -x
+        if rabs < _ZIG_K[idx]:
+            cur[0] = i
+            return x
+        if idx == 0:
+            while True:
+                if i + 2 > n:
+                    return math.nan
+                xx = -_ZIG_INV_R * np.log1p(-((raw[i] >> _U11) * _TO_DOUBLE))
+                yy = -np.log1p(-((raw[i + 1] >> _U11) * _TO_DOUBLE))
+                i += 2
+                if yy + yy > xx * xx:
+                    cur[0] = i
+                    if (rabs >> _U8) & _U1:
+                        return -(_ZIG_R + xx)
+                    return _ZIG_R + xx
+        else:
+            if i >= n:
+                return math.nan
+            u = (raw[i] >> _U11) * _TO_DOUBLE
+            i += 1
+            if (_ZIG_F[idx - _U1] - _ZIG_F[idx]) * u + _ZIG_F[idx] < np.exp(-0.5 * x * x):
+                cur[0] = i
+                return x
+
+
+@_njit
 def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-             wps: np.ndarray, pol: np.ndarray, rng: Any, nu_sd: float,
+             wps: np.ndarray, pol: np.ndarray, raw: np.ndarray, cur: np.ndarray,
+             uni: np.ndarray, nu_sd: float,
              base_alpha: np.ndarray, crop_k: np.ndarray, modes: np.ndarray,
              tab_i: np.ndarray, tab_a: np.ndarray, tab_lo: np.ndarray,
              cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
-             fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray,
-             first: bool) -> int:
-    """The whole episode loop (naive, heuristic, ours) until it ends (_DONE) or needs the
-    deepest pixel of a C-shaped blob (_DEEPEST: the caller steps and calls again).
+             fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray) -> int:
+    """The whole episode loop (naive, heuristic, ours) until it ends (_DONE), needs the
+    deepest pixel of a C-shaped blob (_DEEPEST: the caller steps and calls again) or more
+    draws (_REFILL: the caller extends ``raw`` and calls again; the step is redone).
 
-    Per step, as run_episode: the view, then the observation's draws from ``rng`` (the
-    NumPy Generator itself; numba draws the same numbers and advances its state):
-    ``normal(0, nu_sd)``, then ``random((n, n))``; then threshold, decide and move.
+    Per step, as run_episode: the view, then the observation's draws from the observation
+    stream's raw 64-bit outputs ``raw`` at ``cur[0]`` (what its Generator would give:
+    ``normal(0, nu_sd)``, then ``random((n, n))``); then threshold, decide and move.
+    ``cur[1]`` counts the observations made (the first one is the start's).
     """
     n = store.shape[1]
+    nn = n * n
     while True:
         level = it[0]
         view = _cached_view(mask, fl[0], fl[1], level, crop_k, modes, tab_i, tab_a, tab_lo,
                             cache_keys, cache_slot, store, fill, crop, buf, acc)
-        alpha = base_alpha[level] + rng.normal(0.0, nu_sd)
+        start = cur[0]
+        z = _standard_normal(raw, cur)
+        if math.isnan(z) or cur[0] + nn > raw.size:
+            cur[0] = start
+            return _REFILL
+        alpha = base_alpha[level] + (0.0 + nu_sd * z)
         alpha = min(1.0, max(0.0, alpha))
-        uni = rng.random((n, n))
+        o = cur[0]
+        for r in range(n):
+            for c in range(n):
+                uni[r, c] = (raw[o + r * n + c] >> _U11) * _TO_DOUBLE
+        cur[0] = o + nn
+        first = cur[1] == 0
+        cur[1] += 1
         code = _observe_decide(view, alpha, uni, first, fl, it, wps, pol, work)
-        first = False
         if code == _EXPLORE:
             code = _explore(_hypot(fl[3], fl[4]), fl, it)
         if code != _RUNNING:  # _DONE, or _DEEPEST for the caller

@@ -16,8 +16,10 @@ from uav_soil.search._fast import (
     _N_FS,
     _N_IST,
     _N_LV,
+    _REFILL,
     _STATUS_NAMES,
     AVAILABLE,
+    RAW_DRAWS,
     _cached_view,
     _episode,
     _toward,
@@ -26,7 +28,7 @@ from uav_soil.search.heuristic import largest_blob
 from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
 
-__all__ = ["ViewCache", "area_table", "run_fast"]
+__all__ = ["ObservationDraws", "ViewCache", "area_table", "run_fast"]
 
 
 def area_table(src_px: int, dst_px: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
@@ -107,6 +109,51 @@ class ViewCache:
         self.acc = np.zeros(image_px, np.float32)
 
 
+class ObservationDraws:
+    """An observation stream's raw 64-bit outputs, drawn ahead as the compiled loop needs
+    them, for every episode that starts from the stream's state at :meth:`start`: the
+    episodes of a trial all do (common random numbers), so they share one buffer instead of
+    each drawing its own numbers again. The Generator is left as it is (a copy of its state
+    is drawn from). One object serves trial after trial (its buffer stays allocated).
+
+    Only a PCG64 stream (``np.random.default_rng``'s) is read this way: its ``random()`` is
+    the top 53 bits of one output; other bit generators take the plain path."""
+
+    __slots__ = ("_buf", "_source", "raw", "uni")
+
+    CHUNK = 1 << 14
+    """Outputs drawn at a time: 26 steps of a 25 px camera (a step takes 626)."""
+
+    def __init__(self, *, image_px: int = 25) -> None:
+        self._source = np.random.PCG64()
+        self._buf = np.empty(8 * self.CHUNK, np.uint64)
+        self.raw = self._buf[:0]
+        self.uni = np.empty((image_px, image_px))  # one observation's uniforms
+
+    @staticmethod
+    def supports(rng: np.random.Generator) -> bool:
+        return RAW_DRAWS and type(rng.bit_generator) is np.random.PCG64
+
+    def start(self, rng: np.random.Generator) -> ObservationDraws:
+        """Forget what was drawn and draw from ``rng``'s current state (``rng`` stays)."""
+        if not self.supports(rng):
+            raise ValueError(f"raw draws need a PCG64 Generator, got {rng.bit_generator!r}")
+        self._source.state = rng.bit_generator.state  # type: ignore[assignment]
+        self.raw = self._buf[:0]
+        self.extend()
+        return self
+
+    def extend(self) -> None:
+        """Draw the next CHUNK outputs."""
+        n = self.raw.size
+        if n + self.CHUNK > self._buf.size:
+            grown = np.empty(2 * self._buf.size, np.uint64)
+            grown[:n] = self.raw
+            self._buf = grown
+        self._buf[n:n + self.CHUNK] = self._source.random_raw(self.CHUNK)
+        self.raw = self._buf[:n + self.CHUNK]
+
+
 @functools.lru_cache(maxsize=32)
 def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
               ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
@@ -140,13 +187,17 @@ def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
 def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
              obs_rng: np.random.Generator, policy_rng: np.random.Generator,
              views: ViewCache | None = None,
-             seek: Any = None) -> tuple[str, int, float, float, float, int] | None:
+             seek: Any = None, draws: ObservationDraws | None = None,
+             ) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing).
+    cover the case (numba missing; an observation stream other than PCG64).
 
     ``views`` caches resized views between the episodes of one map; pass a fresh
     :class:`ViewCache` per map (or None).
-    ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults)."""
+    ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults).
+    ``draws``: ``obs_rng``'s outputs drawn ahead, shared with other episodes that start from
+    the same state; ``obs_rng`` is then left untouched (the caller rewinds it anyway).
+    Without it ``obs_rng`` ends where :func:`run_episode` leaves it."""
     if not AVAILABLE:
         return None
     kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
@@ -176,8 +227,19 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
                          f"{views.scratch.shape[0]} px crops for a {n_img} px camera "
                          f"cropping up to {max(crop)} px")
     if seek_call is None:
-        _compiled_loop(mask, fl, it, work, waypoints, pol, obs_rng, config, crop, base_alpha,
-                       views)
+        own = draws is None
+        if own:
+            if not ObservationDraws.supports(obs_rng):
+                return None
+            draws = ObservationDraws(image_px=n_img).start(obs_rng)
+        assert draws is not None and draws.uni.shape == (n_img, n_img), \
+            "ObservationDraws made for another camera size"
+        used = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config, crop,
+                              base_alpha, views)
+        if own:
+            pcg = obs_rng.bit_generator
+            assert isinstance(pcg, np.random.PCG64)
+            pcg.advance(used)  # as if the episode had drawn from it
     else:
         _seek_loop(mask, fl, it, work, obs_rng, config, crop, base_alpha, views, seek_call)
     return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
@@ -185,28 +247,31 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
 
 
 def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-                   waypoints: np.ndarray, pol: np.ndarray, obs_rng: np.random.Generator,
+                   waypoints: np.ndarray, pol: np.ndarray, draws: ObservationDraws,
                    config: Any, crop: tuple[int, ...], base_alpha: np.ndarray,
-                   views: ViewCache) -> None:
+                   views: ViewCache) -> int:
     """naive, heuristic and ours: the whole loop compiled; Python only for the rare
-    deepest-pixel step of a C-shaped blob (the policy's own OpenCV code)."""
+    deepest-pixel step of a C-shaped blob (the policy's own OpenCV code) and to draw more
+    observation noise. Returns how many of the stream's outputs the episode used."""
     crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
     scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
-    first = True
+    cur = np.zeros(2, np.int64)  # the next output to read; observations made
     while True:
-        code = _episode(mask, fl, it, work, waypoints, pol, obs_rng, nu_sd, base_alpha,
-                        crop_k, modes, tab_i, tab_a, tab_lo, views.keys, views.slots,
-                        views.store, views.fill, scratch, buf, acc, first)
-        first = False
+        code = _episode(mask, fl, it, work, waypoints, pol, draws.raw, cur, draws.uni, nu_sd,
+                        base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
+                        views.slots, views.store, views.fill, scratch, buf, acc)
         if code == _DONE:
-            return
+            return int(cur[0])
+        if code == _REFILL:
+            draws.extend()
+            continue
         binary = work[0, 1:-1, 1:-1] != 0  # _DEEPEST
         sighting = largest_blob(binary)
         assert sighting is not None, "the compiled loop asked for the deepest pixel of nothing"
         u, v = _deepest_point(binary, sighting.contour)
         if _toward(u, v, fl, it) == _DONE:
-            return
+            return int(cur[0])
 
 
 def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
