@@ -18,9 +18,9 @@ Figures, not a test: nothing here asserts a speed.
 ``--end-to-end N`` times whole commands side by side, as a user meets them: the reference as
 its own process (``--reference-run N``: N trials of the paper's 4 methods x 2 thetas over all
 workers, pool start included) against ``uav-soil experiment --trials N`` (the default 6
-methods, so 50 % more episodes, plus the CSV, summary and figures) and against the same
-command with the paper's 4 methods (the reference's episodes), and prints the wall times and
-ratios.
+methods, so 50 % more episodes, plus the CSV, summary and figures), against the same
+command with the paper's 4 methods (the reference's episodes) and against that without
+figures, each run before and after the reference, and prints the wall times and ratios.
 """
 
 from __future__ import annotations
@@ -211,8 +211,11 @@ def _timed(cmd: list[str]) -> float:
 
 
 def end_to_end(trials: int, workers: int) -> None:
-    """The reference command against ``uav-soil experiment`` twice: its default (6 methods,
-    CSV, summary, figures) and the same work as the reference (the paper's 4 methods)."""
+    """The reference command against ``uav-soil experiment`` three ways: its default (6
+    methods, CSV, summary, figures), the reference's episodes (the paper's 4 methods) with
+    the same outputs, and those without the figures (the reference draws none). Ours run
+    before and after the reference, which takes minutes: the machine's speed drifts, so
+    the ratio uses the mean of the two."""
     default = CampaignConfig(trials=trials)
     per_trial = len(default.methods) * len(default.thetas)
     with tempfile.TemporaryDirectory() as d:
@@ -221,16 +224,27 @@ def end_to_end(trials: int, workers: int) -> None:
                        check=True, capture_output=True)
         base = [sys.executable, "-m", "uav_soil.cli", "experiment", "--trials", str(trials),
                 "--workers", str(workers), "--quiet"]
-        ours = _timed([*base, "--out", f"{d}/default"])
-        same = _timed([*base, "--out", f"{d}/paper", "--methods", *PAPER_METHODS])
+        commands = {
+            "default": [*base, "--out", f"{d}/default"],
+            "paper": [*base, "--out", f"{d}/paper", "--methods", *PAPER_METHODS],
+            "bare": [*base, "--out", f"{d}/bare", "--methods", *PAPER_METHODS,
+                     "--no-figures"],
+        }
+        before = {k: _timed(c) for k, c in commands.items()}
         ref = _timed([sys.executable, __file__, "--reference-run", str(trials), "--workers",
                       str(workers)])
+        after = {k: _timed(c) for k, c in commands.items()}
     n_ref = len(PAPER_METHODS) * len(THETAS) * trials
+    t = {k: (before[k] + after[k]) / 2 for k in commands}
+
+    def runs(k: str) -> str:
+        return f"{t[k]:.2f} s ({before[k]:.2f} / {after[k]:.2f}): {ref / t[k]:.1f}x"
+
     print(f"end to end, {trials} trials, {workers} workers: reference {ref:.1f} s "
-          f"({n_ref} episodes); `uav-soil experiment --trials {trials}` {ours:.1f} s "
-          f"({per_trial * trials} episodes, CSV, summary and figures): {ref / ours:.1f}x; "
-          f"the same with the paper's 4 methods ({n_ref} episodes, as the reference) "
-          f"{same:.1f} s: {ref / same:.1f}x", flush=True)
+          f"({n_ref} episodes); `uav-soil experiment --trials {trials}` "
+          f"({per_trial * trials} episodes, CSV, summary and figures) {runs('default')}; "
+          f"the paper's 4 methods ({n_ref} episodes, as the reference) {runs('paper')}; "
+          f"the same without figures {runs('bare')}", flush=True)
 
 
 def main() -> None:

@@ -91,6 +91,12 @@ def test_csv_round_trip(tmp_path: Path) -> None:
     unreachable = [dict(r, bound_steps=None, bound_distance=None) for r in rows]
     write_rows(tmp_path / "u.csv", unreachable)
     assert read_rows(tmp_path / "u.csv") == unreachable
+    # a row without a column writes it empty; one with a column not in COLUMNS is refused
+    missing = [{k: v for k, v in r.items() if k != "bound_distance"} for r in rows]
+    write_rows(tmp_path / "m.csv", missing)
+    assert read_rows(tmp_path / "m.csv") == [dict(r, bound_distance=None) for r in rows]
+    with pytest.raises(ValueError, match="not in COLUMNS"):
+        write_rows(tmp_path / "x.csv", [dict(rows[0], colour="red")])
 
 
 def test_an_older_csv_without_belief_and_bound_still_reads(tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import operator
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -52,20 +53,20 @@ def abundance_bin(a: float) -> str:
     raise ConfigError(f"abundance {a} is outside [0, 1]")
 
 
-def _csv_cell(v: Any) -> Any:
-    # repr keeps every float exact, so equal runs give byte-identical files.
-    return "" if v is None else repr(v) if isinstance(v, float) else v
-
-
 def write_rows(path: Path, rows: Iterable[Row]) -> None:
+    """The rows as CSV, COLUMNS in order: a missing cell and None are empty, floats by repr
+    (csv.writer's own conversions), so equal runs give byte-identical files."""
     known = set(COLUMNS)
+    get = operator.itemgetter(*COLUMNS)
 
-    def cells(r: Row) -> list[Any]:
+    def cells(r: Row) -> Any:
+        if r.keys() == known:
+            return get(r)
         if not r.keys() <= known:
             raise ValueError(f"row has columns not in COLUMNS: {sorted(r.keys() - known)}")
-        return [_csv_cell(r.get(k)) for k in COLUMNS]
+        return [r.get(k) for k in COLUMNS]
 
-    # csv.writer rather than DictWriter: the same bytes in half the time (0.1 s at 12,000 rows)
+    # csv.writer rather than DictWriter: the same bytes in half the time
     with path.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(COLUMNS)

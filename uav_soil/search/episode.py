@@ -85,6 +85,7 @@ class _Geometry:
     """The smallest soil pixel count k of an image with k / size > found_soil_fraction."""
 
 
+@functools.lru_cache(maxsize=64)
 def _found_count(fraction: float, size: int) -> int:
     # the same float division as binary.mean() > fraction, so the count test is exact
     return next((k for k in range(size + 1) if k / size > fraction), size + 1)
