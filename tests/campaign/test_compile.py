@@ -64,3 +64,16 @@ def test_workers_forked_from_a_fork_safe_process_give_the_same_rows() -> None:
     assert r.returncode == 0, r.stderr
     per_trial = len(CampaignConfig().methods) * len(CampaignConfig().thetas)
     assert r.stdout.split() == [str(24 * per_trial), "True"]
+
+
+def test_warm_up_stops_when_a_trial_caches_nothing_more(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stale entry that trials cannot refresh (a callee whose callers load from the cache,
+    in an edited working tree) ends the warm-up after two trials, not twenty."""
+    from uav_soil.campaign import runner
+
+    calls: list[int] = []
+    real = runner.run_trial
+    monkeypatch.setattr(_compile, "_cache_state", lambda: (22, 23))
+    monkeypatch.setattr(runner, "run_trial", lambda cfg, t, **kw: calls.append(t) or real(cfg, t))
+    _compile.warm_up()
+    assert calls == [0, 1]

@@ -17,9 +17,9 @@ __all__ = ["cache_is_warm", "warm_up"]
 _MAX_WARM_TRIALS = 20
 
 
-def cache_is_warm() -> bool | None:
-    """Whether every compiled function of the episode loop has a current cache entry for this
-    machine (None when numba is missing or its cache cannot be inspected)."""
+def _cache_state() -> tuple[int, int] | None:
+    """(compiled functions with a current cache entry, compiled functions), or None when
+    numba is missing or its cache cannot be inspected."""
     from uav_soil.search import _fast, bound, seek
     from uav_soil.world import _upsample
 
@@ -32,10 +32,17 @@ def cache_is_warm() -> bool | None:
                                   for v in vars(module).values()
                                   if isinstance(v, CPUDispatcher)]
         # numba's index loader returns {} for a missing or stale (source changed) index.
-        return bool(dispatchers) and all(
-            bool(d._cache._cache_file._load_index()) for d in dispatchers)
+        warm = sum(1 for d in dispatchers if d._cache._cache_file._load_index())
+        return warm, len(dispatchers)
     except Exception:  # a private numba API: unknown rather than wrong
         return None
+
+
+def cache_is_warm() -> bool | None:
+    """Whether every compiled function of the episode loop has a current cache entry for this
+    machine (None when numba is missing or its cache cannot be inspected)."""
+    state = _cache_state()
+    return None if state is None else state[1] > 0 and state[0] == state[1]
 
 
 def warm_up(stream: TextIO | None = None) -> bool:
@@ -51,11 +58,17 @@ def warm_up(stream: TextIO | None = None) -> bool:
 
     # Full trials of every default method until every compiled function has run (and so is
     # compiled and cached; some branches need a particular map): a few trials, ~10 ms each.
+    # A trial that caches nothing more ends it too: a function only ever called from another
+    # compiled one keeps a stale entry when its caller loads from the cache (an edited
+    # working tree), and more trials would not change that.
     cfg = CampaignConfig(trials=_MAX_WARM_TRIALS, seed=0, methods=tuple(DEFAULT_METHODS))
+    before = _cache_state()
     for trial in range(_MAX_WARM_TRIALS):
         run_trial(cfg, trial)
-        if cache_is_warm() is not False:
+        now = _cache_state()
+        if now is None or now[0] == now[1] or (trial > 0 and now == before):
             break
+        before = now
     return cold
 
 

@@ -124,9 +124,10 @@ def _versions() -> dict[str, str]:
             "matplotlib": mpl, "platform": platform.platform()}
 
 
-SMALL_RUN_EPISODES = 1000
-"""Below this many episodes a default run stays in this process: starting the worker pool
-(about 0.7 s on 2 cores) costs more than the few hundred milliseconds of work it would share."""
+SMALL_RUN_EPISODES = 500
+"""Below this many episodes a default run stays in this process: forking the workers and
+collecting their rows costs about what sharing so little work saves (on 2 cores, 480
+episodes took 0.92 s in one process and 0.95 s in two; 960 took 1.09 s and 0.84 s)."""
 
 
 def _auto_workers(episodes: int) -> int:
