@@ -37,7 +37,8 @@ def _field(rng: np.random.Generator, side: int) -> np.ndarray:
 def test_cubic_threshold_is_opencvs_bicubic_then_compare(opencv_generic: None, src: int,
                                                          factor: int, size: int) -> None:
     rng = np.random.default_rng(src)
-    up = CubicThreshold(src_px=src, factor=factor, size_px=size)
+    up = CubicThreshold(src_px=src, factor=factor, size_px=size, compiled=True)
+    plain = CubicThreshold(src_px=src, factor=factor, size_px=size, compiled=False)
     for _ in range(6):
         low = _field(rng, src)
         level = float(np.quantile(low, rng.uniform(0.3, 0.97)))
@@ -46,15 +47,16 @@ def test_cubic_threshold_is_opencvs_bicubic_then_compare(opencv_generic: None, s
         got = up.mask(low, level)
         assert got.dtype == np.uint8 and got.shape == (size, size)
         assert np.array_equal(got, want), f"{int((got != want).sum())} pixels differ"
+        assert np.array_equal(plain.mask(low, level), want)
         for r, c in rng.integers(0, size, size=(20, 2)):
             assert up.value(low, int(r), int(c)) == full[r, c], (r, c)
 
 
 def test_the_numpy_path_is_the_compiled_one() -> None:
     rng = np.random.default_rng(5)
-    compiled = CubicThreshold(src_px=200, factor=5, size_px=1000)
-    plain = CubicThreshold(src_px=200, factor=5, size_px=1000)
-    plain._compiled = False
+    compiled = CubicThreshold(src_px=200, factor=5, size_px=1000, compiled=True)
+    plain = CubicThreshold(src_px=200, factor=5, size_px=1000, compiled=False)
+    assert compiled._compiled and not plain._compiled
     for _ in range(3):
         low = _field(rng, 200)
         level = float(np.quantile(low, 0.8))
@@ -80,3 +82,19 @@ def test_fast_maps_keep_the_centre_clear_and_their_abundance() -> None:
         m = generate_map(np.random.default_rng([7, i]), config=cfg)
         assert m.mask[500, 500] == 0
         assert abs(m.abundance - m.target_abundance) < 0.005, (i, m.abundance)
+
+
+def test_a_flight_draws_its_map_without_numba() -> None:
+    """Flying and the demo draw one map: numba is not imported for it (its import and cache
+    cost a flight more than the numpy pass's 16 ms), and the map is the same."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from uav_soil.world import generate_map\n"
+            "m = generate_map(np.random.default_rng(1))\n"
+            "print('numba' in sys.modules, int(m.mask.sum()) // 255)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    here = generate_map(np.random.default_rng(1))
+    assert out == ["False", str(int(here.mask.sum()) // 255)]

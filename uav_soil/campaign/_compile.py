@@ -28,9 +28,10 @@ def _cache_state() -> tuple[int, int] | None:
     try:
         from numba.core.registry import CPUDispatcher
 
-        dispatchers: list[Any] = [v for module in (_fast, bound, seek, _upsample)
+        dispatchers: list[Any] = [v for module in (_fast, bound, seek)
                                   for v in vars(module).values()
                                   if isinstance(v, CPUDispatcher)]
+        dispatchers += _upsample.compiled_passes()
         # numba's index loader returns {} for a missing or stale (source changed) index.
         warm = sum(1 for d in dispatchers if d._cache._cache_file._load_index())
         return warm, len(dispatchers)

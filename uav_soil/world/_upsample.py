@@ -17,32 +17,28 @@ OpenCV's resize and compare take about 0.7 ms.
 :func:`quantile32` is ``np.quantile``'s default (linear) method on a finite float32 array,
 to the bit, from one selection instead of numpy's four.
 
-numba is optional: without it the upsample falls back to numpy code with the same arithmetic.
+The compiled pass is used where numba is loaded anyway (a campaign, the tests); elsewhere,
+and without numba, the upsample runs numpy code with the same arithmetic (about 16 ms a map).
+A flight or a demo draws one map: importing numba and loading its cache would cost it more
+(~0.2 s; several seconds the first time, to compile).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-try:
-    import numba
+__all__ = ["AVAILABLE", "CubicThreshold", "compiled_passes", "quantile32"]
 
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised when numba is not installed
-    numba = None  # type: ignore[assignment]
-    AVAILABLE = False
-
-__all__ = ["AVAILABLE", "CubicThreshold", "quantile32"]
+AVAILABLE = importlib.util.find_spec("numba") is not None
+"""Whether numba is installed (it is imported only by :func:`compiled_passes`)."""
 
 _A = np.float32(-0.75)
 """OpenCV's bicubic parameter."""
-
-
-def _njit(f: Any) -> Any:
-    return numba.njit(cache=True, nogil=True)(f) if AVAILABLE else f
 
 
 def _coefficients(src: int, dst: int) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +65,6 @@ _F = 5
 """The one factor the compiled pass takes (the fast generator's); others go through numpy."""
 
 
-@_njit
 def _hpass(low: np.ndarray, xi: np.ndarray, xw: np.ndarray, base: np.ndarray,
            pw: np.ndarray, ph: np.ndarray, h: np.ndarray) -> None:
     """The horizontal pass into ``h`` (rows of ``low``, 5x the columns). Column ``5*l + p``
@@ -102,7 +97,6 @@ def _hpass(low: np.ndarray, xi: np.ndarray, xw: np.ndarray, base: np.ndarray,
                      + src[xi[2, d]] * xw[2, d]) + src[xi[3, d]] * xw[3, d]
 
 
-@_njit
 def _vpass(h: np.ndarray, yi: np.ndarray, yw: np.ndarray, level: np.float32,
            out: np.ndarray) -> None:
     """The vertical pass, thresholded: ``out[y, x] = 255`` where the value exceeds ``level``."""
@@ -116,11 +110,29 @@ def _vpass(h: np.ndarray, yi: np.ndarray, yw: np.ndarray, level: np.float32,
             o[x] = 255 if v > level else 0
 
 
+_compiled_hpass: Any = None
+_compiled_vpass: Any = None
+
+
+def compiled_passes() -> tuple[Any, Any]:
+    """The two passes compiled (numba dispatchers, cached on disk), made on first call."""
+    global _compiled_hpass, _compiled_vpass
+    if _compiled_hpass is None:
+        import numba
+
+        jit = numba.njit(cache=True, nogil=True)
+        _compiled_hpass, _compiled_vpass = jit(_hpass), jit(_vpass)
+    return _compiled_hpass, _compiled_vpass
+
+
 class CubicThreshold:
     """``low`` (``src_px`` square, float32) upsampled ``factor`` times by OpenCV's bicubic
     and thresholded, cropped to ``size_px`` square; see the module docstring."""
 
-    def __init__(self, *, src_px: int, factor: int, size_px: int) -> None:
+    def __init__(self, *, src_px: int, factor: int, size_px: int,
+                 compiled: bool | None = None) -> None:
+        """``compiled``: the numba pass where it applies (factor 5) and numba is installed;
+        None (default) chooses it only if numba is already imported in this process."""
         if not (src_px >= 4 and factor >= 1 and 1 <= size_px <= src_px * factor):
             raise ValueError(f"bad upsample: {src_px} px x {factor} cropped to {size_px}")
         self.src_px, self.factor, self.size_px = src_px, factor, size_px
@@ -142,7 +154,8 @@ class CubicThreshold:
             hi += 1
         self.base = base
         # the compiled pass: factor 5 and every cell but two at each edge uniform
-        self._compiled = AVAILABLE and factor == _F and lo <= 2 and hi >= src_px - 2
+        wanted = "numba" in sys.modules if compiled is None else compiled
+        self._compiled = AVAILABLE and wanted and factor == _F and lo <= 2 and hi >= src_px - 2
         self.phase_w = np.ascontiguousarray(
             self.w.reshape(4, src_px, factor).transpose(2, 0, 1))  # (phase, tap, cell)
         self._ph = np.zeros((factor, src_px), np.float32)
@@ -157,8 +170,9 @@ class CubicThreshold:
         out = np.empty((self.size_px, self.size_px), np.uint8)
         lv = np.float32(level)
         if self._compiled:
-            _hpass(low, self.idx, self.w, self.base, self.phase_w, self._ph, self._h)
-            _vpass(self._h[:, : self.size_px], self.yidx, self.yw, lv, out)
+            hpass, vpass = compiled_passes()
+            hpass(low, self.idx, self.w, self.base, self.phase_w, self._ph, self._h)
+            vpass(self._h[:, : self.size_px], self.yidx, self.yw, lv, out)
             return out
         h = self._horizontal_numpy(low)[:, : self.size_px]
         t = [h[self.yidx[k]] * self.yw[k][:, None] for k in range(4)]

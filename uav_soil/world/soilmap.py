@@ -145,13 +145,15 @@ class _FastGenerator:
     result is the closing done at the coarse scale; the 15 px closing barely changes these
     maps anyway. The threshold is the quantile of the coarse field (the same distribution).
     The bicubic upsample and the threshold are one compiled pass (``_upsample``: OpenCV's
-    bicubic arithmetic, the same on every machine); the centre pixel is evaluated alone
-    first, so a draw with soil under the start costs no upsample.
+    own bicubic arithmetic, not the IPP routine its wheels call); the centre pixel is
+    evaluated alone first, so a draw with soil under the start costs no upsample.
     """
 
     def __init__(self, cfg: MapConfig) -> None:
-        from uav_soil.world._upsample import CubicThreshold
+        # imported here: the module compiles with numba, which flying does not need
+        from uav_soil.world._upsample import CubicThreshold, quantile32
 
+        self.quantile = quantile32
         f = _FAST_FACTOR
         self.cfg = cfg
         self.low_px = -(-cfg.size_px // f)
@@ -165,11 +167,9 @@ class _FastGenerator:
 
     def draw(self, rng: np.random.Generator, abundance: float) -> np.ndarray | None:
         """A mask, or None when the centre would be soil (the caller redraws)."""
-        from uav_soil.world._upsample import quantile32
-
         noise = rng.random((self.low_px, self.low_px), dtype=np.float32)
         low = cv2.sepFilter2D(noise, -1, self.kernel, self.kernel)
-        level = quantile32(low, 1.0 - abundance)
+        level = self.quantile(low, 1.0 - abundance)
         if self.close is not None:
             low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self.close)
         c = self.cfg.size_px // 2
