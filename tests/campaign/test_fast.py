@@ -134,6 +134,9 @@ def test_the_raw_stream_gives_numpys_normal_and_uniform_draws() -> None:
     its rare tail and wedge branches included) and random() as the Generator draws them."""
     from uav_soil.search._fast_run import ObservationDraws
 
+    # numba ships the ziggurat tables in a private module: were they gone, the campaign
+    # would quietly take the plain path, three times slower
+    assert _fast.RAW_DRAWS, "numba.np.random._constants is missing: update _fast's import"
     rng = np.random.default_rng(2024)
     before = rng.bit_generator.state
     draws = ObservationDraws(image_px=25).start(rng)
