@@ -88,6 +88,10 @@ class SoilSearchEnv(gym.Env[ObsType, np.ndarray]):
         self.action_space = self._box
         self._episode: Episode | None = None
         self._track: list[tuple[float, float, int]] = []
+        if world is None:
+            from uav_soil.world._upsample import prefer_compiled
+
+            prefer_compiled()  # a map a reset: the compiled upsample (1 ms, not 16)
 
     @property
     def episode(self) -> Episode:

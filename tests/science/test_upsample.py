@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -56,7 +57,7 @@ def test_the_numpy_path_is_the_compiled_one() -> None:
     rng = np.random.default_rng(5)
     compiled = CubicThreshold(src_px=200, factor=5, size_px=1000, compiled=True)
     plain = CubicThreshold(src_px=200, factor=5, size_px=1000, compiled=False)
-    assert compiled._compiled and not plain._compiled
+    assert compiled._compilable
     for _ in range(3):
         low = _field(rng, 200)
         level = float(np.quantile(low, 0.8))
@@ -98,3 +99,26 @@ def test_a_flight_draws_its_map_without_numba() -> None:
                          timeout=120, check=True).stdout.split()
     here = generate_map(np.random.default_rng(1))
     assert out == ["False", str(int(here.mask.sum()) // 255)]
+
+
+def test_the_compiled_pass_is_compiled_only_where_many_maps_are_drawn(tmp_path: Path) -> None:
+    """With numba loaded (as in the agent) but the pass not in its cache, a map takes the
+    numpy pass rather than a second of compiling; prefer_compiled() (the campaign's and
+    the env's) compiles and caches it, and the maps are the same."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import numba, numpy as np, pathlib, sys\n"
+            "from uav_soil.world import generate_map\n"
+            "from uav_soil.world import _upsample\n"
+            "a = generate_map(np.random.default_rng(4)).mask\n"
+            "cached = lambda: len(list(pathlib.Path(sys.argv[1]).rglob('_upsample.*.nbi')))\n"
+            "print(cached())\n"
+            "_upsample.prefer_compiled()\n"
+            "b = generate_map(np.random.default_rng(4)).mask\n"
+            "print(cached(), bool((a == b).all()))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                         text=True, timeout=240, check=True, env=env).stdout.split()
+    assert out == ["0", "2", "True"]

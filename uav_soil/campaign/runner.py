@@ -74,6 +74,10 @@ class _Setup:
     def __init__(self, cfg: CampaignConfig, use_fast: bool = True) -> None:
         self.cfg = cfg
         self.use_fast = use_fast and fast_available()
+        if self.use_fast:
+            from uav_soil.world._upsample import prefer_compiled
+
+            prefer_compiled()  # thousands of maps: the compiled upsample
         self.map_config = MapConfig(generator=cfg.generator)
         if cfg.lissajous_ratio == "golden":
             self.patterns = PatternConfig.irrational()

@@ -17,10 +17,11 @@ OpenCV's resize and compare take about 0.7 ms.
 :func:`quantile32` is ``np.quantile``'s default (linear) method on a finite float32 array,
 to the bit, from one selection instead of numpy's four.
 
-The compiled pass is used where numba is loaded anyway (a campaign, the tests); elsewhere,
-and without numba, the upsample runs numpy code with the same arithmetic (about 16 ms a map).
-A flight or a demo draws one map: importing numba and loading its cache would cost it more
-(~0.2 s; several seconds the first time, to compile).
+The compiled pass is used where numba is loaded anyway and the pass is already in numba's
+cache, or where many maps are drawn (the campaign and the Gymnasium env call
+:func:`prefer_compiled`, and compile it once); elsewhere, and without numba, the upsample
+runs numpy code with the same arithmetic (about 16 ms a map). A flight draws one map:
+importing numba and compiling the pass would cost it far more (about a second, once).
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "CubicThreshold", "compiled_passes", "quantile32"]
+__all__ = ["AVAILABLE", "CubicThreshold", "compiled_passes", "prefer_compiled",
+           "quantile32"]
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (it is imported only by :func:`compiled_passes`)."""
@@ -112,6 +114,29 @@ def _vpass(h: np.ndarray, yi: np.ndarray, yw: np.ndarray, level: np.float32,
 
 _compiled_hpass: Any = None
 _compiled_vpass: Any = None
+_preferred = False
+_cached = False
+
+
+def prefer_compiled() -> None:
+    """Use the compiled pass in this process from now on (compiling it if numba's cache does
+    not hold it yet): for callers that draw many maps. The masks are the same either way."""
+    global _preferred
+    _preferred = True
+
+
+def _use_compiled() -> bool:
+    """The default choice: numba is loaded, and the pass is preferred or already cached."""
+    global _cached
+    if not AVAILABLE or "numba" not in sys.modules:
+        return False
+    if _preferred or _cached:
+        return True
+    try:  # numba's index loader returns {} for a missing or stale entry (a private API)
+        _cached = all(bool(d._cache._cache_file._load_index()) for d in compiled_passes())
+    except Exception:
+        _cached = False
+    return _cached
 
 
 def compiled_passes() -> tuple[Any, Any]:
@@ -132,7 +157,7 @@ class CubicThreshold:
     def __init__(self, *, src_px: int, factor: int, size_px: int,
                  compiled: bool | None = None) -> None:
         """``compiled``: the numba pass where it applies (factor 5) and numba is installed;
-        None (default) chooses it only if numba is already imported in this process."""
+        None (default) decides at each mask (see the module docstring)."""
         if not (src_px >= 4 and factor >= 1 and 1 <= size_px <= src_px * factor):
             raise ValueError(f"bad upsample: {src_px} px x {factor} cropped to {size_px}")
         self.src_px, self.factor, self.size_px = src_px, factor, size_px
@@ -154,8 +179,8 @@ class CubicThreshold:
             hi += 1
         self.base = base
         # the compiled pass: factor 5 and every cell but two at each edge uniform
-        wanted = "numba" in sys.modules if compiled is None else compiled
-        self._compiled = AVAILABLE and wanted and factor == _F and lo <= 2 and hi >= src_px - 2
+        self._mode = compiled
+        self._compilable = AVAILABLE and factor == _F and lo <= 2 and hi >= src_px - 2
         self.phase_w = np.ascontiguousarray(
             self.w.reshape(4, src_px, factor).transpose(2, 0, 1))  # (phase, tap, cell)
         self._ph = np.zeros((factor, src_px), np.float32)
@@ -169,7 +194,7 @@ class CubicThreshold:
             f"expected a {self.src_px}^2 float32 field, got {low.dtype} {low.shape}"
         out = np.empty((self.size_px, self.size_px), np.uint8)
         lv = np.float32(level)
-        if self._compiled:
+        if self._compilable and (_use_compiled() if self._mode is None else self._mode):
             hpass, vpass = compiled_passes()
             hpass(low, self.idx, self.w, self.base, self.phase_w, self._ph, self._h)
             vpass(self._h[:, : self.size_px], self.yidx, self.yw, lv, out)
