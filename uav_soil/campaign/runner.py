@@ -30,6 +30,7 @@ from uav_soil.search.episode import EpisodeConfig, _found_count, run_episode
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import HeuristicConfig, MethodSpec
 from uav_soil.search.seek import SeekConfig
+from uav_soil.world._upsample import prefer_compiled
 from uav_soil.world.camera import LEVELS
 from uav_soil.world.soilmap import MapConfig, SoilMap, generate_map
 from uav_soil.world.visibility import VisibilityModel
@@ -74,10 +75,7 @@ class _Setup:
     def __init__(self, cfg: CampaignConfig, use_fast: bool = True) -> None:
         self.cfg = cfg
         self.use_fast = use_fast and fast_available()
-        if self.use_fast:
-            from uav_soil.world._upsample import prefer_compiled
-
-            prefer_compiled()  # thousands of maps: the compiled upsample
+        prefer_compiled()  # thousands of maps (the same masks; --plain is about episodes)
         self.map_config = MapConfig(generator=cfg.generator)
         if cfg.lissajous_ratio == "golden":
             self.patterns = PatternConfig.irrational()
