@@ -99,7 +99,14 @@ def test_track_is_every_position_message_from_the_ground_to_the_found_point(
         # At 200x the simulator's 100 Hz (wall) telemetry cap leaves one position message per
         # 2 vehicle seconds, so the climb may fall between two of them; every message that was
         # sent is still recorded (below). At 40x the climb itself is in the record.
-        assert min(heights) < 0.3  # take-off from the ground is in the record...
+        # take-off from the ground is in the record: the first armed message follows the
+        # last one on the ground directly (the cap leaves one per 0.4 vehicle-s at 40x, so
+        # it may already be a few decimetres up: 0.336 m was seen on a busy machine)...
+        first = rows.index(armed[0])
+        assert first > 0
+        gap_s = float(armed[0]["t_vehicle_s"]) - float(rows[first - 1]["t_vehicle_s"])
+        assert min(heights) < 0.3 or (gap_s < 0.6 and min(heights) < 0.8), (
+            min(heights), gap_s)  # (two intervals would mean a message missing)
         assert any(0.5 < h < 4.0 for h in heights)  # ...and the climb through the levels
     # one row per position message the autopilot sent (its rate, not the agent's), from the
     # first one the agent could place (once it knew home)
