@@ -39,7 +39,7 @@ import numpy as np
 
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import fast_available, run_campaign, run_trial, trial_streams
-from uav_soil.search.policy import PAPER_METHODS
+from uav_soil.search.policy import PAPER_METHODS, MethodSpec
 from uav_soil.world.soilmap import MapConfig, generate_map
 
 THETAS = (0.7, 0.2)
@@ -188,14 +188,21 @@ def _split(n: int, workers: int) -> list[range]:
     return [range(i, min(n, i + k)) for i in range(0, n, k)]
 
 
-def ours_in_process(trials: int) -> tuple[int, int, float]:
-    """(episodes, steps, seconds) of the paper's 4 methods x 2 thetas, one process."""
+def ours_in_process(trials: int) -> tuple[int, int, int, float]:
+    """(episodes, steps, steps simulated, seconds) of the paper's 4 methods x 2 thetas, one
+    process."""
     cv2.setNumThreads(0)
     cfg = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS)
     run_trial(cfg, 0)  # compile / load the numba cache
     t0 = time.perf_counter()
     rows = [r for t in range(trials) for r in run_trial(cfg, t)]
-    return len(rows), sum(r["steps"] for r in rows), time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    # The steps simulated: a naive method's episode is run once for both thetas (it cannot
+    # tell them apart) and its second row reuses it.
+    simulated = [r for r in rows
+                 if MethodSpec.parse(r["method"]).kind != "naive" or r["theta"] == THETAS[0]]
+    return (len(rows), sum(r["steps"] for r in rows), sum(r["steps"] for r in simulated),
+            wall)
 
 
 def reference_run(trials: int, workers: int) -> int:
@@ -276,10 +283,10 @@ def main() -> None:
     t0 = time.perf_counter()
     r_ep, r_steps, r_map_s, r_maps = ref_trials(range(n))
     r_wall1 = time.perf_counter() - t0
-    o_ep, o_steps, o_wall1 = ours_in_process(10 * n)
+    o_ep, o_steps, o_simulated, o_wall1 = ours_in_process(10 * n)
     o_map = ours_maps(4 * n, "fast")
     r_step_us = (r_wall1 - r_map_s) / r_steps * 1e6
-    o_step_us = (o_wall1 - o_map * 10 * n) / o_steps * 1e6
+    o_step_us = (o_wall1 - o_map * 10 * n) / o_simulated * 1e6
 
     # All workers.
     t0 = time.perf_counter()
@@ -303,7 +310,8 @@ def main() -> None:
           f"{o_map * 1e3:7.1f} {o_steps / o_ep:9.1f}")
     print(f"speed-up: {(o_ep / o_wall1) / (r_ep / r_wall1):.1f}x on one core, "
           f"{(o_ep_w / o_wall) / (r_ep_w / r_wall):.1f}x with {w} workers "
-          "(us/step excludes map generation)")
+          "(us/step: per step simulated, map generation excluded; ours runs a naive "
+          "method's episode once for both thetas)")
     print(f"ours, literal generator: {ours_maps(5, 'literal') * 1e3:.1f} ms/map")
 
     if args.full:

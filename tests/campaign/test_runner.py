@@ -174,3 +174,63 @@ def test_belief_grid_holds_the_default_campaign_bit_for_bit() -> None:
         matched = [r for r in run_trial(grid, trial)
                    if r["belief_theta"] == r["theta"] and r["theta"] in plain.thetas]
         assert matched == run_trial(plain, trial)
+
+
+def test_naive_outcome_equals_only_where_a_naive_method_cannot_tell() -> None:
+    base = EpisodeConfig(visibility=VisibilityModel(theta=0.7))
+    low = EpisodeConfig(visibility=VisibilityModel(theta=0.2))
+    assert base.naive_outcome_equals(low) and low.naive_outcome_equals(base)
+    # a found test above level 0 sees base_alpha(1), which depends on theta
+    high_find = EpisodeConfig(found_max_level=1, visibility=VisibilityModel(theta=0.7))
+    assert not high_find.naive_outcome_equals(
+        EpisodeConfig(found_max_level=1, visibility=VisibilityModel(theta=0.2)))
+    assert high_find.naive_outcome_equals(
+        EpisodeConfig(found_max_level=1, visibility=VisibilityModel(theta=0.7)))
+    for other in (EpisodeConfig(max_steps=299, visibility=VisibilityModel(theta=0.2)),
+                  EpisodeConfig(visibility=VisibilityModel(theta=0.2, nu_sd=0.03)),
+                  EpisodeConfig(visibility=VisibilityModel(theta=0.2, threshold=41)),
+                  EpisodeConfig(start_level=4, visibility=VisibilityModel(theta=0.2)),
+                  EpisodeConfig(footprint=Footprint(image_px=24),
+                                visibility=VisibilityModel(theta=0.2))):
+        assert not base.naive_outcome_equals(other), other
+
+
+def test_a_naive_episode_is_the_same_under_both_paper_thetas() -> None:
+    """What the campaign relies on to run a naive method once per trial for both thetas,
+    checked on the plain path: each theta's own run_episode gives the same result."""
+    configs = [EpisodeConfig(visibility=VisibilityModel.preset(p, t))
+               for p in ("calibrated", "paper") for t in (0.7, 0.2)]
+    assert configs[0].naive_outcome_equals(configs[1])
+    assert configs[2].naive_outcome_equals(configs[3])
+    for trial in range(6):
+        s = trial_streams(5, trial)
+        world = generate_map(np.random.default_rng(s.map))
+        for name in ("expanding_square", "lissajous", "lawnmower"):
+            res = [run_episode(world, MethodSpec.parse(name), config=c,
+                               obs_rng=np.random.default_rng(s.observation),
+                               policy_rng=np.random.default_rng(s.policy))
+                   for c in configs]
+            for a, b in ((res[0], res[1]), (res[2], res[3])):
+                assert (a.status, a.steps, a.distance_px, a.final_x, a.final_y,
+                        a.final_level) == (b.status, b.steps, b.distance_px, b.final_x,
+                                           b.final_y, b.final_level)
+
+
+def test_run_trial_runs_a_naive_method_once_for_both_thetas(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    from uav_soil.campaign import runner
+
+    calls: list[str] = []
+    real = runner._episode
+
+    def counting(s, world, spec, *args, **kw):  # type: ignore[no-untyped-def]
+        calls.append(spec.name)
+        return real(s, world, spec, *args, **kw)
+
+    monkeypatch.setattr(runner, "_episode", counting)
+    cfg = CampaignConfig(trials=3, belief_thetas=(0.2, 0.7))
+    rows = run_trial(cfg, 1)
+    assert len(rows) == len(cfg.methods) * 2 * 2
+    naive = [m for m in cfg.method_names if MethodSpec.parse(m).kind == "naive"]
+    assert naive and all(calls.count(m) == 1 for m in naive)
+    assert all(calls.count(m) == 4 for m in cfg.method_names if m not in naive)

@@ -14,7 +14,7 @@ import logging
 import math
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
@@ -91,6 +91,13 @@ class _Setup:
             t: HeuristicConfig(theta=t, on_sighting=cfg.on_sighting, f_means=cfg.f_means)
             for t in {*cfg.thetas, *cfg.belief_thetas}
         }
+        # A naive method's episode under a theta that differs from an earlier one only where
+        # a naive method cannot see it (the paper's two thetas) is that one's: run it once.
+        self.naive_twin = {
+            t: next(u for u in cfg.thetas
+                    if self.episode_configs[u].naive_outcome_equals(self.episode_configs[t]))
+            for t in cfg.thetas
+        }
         self.seek = SeekConfig()
         self.draws = ObservationDraws(image_px=next(iter(self.episode_configs.values()))
                                       .footprint.image_px)
@@ -150,28 +157,21 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     draws = (s.draws.start(obs_rng) if s.use_fast and ObservationDraws.supports(obs_rng)
              else None)
     rows: list[Row] = []
+    naive: dict[tuple[str, float], tuple[str, int, float, float, float, int]] = {}
     views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP,  # this map's episodes
                       crop_px=fp.crop_px(LEVELS))
     for theta in cfg.thetas:
         for belief in cfg.belief_thetas or (theta,):
             heuristic = s.heuristics[belief]
             for spec in s.specs:
-                # Every episode starts both streams afresh (common random numbers): the same
-                # Generators rewound, as new ones would be but cheaper to hand to numba.
-                obs_rng.bit_generator.state = obs_state
-                policy_rng.bit_generator.state = policy_state
-                wps = s.waypoints(spec, world)
-                # The compiled loop gives run_episode's results bit for bit (tests/campaign)
-                # for every method when numba is installed.
-                fast = run_fast(world, spec, s.episode_configs[theta], heuristic, wps,
-                                obs_rng, policy_rng, views, seek=s.seek,
-                                draws=draws) if s.use_fast else None
+                # a naive method ignores the belief, and maybe the theta (Setup.naive_twin)
+                twin = (spec.name, s.naive_twin[theta]) if spec.kind == "naive" else None
+                fast = naive.get(twin) if twin is not None else None
                 if fast is None:
-                    r = run_episode(world, spec, config=s.episode_configs[theta],
-                                    obs_rng=obs_rng, policy_rng=policy_rng, heuristic=heuristic,
-                                    waypoints=wps, seek=s.seek)
-                    fast = (r.status, r.steps, r.distance_px, r.final_x, r.final_y,
-                            r.final_level)
+                    fast = _episode(s, world, spec, theta, heuristic, obs_rng, policy_rng,
+                                    obs_state, policy_state, views, draws)
+                    if twin is not None:
+                        naive[twin] = fast
                 status, steps, dist, fx, fy, flevel = fast
                 rows.append({
                     "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
@@ -182,6 +182,29 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
                     "bound_steps": bound.steps, "bound_distance": bound.distance_px,
                 })
     return rows
+
+
+def _episode(s: _Setup, world: SoilMap, spec: MethodSpec, theta: float,
+             heuristic: HeuristicConfig, obs_rng: np.random.Generator,
+             policy_rng: np.random.Generator, obs_state: Mapping[str, Any],
+             policy_state: Mapping[str, Any], views: ViewCache, draws: ObservationDraws | None
+             ) -> tuple[str, int, float, float, float, int]:
+    """One episode of a trial: (status, steps, distance, x, y, level)."""
+    # Every episode starts both streams afresh (common random numbers): the same
+    # Generators rewound, as new ones would be but cheaper to hand to numba.
+    obs_rng.bit_generator.state = obs_state
+    policy_rng.bit_generator.state = policy_state
+    wps = s.waypoints(spec, world)
+    # The compiled loop gives run_episode's results bit for bit (tests/campaign) for every
+    # method when numba is installed.
+    fast = run_fast(world, spec, s.episode_configs[theta], heuristic, wps, obs_rng,
+                    policy_rng, views, seek=s.seek, draws=draws) if s.use_fast else None
+    if fast is None:
+        r = run_episode(world, spec, config=s.episode_configs[theta], obs_rng=obs_rng,
+                        policy_rng=policy_rng, heuristic=heuristic, waypoints=wps,
+                        seek=s.seek)
+        fast = (r.status, r.steps, r.distance_px, r.final_x, r.final_y, r.final_level)
+    return fast
 
 
 def run_batch(cfg_json: dict[str, Any], trials: Sequence[int], use_fast: bool = True

@@ -10,6 +10,7 @@ footprint side in pixels (one level = 6.25 px).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -58,6 +59,27 @@ class EpisodeConfig:
             raise ConfigError(f"found_max_level must be in 0..{LEVELS}")
         if not 0 <= self.start_level <= LEVELS:
             raise ConfigError(f"start_level must be in 0..{LEVELS}, got {self.start_level}")
+
+    def naive_outcome_equals(self, other: EpisodeConfig) -> bool:
+        """Whether a naive method's episode ends exactly alike under this config and
+        ``other``, on any map and from any streams.
+
+        A naive method flies its pattern whatever it sees: its path, step count, distance,
+        truncation and the draws each observation takes do not depend on the visibility.
+        Only the found test reads an observation, and only at levels up to
+        ``found_max_level``, where the noise weight is ``base_alpha(level)``. So configs
+        that differ in the visibility's theta alone give the same episode when their
+        ``base_alpha`` agrees at those levels: at level 0 it is sigmoid(0) = 0.5 for every
+        theta, so the paper's two visibilities give their naive methods the same episode.
+        Any other difference (a field of either dataclass, added later too) answers False.
+        """
+        mine, theirs = self.visibility, other.visibility
+        if dataclasses.replace(self, visibility=theirs) != other:
+            return False
+        if dataclasses.replace(mine, theta=theirs.theta) != theirs:
+            return False
+        return all(mine.base_alpha(lv) == theirs.base_alpha(lv)
+                   for lv in range(self.found_max_level + 1))
 
 
 @dataclass(frozen=True, slots=True)
