@@ -33,13 +33,14 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import cv2
 import numpy as np
 
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.runner import fast_available, run_campaign, run_trial, trial_streams
-from uav_soil.search.policy import PAPER_METHODS, MethodSpec
+from uav_soil.search.policy import PAPER_METHODS
 from uav_soil.world.soilmap import MapConfig, generate_map
 
 THETAS = (0.7, 0.2)
@@ -190,19 +191,30 @@ def _split(n: int, workers: int) -> list[range]:
 
 def ours_in_process(trials: int) -> tuple[int, int, int, float]:
     """(episodes, steps, steps simulated, seconds) of the paper's 4 methods x 2 thetas, one
-    process."""
+    process. A trial runs fewer episodes than it has rows: a naive method's serves both
+    thetas, and a heuristic's that never asked its pattern for a waypoint serves the other
+    pattern's too; the steps simulated are those of the episodes run."""
+    from uav_soil.campaign import runner
+
     cv2.setNumThreads(0)
     cfg = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS)
     run_trial(cfg, 0)  # compile / load the numba cache
-    t0 = time.perf_counter()
-    rows = [r for t in range(trials) for r in run_trial(cfg, t)]
-    wall = time.perf_counter() - t0
-    # The steps simulated: a naive method's episode is run once for both thetas (it cannot
-    # tell them apart) and its second row reuses it.
-    simulated = [r for r in rows
-                 if MethodSpec.parse(r["method"]).kind != "naive" or r["theta"] == THETAS[0]]
-    return (len(rows), sum(r["steps"] for r in rows), sum(r["steps"] for r in simulated),
-            wall)
+    simulated = [0]
+    real = runner._episode
+
+    def counted(*args: Any) -> tuple[str, int, float, float, float, int]:
+        out = real(*args)
+        simulated[0] += out[1]
+        return out
+
+    runner._episode = counted
+    try:
+        t0 = time.perf_counter()
+        rows = [r for t in range(trials) for r in run_trial(cfg, t)]
+        wall = time.perf_counter() - t0
+    finally:
+        runner._episode = real
+    return len(rows), sum(r["steps"] for r in rows), simulated[0], wall
 
 
 def reference_run(trials: int, workers: int) -> int:
@@ -310,8 +322,9 @@ def main() -> None:
           f"{o_map * 1e3:7.1f} {o_steps / o_ep:9.1f}")
     print(f"speed-up: {(o_ep / o_wall1) / (r_ep / r_wall1):.1f}x on one core, "
           f"{(o_ep_w / o_wall) / (r_ep_w / r_wall):.1f}x with {w} workers "
-          "(us/step: per step simulated, map generation excluded; ours runs a naive "
-          "method's episode once for both thetas)")
+          f"(us/step: per step simulated, map generation excluded; ours simulated "
+          f"{o_simulated / o_steps:.0%} of its rows' steps, the rest are episodes that stand "
+          "for others)")
     print(f"ours, literal generator: {ours_maps(5, 'literal') * 1e3:.1f} ms/map")
 
     if args.full:

@@ -216,21 +216,45 @@ def test_a_naive_episode_is_the_same_under_both_paper_thetas() -> None:
                                            b.final_y, b.final_level)
 
 
-def test_run_trial_runs_a_naive_method_once_for_both_thetas(monkeypatch: pytest.MonkeyPatch
-                                                            ) -> None:
+def test_run_trial_runs_what_another_episode_cannot_stand_for(monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    """A naive method runs once for every theta and belief; a heuristic of another pattern
+    runs unless the same kind's episode never asked its pattern for a waypoint; the rows
+    stay the plain path's (which runs every heuristic)."""
     from uav_soil.campaign import runner
 
-    calls: list[str] = []
+    calls: list[tuple[str, float, float]] = []
     real = runner._episode
 
-    def counting(s, world, spec, *args, **kw):  # type: ignore[no-untyped-def]
-        calls.append(spec.name)
-        return real(s, world, spec, *args, **kw)
+    def counting(s, world, spec, theta, heuristic, *args):  # type: ignore[no-untyped-def]
+        out = real(s, world, spec, theta, heuristic, *args)
+        calls.append((spec.name, theta, heuristic.theta, list(args[-1])))
+        return out
 
     monkeypatch.setattr(runner, "_episode", counting)
-    cfg = CampaignConfig(trials=3, belief_thetas=(0.2, 0.7))
-    rows = run_trial(cfg, 1)
-    assert len(rows) == len(cfg.methods) * 2 * 2
-    naive = [m for m in cfg.method_names if MethodSpec.parse(m).kind == "naive"]
-    assert naive and all(calls.count(m) == 1 for m in naive)
-    assert all(calls.count(m) == 4 for m in cfg.method_names if m not in naive)
+    cfg = CampaignConfig(trials=40, belief_thetas=(0.2, 0.7),
+                         methods=("lissajous", "expanding_square", "heuristic+lissajous",
+                                  "heuristic+expanding_square", "heuristic+lawnmower",
+                                  "ours+lissajous", "ours+lawnmower"))
+    stood_in = 0
+    for trial in range(0, 40, 4):
+        calls.clear()
+        rows = run_trial(cfg, trial)
+        assert len(rows) == len(cfg.methods) * 2 * 2
+        names = [c[0] for c in calls]
+        assert names.count("lissajous") == names.count("expanding_square") == 1
+        for theta in cfg.thetas:
+            for belief in cfg.belief_thetas:
+                for kind, patterns in (("heuristic", ("lissajous", "expanding_square",
+                                                      "lawnmower")),
+                                       ("ours", ("lissajous", "lawnmower"))):
+                    run = [c for c in calls if c[1:3] == (theta, belief)
+                           and c[0].startswith(kind + "+")]
+                    assert run[0][0] == f"{kind}+{patterns[0]}"  # the first always runs
+                    # after one that read no waypoint, none of the kind runs
+                    first_free = next((i for i, c in enumerate(run) if c[3] == [0]), None)
+                    assert len(run) == (len(patterns) if first_free is None
+                                        else first_free + 1)
+                    stood_in += len(patterns) - len(run)
+        assert rows == run_trial(cfg, trial, use_fast=False)
+    assert stood_in > 0  # the maps gave it something to skip

@@ -157,21 +157,28 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     draws = (s.draws.start(obs_rng) if s.use_fast and ObservationDraws.supports(obs_rng)
              else None)
     rows: list[Row] = []
-    naive: dict[tuple[str, float], tuple[str, int, float, float, float, int]] = {}
+    # Episodes that stand for others (the same result, bit for bit, without running them):
+    # a naive method's under a theta it cannot tell apart (Setup.naive_twin) and under any
+    # belief, which it ignores; and a heuristic's or ours' that never asked its pattern for
+    # a waypoint, for the same kind with the other patterns.
+    ran: dict[tuple[Any, ...], tuple[str, int, float, float, float, int]] = {}
+    reads: list[int] = []
     views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP,  # this map's episodes
                       crop_px=fp.crop_px(LEVELS))
     for theta in cfg.thetas:
         for belief in cfg.belief_thetas or (theta,):
             heuristic = s.heuristics[belief]
             for spec in s.specs:
-                # a naive method ignores the belief, and maybe the theta (Setup.naive_twin)
-                twin = (spec.name, s.naive_twin[theta]) if spec.kind == "naive" else None
-                fast = naive.get(twin) if twin is not None else None
+                naive = spec.kind == "naive"
+                key = ((spec.name, s.naive_twin[theta]) if naive
+                       else (spec.kind, theta, belief))
+                fast = ran.get(key)
                 if fast is None:
+                    reads.clear()
                     fast = _episode(s, world, spec, theta, heuristic, obs_rng, policy_rng,
-                                    obs_state, policy_state, views, draws)
-                    if twin is not None:
-                        naive[twin] = fast
+                                    obs_state, policy_state, views, draws, reads)
+                    if naive or reads == [0]:
+                        ran[key] = fast
                 status, steps, dist, fx, fy, flevel = fast
                 rows.append({
                     "trial": trial, "seed": f"{cfg.seed}/{trial}", "method": spec.name,
@@ -187,9 +194,10 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
 def _episode(s: _Setup, world: SoilMap, spec: MethodSpec, theta: float,
              heuristic: HeuristicConfig, obs_rng: np.random.Generator,
              policy_rng: np.random.Generator, obs_state: Mapping[str, Any],
-             policy_state: Mapping[str, Any], views: ViewCache, draws: ObservationDraws | None
-             ) -> tuple[str, int, float, float, float, int]:
-    """One episode of a trial: (status, steps, distance, x, y, level)."""
+             policy_state: Mapping[str, Any], views: ViewCache, draws: ObservationDraws | None,
+             pattern_reads: list[int]) -> tuple[str, int, float, float, float, int]:
+    """One episode of a trial: (status, steps, distance, x, y, level). The compiled loop
+    appends to ``pattern_reads`` how many waypoints it asked of the pattern."""
     # Every episode starts both streams afresh (common random numbers): the same
     # Generators rewound, as new ones would be but cheaper to hand to numba.
     obs_rng.bit_generator.state = obs_state
@@ -198,7 +206,8 @@ def _episode(s: _Setup, world: SoilMap, spec: MethodSpec, theta: float,
     # The compiled loop gives run_episode's results bit for bit (tests/campaign) for every
     # method when numba is installed.
     fast = run_fast(world, spec, s.episode_configs[theta], heuristic, wps, obs_rng,
-                    policy_rng, views, seek=s.seek, draws=draws) if s.use_fast else None
+                    policy_rng, views, seek=s.seek, draws=draws,
+                    pattern_reads=pattern_reads) if s.use_fast else None
     if fast is None:
         r = run_episode(world, spec, config=s.episode_configs[theta], obs_rng=obs_rng,
                         policy_rng=policy_rng, heuristic=heuristic, waypoints=wps,

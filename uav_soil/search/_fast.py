@@ -705,7 +705,9 @@ def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
     Per step, as run_episode: the view, then the observation's draws from the observation
     stream's raw 64-bit outputs ``raw`` at ``cur[0]`` (what its Generator would give:
     ``normal(0, nu_sd)``, then ``random((n, n))``); then threshold, decide and move.
-    ``cur[1]`` counts the observations made (the first one is the start's).
+    ``cur[1]`` counts the observations made (the first one is the start's), ``cur[2]`` the
+    waypoints asked of the pattern by a heuristic or ours (every _EXPLORE; a naive method
+    reads one every step).
     """
     n = store.shape[1]
     nn = n * n
@@ -729,6 +731,7 @@ def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
         cur[1] += 1
         code = _observe_decide(view, alpha, uni, first, fl, it, wps, pol, work)
         if code == _EXPLORE:
+            cur[2] += 1
             code = _explore(_hypot(fl[3], fl[4]), fl, it)
         if code != _RUNNING:  # _DONE, or _DEEPEST for the caller
             return code

@@ -188,6 +188,7 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
              obs_rng: np.random.Generator, policy_rng: np.random.Generator,
              views: ViewCache | None = None,
              seek: Any = None, draws: ObservationDraws | None = None,
+             pattern_reads: list[int] | None = None,
              ) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
     cover the case (numba missing; an observation stream other than PCG64).
@@ -197,7 +198,10 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     ``seek`` is the SeekConfig of the ``seek`` methods (default: its defaults).
     ``draws``: ``obs_rng``'s outputs drawn ahead, shared with other episodes that start from
     the same state; ``obs_rng`` is then left untouched (the caller rewinds it anyway).
-    Without it ``obs_rng`` ends where :func:`run_episode` leaves it."""
+    Without it ``obs_rng`` ends where :func:`run_episode` leaves it.
+    ``pattern_reads``: gets appended how many waypoints the episode asked of its pattern
+    (naive, heuristic and ours; nothing for seek). An episode that asked none would have
+    gone the same with any pattern."""
     if not AVAILABLE:
         return None
     kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
@@ -234,8 +238,10 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
             draws = ObservationDraws(image_px=n_img).start(obs_rng)
         assert draws is not None and draws.uni.shape == (n_img, n_img), \
             "ObservationDraws made for another camera size"
-        used = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config, crop,
-                              base_alpha, views)
+        used, reads = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config,
+                                     crop, base_alpha, views)
+        if pattern_reads is not None:
+            pattern_reads.append(reads if kind else int(it[2]))  # naive: one a step
         if own:
             pcg = obs_rng.bit_generator
             assert isinstance(pcg, np.random.PCG64)
@@ -249,20 +255,21 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
 def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
                    waypoints: np.ndarray, pol: np.ndarray, draws: ObservationDraws,
                    config: Any, crop: tuple[int, ...], base_alpha: np.ndarray,
-                   views: ViewCache) -> int:
+                   views: ViewCache) -> tuple[int, int]:
     """naive, heuristic and ours: the whole loop compiled; Python only for the rare
     deepest-pixel step of a C-shaped blob (the policy's own OpenCV code) and to draw more
-    observation noise. Returns how many of the stream's outputs the episode used."""
+    observation noise. Returns how many of the stream's outputs the episode used, and how
+    many waypoints a heuristic or ours asked of the pattern."""
     crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
     scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
-    cur = np.zeros(2, np.int64)  # the next output to read; observations made
+    cur = np.zeros(3, np.int64)  # the next output to read; observations; pattern reads
     while True:
         code = _episode(mask, fl, it, work, waypoints, pol, draws.raw, cur, draws.uni, nu_sd,
                         base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
                         views.slots, views.store, views.fill, scratch, buf, acc)
         if code == _DONE:
-            return int(cur[0])
+            return int(cur[0]), int(cur[2])
         if code == _REFILL:
             draws.extend()
             continue
@@ -271,7 +278,7 @@ def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nd
         assert sighting is not None, "the compiled loop asked for the deepest pixel of nothing"
         u, v = _deepest_point(binary, sighting.contour)
         if _toward(u, v, fl, it) == _DONE:
-            return int(cur[0])
+            return int(cur[0]), int(cur[2])
 
 
 def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
