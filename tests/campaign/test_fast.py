@@ -168,7 +168,7 @@ def test_episodes_refilling_their_draws_mid_step_are_unchanged() -> None:
     from uav_soil.search.policy import HeuristicConfig, MethodSpec
     from uav_soil.world import generate_map
 
-    cfg = CampaignConfig(trials=8, seed=3, thetas=(0.2,))
+    cfg = CampaignConfig(trials=8, seed=3, thetas=(0.2,))  # the default methods, seek's too
     ref = [run_trial(cfg, t, use_fast=False) for t in range(8)]
     old = _fast_run.ObservationDraws.CHUNK
     try:
@@ -180,7 +180,8 @@ def test_episodes_refilling_their_draws_mid_step_are_unchanged() -> None:
         runner._SETUPS.clear()
     world = generate_map(np.random.default_rng(8))
     ec, hc = EpisodeConfig(), HeuristicConfig()
-    for method in ("heuristic+lissajous", "expanding_square", "ours+lissajous"):
+    for method in ("heuristic+lissajous", "expanding_square", "ours+lissajous",
+                   "seek+lissajous"):
         spec = MethodSpec.parse(method)
         a_obs, a_pol = np.random.default_rng(4), np.random.default_rng(5)
         b_obs, b_pol = np.random.default_rng(4), np.random.default_rng(5)

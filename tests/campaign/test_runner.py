@@ -220,7 +220,7 @@ def test_run_trial_runs_what_another_episode_cannot_stand_for(monkeypatch: pytes
                                                               ) -> None:
     """A naive method runs once for every theta and belief; a heuristic of another pattern
     runs unless the same kind's episode never asked its pattern for a waypoint; the rows
-    stay the plain path's (which runs every heuristic)."""
+    stay the plain path's, which runs every episode."""
     from uav_soil.campaign import runner
 
     calls: list[tuple[str, float, float]] = []
@@ -256,5 +256,7 @@ def test_run_trial_runs_what_another_episode_cannot_stand_for(monkeypatch: pytes
                     assert len(run) == (len(patterns) if first_free is None
                                         else first_free + 1)
                     stood_in += len(patterns) - len(run)
+        calls.clear()
         assert rows == run_trial(cfg, trial, use_fast=False)
+        assert len(calls) == len(rows)  # the plain path runs every episode
     assert stood_in > 0  # the maps gave it something to skip

@@ -160,7 +160,8 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
     # Episodes that stand for others (the same result, bit for bit, without running them):
     # a naive method's under a theta it cannot tell apart (Setup.naive_twin) and under any
     # belief, which it ignores; and a heuristic's or ours' that never asked its pattern for
-    # a waypoint, for the same kind with the other patterns.
+    # a waypoint, for the same kind with the other patterns. The plain path (use_fast=False)
+    # runs every episode: it is what the compiled loop and these stand-ins are tested against.
     ran: dict[tuple[Any, ...], tuple[str, int, float, float, float, int]] = {}
     reads: list[int] = []
     views = ViewCache(image_px=fp.image_px, capacity=_VIEWS_PER_MAP,  # this map's episodes
@@ -177,7 +178,7 @@ def run_trial(cfg: CampaignConfig, trial: int, *, use_fast: bool = True) -> list
                     reads.clear()
                     fast = _episode(s, world, spec, theta, heuristic, obs_rng, policy_rng,
                                     obs_state, policy_state, views, draws, reads)
-                    if naive or reads == [0]:
+                    if s.use_fast and (naive or reads == [0]):
                         ran[key] = fast
                 status, steps, dist, fx, fy, flevel = fast
                 rows.append({

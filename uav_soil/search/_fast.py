@@ -737,6 +737,53 @@ def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
             return code
 
 
+@_njit
+def _seek_observe(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
+                  raw: np.ndarray, cur: np.ndarray, uni: np.ndarray, nu_sd: float,
+                  base_alpha: np.ndarray, crop_k: np.ndarray, modes: np.ndarray,
+                  tab_i: np.ndarray, tab_a: np.ndarray, tab_lo: np.ndarray,
+                  cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
+                  fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray,
+                  act: np.ndarray) -> int:
+    """seek's half of a step, in one compiled call (its decision, ``seek.seek_step``, is
+    compiled in its own module and called from Python between two of these).
+
+    First the pending decision: when ``act[0]`` is set, Episode.step's move by ``act[1:4]``
+    (dx, dy, dlevel), which may end the episode out of bounds. Then, still running, the
+    observation as ``_episode`` makes it (the view, its draws from ``raw`` at ``cur[0]``,
+    the threshold into ``work[0]``) and the found and truncated tests. Returns _DONE,
+    _RUNNING (seek decides on ``work[0]``) or _REFILL (extend ``raw`` and call again: the
+    move is not made twice)."""
+    fs, prm, side, _, _, _, _ = _float_parts(fl)
+    ist = it[:_N_IST]
+    if act[0] != 0.0:
+        act[0] = 0.0
+        if _apply(fs, ist, side, prm[6], prm[7], act[1], act[2], int(act[3])) == _DONE:
+            return _DONE
+    n = store.shape[1]
+    nn = n * n
+    level = ist[0]
+    view = _cached_view(mask, fs[0], fs[1], level, crop_k, modes, tab_i, tab_a, tab_lo,
+                        cache_keys, cache_slot, store, fill, crop, buf, acc)
+    start = cur[0]
+    z = _standard_normal(raw, cur)
+    if math.isnan(z) or cur[0] + nn > raw.size:
+        cur[0] = start
+        return _REFILL
+    alpha = base_alpha[level] + (0.0 + nu_sd * z)
+    alpha = min(1.0, max(0.0, alpha))
+    o = cur[0]
+    for r in range(n):
+        for c in range(n):
+            uni[r, c] = (raw[o + r * n + c] >> _U11) * _TO_DOUBLE
+    cur[0] = o + nn
+    first = cur[1] == 0
+    cur[1] += 1
+    if _observe_end(view, alpha, uni, first, prm, ist, work[0]):
+        return _DONE
+    return _RUNNING
+
+
 def largest_blob_fast(binary: np.ndarray) -> tuple[float, float, float] | None:
     """(area, u, v) of the largest external contour, or None (for the tests)."""
     if not AVAILABLE:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -17,11 +18,12 @@ from uav_soil.search._fast import (
     _N_IST,
     _N_LV,
     _REFILL,
+    _RUNNING,
     _STATUS_NAMES,
     AVAILABLE,
     RAW_DRAWS,
-    _cached_view,
     _episode,
+    _seek_observe,
     _toward,
 )
 from uav_soil.search.heuristic import largest_blob
@@ -205,11 +207,6 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     if not AVAILABLE:
         return None
     kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
-    seek_call = None
-    if kind == 3:
-        from uav_soil.search._fast_seek import seek_runner
-
-        seek_call = seek_runner(config, heuristic, seek, world, waypoints)
     template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
                                            world.height_px)
     n_img = config.footprint.image_px
@@ -230,24 +227,28 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         raise ValueError(f"ViewCache of {views.store.shape[1]} px images and "
                          f"{views.scratch.shape[0]} px crops for a {n_img} px camera "
                          f"cropping up to {max(crop)} px")
-    if seek_call is None:
-        own = draws is None
-        if own:
-            if not ObservationDraws.supports(obs_rng):
-                return None
-            draws = ObservationDraws(image_px=n_img).start(obs_rng)
-        assert draws is not None and draws.uni.shape == (n_img, n_img), \
-            "ObservationDraws made for another camera size"
+    own = draws is None
+    if own:
+        if not ObservationDraws.supports(obs_rng):
+            return None
+        draws = ObservationDraws(image_px=n_img).start(obs_rng)
+    assert draws is not None and draws.uni.shape == (n_img, n_img), \
+        "ObservationDraws made for another camera size"
+    if kind == 3:
+        from uav_soil.search._fast_seek import seek_runner
+
+        decide, act = seek_runner(config, heuristic, seek, world, waypoints, work)
+        used = _seek_loop(mask, fl, it, work, draws, config, crop, base_alpha, views, decide,
+                          act)
+    else:
         used, reads = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config,
                                      crop, base_alpha, views)
         if pattern_reads is not None:
             pattern_reads.append(reads if kind else int(it[2]))  # naive: one a step
-        if own:
-            pcg = obs_rng.bit_generator
-            assert isinstance(pcg, np.random.PCG64)
-            pcg.advance(used)  # as if the episode had drawn from it
-    else:
-        _seek_loop(mask, fl, it, work, obs_rng, config, crop, base_alpha, views, seek_call)
+    if own:
+        pcg = obs_rng.bit_generator
+        assert isinstance(pcg, np.random.PCG64)
+        pcg.advance(used)  # as if the episode had drawn from it
     return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
             int(it[0]))
 
@@ -282,28 +283,26 @@ def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nd
 
 
 def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-               obs_rng: np.random.Generator, config: Any, crop: tuple[int, ...],
-               base_alpha: np.ndarray, views: ViewCache, seek_call: Any) -> None:
-    """seek: the compiled view, the draws in Python, its compiled step (``_fast_seek``)."""
-    n_img = config.footprint.image_px
-    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, n_img)
+               draws: ObservationDraws, config: Any, crop: tuple[int, ...],
+               base_alpha: np.ndarray, views: ViewCache,
+               decide: Callable[[np.ndarray, np.ndarray], None], act: np.ndarray) -> int:
+    """seek: the move and the observation compiled (``_fast._seek_observe``), its decision
+    compiled in its own module (``_fast_seek``), two calls a step. Returns how many of the
+    stream's outputs the episode used."""
+    crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
     scratch, buf, acc = views.scratch, views.buf, views.acc
-    nu_sd = config.visibility.nu_sd
-    normal, uniform = obs_rng.normal, obs_rng.random
-    uni = np.empty((n_img, n_img))
-    first = True
+    nu_sd = float(config.visibility.nu_sd)
+    cur = np.zeros(2, np.int64)  # the next output to read; observations made
     while True:
-        level = int(it[0])
-        view = _cached_view(mask, float(fl[0]), float(fl[1]), level, crop_k, modes, tab_i,
-                            tab_a, tab_lo, views.keys, views.slots, views.store, views.fill,
-                            scratch, buf, acc)
-        # VisibilityModel.observe's draws: nu, then the noise uniforms.
-        alpha = min(1.0, max(0.0, base_alpha[level] + float(normal(0.0, nu_sd))))
-        uniform(out=uni)  # fills in place: the same numbers as random(shape)
-        code = seek_call(view, alpha, uni, first, fl, it, work)
-        first = False
-        if code == _DONE:
-            return
+        code = _seek_observe(mask, fl, it, work, draws.raw, cur, draws.uni, nu_sd,
+                             base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
+                             views.slots, views.store, views.fill, scratch, buf, acc, act)
+        if code == _RUNNING:
+            decide(fl, it)
+        elif code == _REFILL:
+            draws.extend()
+        else:
+            return int(cur[0])
 
 
 _NO_DRAWS = np.zeros(1)
