@@ -77,3 +77,17 @@ def test_warm_up_stops_when_a_trial_caches_nothing_more(monkeypatch: pytest.Monk
     monkeypatch.setattr(runner, "run_trial", lambda cfg, t, **kw: calls.append(t) or real(cfg, t))
     _compile.warm_up()
     assert calls == [0, 1]
+
+
+def test_the_seek_loops_cache_goes_stale_with_its_callees_files() -> None:
+    """numba checks a cached function against its own file only; the seek loop calls
+    compiled code in _fast.py and seek.py, so its stamp carries their hashes too."""
+    import hashlib
+    from pathlib import Path
+
+    from uav_soil.search import _fast, _fast_seek, seek
+
+    assert _fast_seek.DEPENDENCIES_STAMPED, "numba's cache internals changed: see _fast_seek"
+    stamp = _fast_seek.seek_episode._cache._cache_file._source_stamp
+    assert stamp[1:] == tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()
+                              for m in (_fast, seek))

@@ -20,7 +20,7 @@ _MAX_WARM_TRIALS = 20
 def _cache_state() -> tuple[int, int] | None:
     """(compiled functions with a current cache entry, compiled functions), or None when
     numba is missing or its cache cannot be inspected."""
-    from uav_soil.search import _fast, bound, seek
+    from uav_soil.search import _fast, _fast_seek, bound, seek
     from uav_soil.world import _upsample
 
     if not _fast.AVAILABLE:
@@ -28,10 +28,9 @@ def _cache_state() -> tuple[int, int] | None:
     try:
         from numba.core.registry import CPUDispatcher
 
-        dispatchers: list[Any] = [v for module in (_fast, bound, seek)
-                                  for v in vars(module).values()
-                                  if isinstance(v, CPUDispatcher)]
-        dispatchers += _upsample.compiled_passes()
+        found = {id(v): v for module in (_fast, _fast_seek, bound, seek)
+                 for v in vars(module).values() if isinstance(v, CPUDispatcher)}
+        dispatchers: list[Any] = [*found.values(), *_upsample.compiled_passes()]
         # numba's index loader returns {} for a missing or stale (source changed) index.
         warm = sum(1 for d in dispatchers if d._cache._cache_file._load_index())
         return warm, len(dispatchers)

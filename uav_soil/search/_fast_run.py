@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -18,12 +17,10 @@ from uav_soil.search._fast import (
     _N_IST,
     _N_LV,
     _REFILL,
-    _RUNNING,
     _STATUS_NAMES,
     AVAILABLE,
     RAW_DRAWS,
     _episode,
-    _seek_observe,
     _toward,
 )
 from uav_soil.search.heuristic import largest_blob
@@ -237,9 +234,8 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     if kind == 3:
         from uav_soil.search._fast_seek import seek_runner
 
-        decide, act = seek_runner(config, heuristic, seek, world, waypoints, work)
-        used = _seek_loop(mask, fl, it, work, draws, config, crop, base_alpha, views, decide,
-                          act)
+        used = _seek_loop(mask, fl, it, work, draws, config, crop, base_alpha, views,
+                          seek_runner(config, heuristic, seek, world, waypoints))
     else:
         used, reads = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config,
                                      crop, base_alpha, views)
@@ -284,25 +280,23 @@ def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nd
 
 def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
                draws: ObservationDraws, config: Any, crop: tuple[int, ...],
-               base_alpha: np.ndarray, views: ViewCache,
-               decide: Callable[[np.ndarray, np.ndarray], None], act: np.ndarray) -> int:
-    """seek: the move and the observation compiled (``_fast._seek_observe``), its decision
-    compiled in its own module (``_fast_seek``), two calls a step. Returns how many of the
-    stream's outputs the episode used."""
+               base_alpha: np.ndarray, views: ViewCache, run: Any) -> int:
+    """seek: the whole loop compiled (``_fast_seek.seek_episode``); Python only to draw
+    more observation noise. Returns how many of the stream's outputs the episode used."""
+    from uav_soil.search._fast_seek import seek_episode
+
     crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
     scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
     cur = np.zeros(2, np.int64)  # the next output to read; observations made
     while True:
-        code = _seek_observe(mask, fl, it, work, draws.raw, cur, draws.uni, nu_sd,
-                             base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
-                             views.slots, views.store, views.fill, scratch, buf, acc, act)
-        if code == _RUNNING:
-            decide(fl, it)
-        elif code == _REFILL:
-            draws.extend()
-        else:
+        code = seek_episode(mask, fl, it, work, draws.raw, cur, draws.uni, nu_sd, base_alpha,
+                            crop_k, modes, tab_i, tab_a, tab_lo, views.keys, views.slots,
+                            views.store, views.fill, scratch, buf, acc, run.act, run.prm,
+                            run.wps, run.ist, run.exx, run.exy, run.seen, run.soil)
+        if code != _REFILL:
             return int(cur[0])
+        draws.extend()
 
 
 _NO_DRAWS = np.zeros(1)

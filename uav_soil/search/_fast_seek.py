@@ -1,20 +1,28 @@
-"""The compiled loop's ``seek`` step (see :mod:`uav_soil.search._fast`).
+"""The compiled loop's ``seek`` episodes (see :mod:`uav_soil.search._fast`).
 
 The decision is :func:`uav_soil.search.seek.seek_step` compiled from the same source the
-plain path interprets. A step is two compiled calls from Python: ``_fast._seek_observe``
-(the previous decision's move, then the observation and its tests) and this decision
-(see ``decide``). Not one compiled caller: numba's cache does not track a callee in
-another module, so a caller cached here could run a stale ``seek_step``.
+plain path interprets. :func:`seek_episode` runs an episode's steps in one compiled call:
+``_fast._seek_observe`` (the previous decision's move, then the observation and its
+tests), then the decision, until the episode ends or needs more draws.
+
+numba's cache checks only the file of the function it caches, not the files of the
+compiled functions it calls: edited, ``_fast.py`` or ``seek.py`` would leave a cached
+``seek_episode`` running their old code. Its cache index is therefore stamped with the
+hashes of those two files as well (a private numba detail; ``DEPENDENCIES_STAMPED`` says
+whether it took, and a test fails when it does not).
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+import hashlib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uav_soil.search import _fast, seek
+from uav_soil.search._fast import _RUNNING, AVAILABLE, _seek_observe
 from uav_soil.search.seek import (
     SEEK_CAPACITY,
     SeekConfig,
@@ -24,7 +32,7 @@ from uav_soil.search.seek import (
 )
 from uav_soil.world.camera import LEVELS
 
-__all__ = ["seek_runner"]
+__all__ = ["DEPENDENCIES_STAMPED", "SeekRun", "seek_episode", "seek_runner"]
 
 
 @functools.lru_cache(maxsize=32)
@@ -35,26 +43,71 @@ def _tables(seek: SeekConfig, theta: float, footprint: Any, width: int, height: 
                        max_step_px=float(footprint.crop_px(LEVELS)))
 
 
-def seek_runner(config: Any, heuristic: Any, seek: SeekConfig | None, world: Any,
-                waypoints: np.ndarray, work: np.ndarray
-                ) -> tuple[Callable[[np.ndarray, np.ndarray], None], np.ndarray]:
-    """A fresh episode's decision ``decide(fl, it)`` on the thresholded image in ``work[0]``,
-    and the ``act`` array it fills for ``_fast._seek_observe``: pending flag, dx, dy,
-    dlevel."""
-    sprm = _tables(seek or SeekConfig(), heuristic.theta, config.footprint, world.width_px,
-                   world.height_px)
-    st = SeekState.new(sprm, config.footprint.image_px, SEEK_CAPACITY)
-    ex = np.stack((st.exx, st.exy))
-    wps = np.ascontiguousarray(waypoints, np.float64)
-    act = np.zeros(4)
-    ist_s, seen, soil, out = st.ist, st.seen, st.soil, act[1:]
-    exx, exy = ex[0], ex[1]
-    image = work[0, 1:-1, 1:-1]
+class SeekRun:
+    """A fresh seek episode's decision state: the tables, its memory, and ``act`` (the
+    pending flag, then dx, dy, dlevel of the last decision)."""
 
-    def decide(fl: np.ndarray, it: np.ndarray) -> None:
+    def __init__(self, config: Any, heuristic: Any, seek_cfg: SeekConfig | None, world: Any,
+                 waypoints: np.ndarray) -> None:
+        self.prm = _tables(seek_cfg or SeekConfig(), heuristic.theta, config.footprint,
+                           world.width_px, world.height_px)
+        st = SeekState.new(self.prm, config.footprint.image_px, SEEK_CAPACITY)
+        self.wps = np.ascontiguousarray(waypoints, np.float64)
+        self.ist, self.seen, self.soil = st.ist, st.seen, st.soil
+        self.exx, self.exy = st.exx, st.exy
+        self.act = np.zeros(4)
+
+
+def seek_runner(config: Any, heuristic: Any, seek_cfg: SeekConfig | None, world: Any,
+                waypoints: np.ndarray) -> SeekRun:
+    return SeekRun(config, heuristic, seek_cfg, world, waypoints)
+
+
+def _seek_episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
+                  raw: np.ndarray, cur: np.ndarray, uni: np.ndarray, nu_sd: float,
+                  base_alpha: np.ndarray, crop_k: np.ndarray, modes: np.ndarray,
+                  tab_i: np.ndarray, tab_a: np.ndarray, tab_lo: np.ndarray,
+                  cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
+                  fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray,
+                  act: np.ndarray, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
+                  exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray
+                  ) -> int:
+    """Steps until the episode ends (_DONE) or needs more draws (_REFILL: extend ``raw``
+    and call again)."""
+    image = work[0, 1:-1, 1:-1]
+    out = act[1:]
+    while True:
+        code = _seek_observe(mask, fl, it, work, raw, cur, uni, nu_sd, base_alpha, crop_k,
+                             modes, tab_i, tab_a, tab_lo, cache_keys, cache_slot, store, fill,
+                             crop, buf, acc, act)
+        if code != _RUNNING:
+            return code
         # yaw 0, as SearchPolicy computes it: cos(radians(0)) = 1.0, sin = 0.0
-        seek_step_compiled(image, fl[0], fl[1], int(it[0]), 1.0, 0.0, sprm, wps, ist_s, exx,
-                           exy, seen, soil, out)
+        seek_step_compiled(image, fl[0], fl[1], it[0], 1.0, 0.0, prm, wps, ist, exx, exy,
+                           seen, soil, out)
         act[0] = 1.0
 
-    return decide, act
+
+def _stamp_with_callees(dispatcher: Any, *modules: Any) -> bool:
+    """Add the hashes of ``modules``' files to the stamp numba checks the cached
+    ``dispatcher`` against (its own file's hash): a change in any of them makes the cache
+    stale. False when numba's internals differ from those this expects."""
+    try:
+        cache_file = dispatcher._cache._cache_file
+        own = cache_file._source_stamp
+    except AttributeError:
+        return False
+    digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in modules)
+    cache_file._source_stamp = (own, *digests)
+    return True
+
+
+seek_episode: Any = None
+"""The compiled :func:`_seek_episode` (None without numba)."""
+DEPENDENCIES_STAMPED = False
+"""Whether ``seek_episode``'s cache is stamped with its callees' files too."""
+if AVAILABLE:
+    import numba
+
+    seek_episode = numba.njit(cache=True, nogil=True)(_seek_episode)
+    DEPENDENCIES_STAMPED = _stamp_with_callees(seek_episode, _fast, seek)
