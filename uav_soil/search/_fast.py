@@ -20,7 +20,9 @@ plain path.
 
 Every compiled function that calls another lives in this module: numba's cache checks only
 the file of the cached function, so a compiled caller in another module could go on running
-a stale callee after an edit. The Python driver is in ``_fast_run`` and ``_fast_seek``.
+a stale callee after an edit. The one exception is seek's loop, ``_fast_seek.seek_episode``,
+which calls ``seek.seek_step`` and ``_seek_observe`` here: its cache is stamped with both
+files' hashes. The Python driver is in ``_fast_run``.
 """
 
 from __future__ import annotations
