@@ -333,7 +333,8 @@ def main() -> None:
         rows = run_campaign(cfg, workers=w)
         wall = time.perf_counter() - t0
         print(f"full default campaign: {args.full} trials, {len(rows)} episodes "
-              f"({sum(r['method'] != 'ours+lissajous' for r in rows)} paper episodes + ours) "
+              f"({sum(r['method'] in PAPER_METHODS for r in rows)} of the paper's methods, "
+              f"the rest ours and seek) "
               f"in {wall:.1f} s wall, {len(rows) / wall:.0f} episodes/s, {w} workers")
 
 
