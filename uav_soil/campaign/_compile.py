@@ -28,8 +28,10 @@ def _cache_state() -> tuple[int, int] | None:
     try:
         from numba.core.registry import CPUDispatcher
 
+        # not the helpers numba inlines into their callers: they are never compiled alone
         found = {id(v): v for module in (_fast, _fast_seek, bound, seek)
-                 for v in vars(module).values() if isinstance(v, CPUDispatcher)}
+                 for v in vars(module).values() if isinstance(v, CPUDispatcher)
+                 and v.targetoptions.get("inline") != "always"}
         dispatchers: list[Any] = [*found.values(), *_upsample.compiled_passes()]
         # numba's index loader returns {} for a missing or stale (source changed) index.
         warm = sum(1 for d in dispatchers if d._cache._cache_file._load_index())

@@ -78,6 +78,12 @@ def _njit(f: Any) -> Any:
     return numba.njit(cache=True, nogil=True)(f) if AVAILABLE else f
 
 
+def _njit_inline(f: Any) -> Any:
+    """For a helper of the per-step loops: inlined where it is called (numba's IR), not a
+    call per step."""
+    return numba.njit(cache=True, nogil=True, inline="always")(f) if AVAILABLE else f
+
+
 @_njit
 def _exterior(pad: np.ndarray, ext: np.ndarray, qr: np.ndarray, qc: np.ndarray) -> None:
     """Mark the background reachable from the frame through 4-connected background."""
@@ -692,6 +698,31 @@ def _standard_normal(raw: np.ndarray, cur: np.ndarray) -> float:
                 return x
 
 
+@_njit_inline
+def _draw_observation(raw: np.ndarray, cur: np.ndarray, uni: np.ndarray, nu_sd: float,
+                      base: float) -> float:
+    """An observation's draws as VisibilityModel.observe makes them, from the raw outputs
+    ``raw`` at ``cur[0]``: returns its noise weight (``base`` + normal(0, nu_sd), clipped
+    to [0, 1]) and fills ``uni`` with its uniforms (``random((n, n))``); counts it in
+    ``cur[1]``. NaN, with ``cur`` untouched, when ``raw`` runs out first."""
+    n = uni.shape[0]
+    nn = n * n
+    start = cur[0]
+    z = _standard_normal(raw, cur)
+    if math.isnan(z) or cur[0] + nn > raw.size:
+        cur[0] = start
+        return math.nan
+    alpha = base + (0.0 + nu_sd * z)
+    alpha = min(1.0, max(0.0, alpha))
+    o = cur[0]
+    for r in range(n):
+        for c in range(n):
+            uni[r, c] = (raw[o + r * n + c] >> _U11) * _TO_DOUBLE
+    cur[0] = o + nn
+    cur[1] += 1
+    return alpha
+
+
 @_njit
 def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
              wps: np.ndarray, pol: np.ndarray, raw: np.ndarray, cur: np.ndarray,
@@ -711,27 +742,14 @@ def _episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
     waypoints asked of the pattern by a heuristic or ours (every _EXPLORE; a naive method
     reads one every step).
     """
-    n = store.shape[1]
-    nn = n * n
     while True:
         level = it[0]
         view = _cached_view(mask, fl[0], fl[1], level, crop_k, modes, tab_i, tab_a, tab_lo,
                             cache_keys, cache_slot, store, fill, crop, buf, acc)
-        start = cur[0]
-        z = _standard_normal(raw, cur)
-        if math.isnan(z) or cur[0] + nn > raw.size:
-            cur[0] = start
+        alpha = _draw_observation(raw, cur, uni, nu_sd, base_alpha[level])
+        if math.isnan(alpha):
             return _REFILL
-        alpha = base_alpha[level] + (0.0 + nu_sd * z)
-        alpha = min(1.0, max(0.0, alpha))
-        o = cur[0]
-        for r in range(n):
-            for c in range(n):
-                uni[r, c] = (raw[o + r * n + c] >> _U11) * _TO_DOUBLE
-        cur[0] = o + nn
-        first = cur[1] == 0
-        cur[1] += 1
-        code = _observe_decide(view, alpha, uni, first, fl, it, wps, pol, work)
+        code = _observe_decide(view, alpha, uni, cur[1] == 1, fl, it, wps, pol, work)
         if code == _EXPLORE:
             cur[2] += 1
             code = _explore(_hypot(fl[3], fl[4]), fl, it)
@@ -762,26 +780,13 @@ def _seek_observe(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nda
         act[0] = 0.0
         if _apply(fs, ist, side, prm[6], prm[7], act[1], act[2], int(act[3])) == _DONE:
             return _DONE
-    n = store.shape[1]
-    nn = n * n
     level = ist[0]
     view = _cached_view(mask, fs[0], fs[1], level, crop_k, modes, tab_i, tab_a, tab_lo,
                         cache_keys, cache_slot, store, fill, crop, buf, acc)
-    start = cur[0]
-    z = _standard_normal(raw, cur)
-    if math.isnan(z) or cur[0] + nn > raw.size:
-        cur[0] = start
+    alpha = _draw_observation(raw, cur, uni, nu_sd, base_alpha[level])
+    if math.isnan(alpha):
         return _REFILL
-    alpha = base_alpha[level] + (0.0 + nu_sd * z)
-    alpha = min(1.0, max(0.0, alpha))
-    o = cur[0]
-    for r in range(n):
-        for c in range(n):
-            uni[r, c] = (raw[o + r * n + c] >> _U11) * _TO_DOUBLE
-    cur[0] = o + nn
-    first = cur[1] == 0
-    cur[1] += 1
-    if _observe_end(view, alpha, uni, first, prm, ist, work[0]):
+    if _observe_end(view, alpha, uni, cur[1] == 1, prm, ist, work[0]):
         return _DONE
     return _RUNNING
 
