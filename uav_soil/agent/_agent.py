@@ -264,7 +264,8 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
     try:
         from uav_soil.agent._plot import plot_trajectory
         plot_trajectory(run_dir / "trajectory.png", mission, track, flight.stats.captures
-                        if flight else [], summary, sim_context)
+                        if flight else [], summary, sim_context,
+                        sampling=flight.sampling if flight else None)
     except Exception as exc:  # a plot must never turn a flight result into a crash
         summary["plot_error"] = str(exc)
     return FlightResult(status, code, summary, run_dir)
