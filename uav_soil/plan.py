@@ -113,7 +113,9 @@ def register(sub: Any) -> None:
         description="Plan the cells, sample points and tour of a mission's [sampling] over "
         "its field and write plan.plan (QGroundControl), plan.geojson, plan.kml, plan.png and "
         "plan.json into --out. Flies nothing. See docs/sampling.md.")
-    p.add_argument("mission", metavar="MISSION", help="mission TOML")
+    p.add_argument("mission", metavar="MISSION",
+                   help="mission TOML file, or the name of a shipped one (`uav-soil missions` "
+                   "lists them)")
     p.add_argument("--out", type=Path, default=Path("runs/plan"),
                    help="output directory (default runs/plan)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
@@ -126,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.agent._mission import load_mission
     from uav_soil.field.figure import plot_plan
     from uav_soil.field.writers import plan_geojson, plan_kml, qgc_plan, write_json
+    from uav_soil.shipped import resolve_mission
 
-    mission = load_mission(args.mission)
+    mission = load_mission(resolve_mission(args.mission))
     plan = sampling_plan(mission)
     frame, home_from = _frame(mission)
     out: Path = args.out

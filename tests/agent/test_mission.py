@@ -143,8 +143,10 @@ def test_malformed_mission_names_file_and_field(field: str, mutate, text: str) -
 
 
 def test_unreadable_and_invalid_toml(tmp_path: Path) -> None:
-    with pytest.raises(MissionError, match="cannot read"):
+    with pytest.raises(MissionError, match=r"no such file .*uav-soil missions"):
         load_mission(tmp_path / "missing.toml")
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path)  # a folder
     bad = tmp_path / "broken.toml"
     bad.write_text("[area\nnorth_min_m = ")
     with pytest.raises(MissionError) as ei:

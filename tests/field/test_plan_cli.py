@@ -119,3 +119,17 @@ def test_a_protocol_the_field_cannot_hold_is_exit_2_naming_the_mission(
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{m}: sampling:" in err[0] and "min_separation_m" in err[0]
+
+
+def test_plan_takes_a_shipped_missions_name_as_fly_does(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    """Seen: `uav-soil fly --mission grid-sampling` flies, `uav-soil plan grid-sampling`
+    answered "cannot read"."""
+    assert main(["plan", "grid-sampling", "--out", str(tmp_path / "p")]) == 0
+    assert json.loads((tmp_path / "p" / "plan.json").read_text())["sampling"]["scheme"] == \
+        "grid"
+    capsys.readouterr()
+    assert main(["plan", "no-such-mission", "--out", str(tmp_path / "q")]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-mission" in err and "uav-soil missions" in err

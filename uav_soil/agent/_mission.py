@@ -481,6 +481,9 @@ def load_mission(path: str | Path) -> Mission:
     p = Path(path)
     try:
         raw = p.read_bytes()
+    except FileNotFoundError as exc:
+        raise MissionError(str(p), "<file>", "no such file (`uav-soil missions` lists the "
+                           "shipped missions, which the commands also take by name)") from exc
     except OSError as exc:
         raise MissionError(str(p), "<file>", f"cannot read: {exc.strerror or exc}") from exc
     try:
