@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
         for m in missions:
             print(f"{m.name:<{width}}  {m.description}")
         print(f"\n{len(missions)} missions in {mission_dir()}; fly one with "
-              "`uav-soil fly --mission NAME`, copy one to edit with "
-              "`uav-soil missions --copy NAME`.")
+              "`uav-soil fly --mission NAME`, review a sampling one's plan with "
+              "`uav-soil plan NAME`, copy one to edit with `uav-soil missions --copy NAME`.")
         return 0
     hit = find_shipped(args.copy)
     if hit is None:
