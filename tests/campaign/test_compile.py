@@ -79,15 +79,25 @@ def test_warm_up_stops_when_a_trial_caches_nothing_more(monkeypatch: pytest.Monk
     assert calls == [0, 1]
 
 
-def test_the_seek_loops_cache_goes_stale_with_its_callees_files() -> None:
-    """numba checks a cached function against its own file only; the seek loop calls
-    compiled code in _fast.py and seek.py, so its stamp carries their hashes too."""
+def test_a_compiled_callers_cache_goes_stale_with_its_callees_files() -> None:
+    """numba checks a cached function against its own file only; the episode loop and
+    seek's call compiled code in other modules, so their stamps carry those files' hashes
+    too (an edit there would otherwise leave the cached loop running the old code)."""
     import hashlib
     from pathlib import Path
 
-    from uav_soil.search import _fast, _fast_seek, seek
+    from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_seek, _fast_view, seek
 
-    assert _fast_seek.DEPENDENCIES_STAMPED, "numba's cache internals changed: see _fast_seek"
+    def digests(*modules: object) -> tuple[bytes, ...]:
+        return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()  # type: ignore[attr-defined]
+                     for m in modules)
+
+    assert _fast.DEPENDENCIES_STAMPED and _fast_seek.DEPENDENCIES_STAMPED, \
+        "numba's cache internals changed: see uav_soil/search/_jit.py"
+    for name in ("_episode", "_seek_observe", "_observe_decide"):
+        stamp = getattr(_fast, name)._cache._cache_file._source_stamp
+        assert stamp[1:] == digests(_fast_blob, _fast_view, _fast_draws), name
     stamp = _fast_seek.seek_episode._cache._cache_file._source_stamp
-    assert stamp[1:] == tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()
-                              for m in (_fast, seek))
+    assert stamp[1:] == digests(_fast, _fast_blob, _fast_view, _fast_draws, seek)
+    # a module without compiled callees elsewhere keeps numba's own stamp
+    assert not isinstance(_fast_view._cached_view._cache._cache_file._source_stamp, tuple)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uav_soil.campaign import CampaignConfig, run_trial
-from uav_soil.search import _fast
+from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_view
 from uav_soil.search.heuristic import largest_blob
 
 pytestmark = pytest.mark.skipif(not _fast.AVAILABLE, reason="numba is not installed")
@@ -39,7 +39,7 @@ def _images(rng: np.random.Generator, n: int) -> list[np.ndarray]:
 def test_largest_blob_matches_opencv() -> None:
     for b in _images(np.random.default_rng(3), 4000):
         ref = largest_blob(b)
-        got = _fast.largest_blob_fast(b)
+        got = _fast_blob.largest_blob_fast(b)
         if ref is None:
             assert got is None
         else:
@@ -95,7 +95,7 @@ def test_area_resize_is_opencvs_inter_area(dst: int) -> None:
                 src = np.where(rng.random((k + 7, k + 9)) < rng.random(), 255, 0).astype(
                     np.uint8)
             x0, y0 = int(rng.integers(0, 10)), int(rng.integers(0, 8))
-            _fast._area_resize(src, x0, y0, mode, di, si, al, out, buf, acc)
+            _fast_view._area_resize(src, x0, y0, mode, di, si, al, out, buf, acc)
             ref = cv2.resize(src[y0:y0 + k, x0:x0 + k], (dst, dst),
                              interpolation=cv2.INTER_AREA)
             assert np.array_equal(out, ref), (k, dst, mode, trial)
@@ -136,7 +136,8 @@ def test_the_raw_stream_gives_numpys_normal_and_uniform_draws() -> None:
 
     # numba ships the ziggurat tables in a private module: were they gone, the campaign
     # would quietly take the plain path, three times slower
-    assert _fast.RAW_DRAWS, "numba.np.random._constants is missing: update _fast's import"
+    assert _fast_draws.RAW_DRAWS, ("numba.np.random._constants is missing: update "
+                                    "_fast_draws' import")
     rng = np.random.default_rng(2024)
     before = rng.bit_generator.state
     draws = ObservationDraws(image_px=25).start(rng)
@@ -146,7 +147,7 @@ def test_the_raw_stream_gives_numpys_normal_and_uniform_draws() -> None:
     ref = np.random.default_rng(2024)
     cur = np.zeros(1, np.int64)
     wanted = ref.standard_normal(200_000)
-    got = np.array([_fast._standard_normal(draws.raw, cur) for _ in range(200_000)])
+    got = np.array([_fast_draws._standard_normal(draws.raw, cur) for _ in range(200_000)])
     assert np.array_equal(got, wanted)
     assert int(cur[0]) > 200_000  # some draws took the slow branches (more outputs)
     assert np.abs(wanted).max() > 3.6541528853610087  # the tail branch (idx 0) ran
@@ -155,7 +156,7 @@ def test_the_raw_stream_gives_numpys_normal_and_uniform_draws() -> None:
     assert np.array_equal(uniforms, ref.random(1000))
     # out of outputs: NaN, and the cursor stays for the caller to refill and redo
     cur[0] = draws.raw.size
-    assert np.isnan(_fast._standard_normal(draws.raw, cur)) and cur[0] == draws.raw.size
+    assert np.isnan(_fast_draws._standard_normal(draws.raw, cur)) and cur[0] == draws.raw.size
 
 
 def test_episodes_refilling_their_draws_mid_step_are_unchanged() -> None:

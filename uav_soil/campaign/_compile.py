@@ -20,7 +20,15 @@ _MAX_WARM_TRIALS = 20
 def _cache_state() -> tuple[int, int] | None:
     """(compiled functions with a current cache entry, compiled functions), or None when
     numba is missing or its cache cannot be inspected."""
-    from uav_soil.search import _fast, _fast_seek, bound, seek
+    from uav_soil.search import (
+        _fast,
+        _fast_blob,
+        _fast_draws,
+        _fast_seek,
+        _fast_view,
+        bound,
+        seek,
+    )
     from uav_soil.world import _upsample
 
     if not _fast.AVAILABLE:
@@ -29,7 +37,8 @@ def _cache_state() -> tuple[int, int] | None:
         from numba.core.registry import CPUDispatcher
 
         # not the helpers numba inlines into their callers: they are never compiled alone
-        found = {id(v): v for module in (_fast, _fast_seek, bound, seek)
+        modules = (_fast, _fast_blob, _fast_draws, _fast_view, _fast_seek, bound, seek)
+        found = {id(v): v for module in modules
                  for v in vars(module).values() if isinstance(v, CPUDispatcher)
                  and v.targetoptions.get("inline") != "always"}
         dispatchers: list[Any] = [*found.values(), *_upsample.compiled_passes()]

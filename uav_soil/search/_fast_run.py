@@ -19,10 +19,10 @@ from uav_soil.search._fast import (
     _REFILL,
     _STATUS_NAMES,
     AVAILABLE,
-    RAW_DRAWS,
     _episode,
     _toward,
 )
+from uav_soil.search._fast_draws import RAW_DRAWS
 from uav_soil.search.heuristic import largest_blob
 from uav_soil.search.policy import _deepest_point
 from uav_soil.world.camera import LEVELS
@@ -32,7 +32,7 @@ __all__ = ["ObservationDraws", "ViewCache", "area_table", "run_fast"]
 
 def area_table(src_px: int, dst_px: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """How OpenCV's INTER_AREA shrinks a ``src_px`` square to ``dst_px`` (one channel):
-    (mode, output index, source index, float32 weight) for :func:`_fast._area_resize`.
+    (mode, output index, source index, float32 weight) for :func:`_fast_view._area_resize`.
 
     The scale is computed as OpenCV does (1 / (dst / src)); an integer scale takes its
     block-average path (mode = the factor), a copy is mode 1, anything else (mode -1) the

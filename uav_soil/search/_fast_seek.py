@@ -5,24 +5,21 @@ plain path interprets. :func:`seek_episode` runs an episode's steps in one compi
 ``_fast._seek_observe`` (the previous decision's move, then the observation and its
 tests), then the decision, until the episode ends or needs more draws.
 
-numba's cache checks only the file of the function it caches, not the files of the
-compiled functions it calls: edited, ``_fast.py`` or ``seek.py`` would leave a cached
-``seek_episode`` running their old code. Its cache index is therefore stamped with the
-hashes of those two files as well (a private numba detail; ``DEPENDENCIES_STAMPED`` says
-whether it took, and a test fails when it does not).
+numba checks a cached function only against its own file: ``seek_episode``'s cache is
+stamped with the files of the compiled code it calls as well (``_jit.stamp_with_callees``;
+``DEPENDENCIES_STAMPED`` says whether it took, and a test fails when it does not).
 """
 
 from __future__ import annotations
 
 import functools
-import hashlib
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from uav_soil.search import _fast, seek
-from uav_soil.search._fast import _RUNNING, AVAILABLE, _seek_observe
+from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_view, seek
+from uav_soil.search._fast import _RUNNING, _seek_observe
+from uav_soil.search._jit import AVAILABLE, njit, stamp_with_callees
 from uav_soil.search.seek import (
     SEEK_CAPACITY,
     SeekConfig,
@@ -88,26 +85,11 @@ def _seek_episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nda
         act[0] = 1.0
 
 
-def _stamp_with_callees(dispatcher: Any, *modules: Any) -> bool:
-    """Add the hashes of ``modules``' files to the stamp numba checks the cached
-    ``dispatcher`` against (its own file's hash): a change in any of them makes the cache
-    stale. False when numba's internals differ from those this expects."""
-    try:
-        cache_file = dispatcher._cache._cache_file
-        own = cache_file._source_stamp
-    except AttributeError:
-        return False
-    digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in modules)
-    cache_file._source_stamp = (own, *digests)
-    return True
-
-
 seek_episode: Any = None
 """The compiled :func:`_seek_episode` (None without numba)."""
 DEPENDENCIES_STAMPED = False
 """Whether ``seek_episode``'s cache is stamped with its callees' files too."""
 if AVAILABLE:
-    import numba
-
-    seek_episode = numba.njit(cache=True, nogil=True)(_seek_episode)
-    DEPENDENCIES_STAMPED = _stamp_with_callees(seek_episode, _fast, seek)
+    seek_episode = njit(_seek_episode)
+    DEPENDENCIES_STAMPED = stamp_with_callees(globals(), _fast, _fast_blob, _fast_view,
+                                              _fast_draws, seek)
