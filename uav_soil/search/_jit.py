@@ -44,7 +44,11 @@ def stamp_with_callees(namespace: dict[str, Any], *modules: Any) -> bool:
         return False
     from numba.core.registry import CPUDispatcher
 
-    digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest() for m in modules)
+    try:
+        digests = tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()
+                        for m in modules)
+    except (OSError, TypeError):  # sources not plain files (a zip import): numba's own stamp
+        return False
     name = namespace["__name__"]
     stamped = False
     for v in list(namespace.values()):
