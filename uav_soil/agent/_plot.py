@@ -196,10 +196,11 @@ def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
     title = (f"{mission.name}: {summary.get('status')} in {summary.get('steps')} steps, "
              f"{summary.get('distance_m', 0.0):.1f} m flown")
     if sampling is not None:
-        shown = {*sampling.status.values(), *(["skipped"] if sampling.plan.skipped else [])}
-        for status in CELL_OUTCOMES:
-            if status in shown or (status == "not_visited" and "pending" in shown):
-                colour, ls, text = CELL_OUTCOMES[status]
+        shown = {_outcome(st) for st in sampling.status.values()}
+        if sampling.plan.skipped:
+            shown.add(CELL_OUTCOMES["skipped"])
+        for colour, ls, text in CELL_OUTCOMES.values():
+            if (colour, ls, text) in shown:
                 handles.append(Line2D([], [], color=colour, ls=ls, lw=2, label=text))
         if any(r.status == "sampled" for r in sampling.records):
             handles.append(Line2D([], [], ls="", marker="o", ms=6, mfc=SAMPLE, mec="k",

@@ -357,8 +357,8 @@ def _seek_observe(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.nda
                   cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
                   fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray,
                   act: np.ndarray) -> int:
-    """seek's half of a step, in one compiled call (its decision, ``seek.seek_step``, is
-    compiled in its own module and called from Python between two of these).
+    """seek's half of a step (``_fast_seek.seek_episode`` calls it, then seek's decision,
+    ``seek.seek_step``, compiled from that module's own source).
 
     First the pending decision: when ``act[0]`` is set, Episode.step's move by ``act[1:4]``
     (dx, dy, dlevel), which may end the episode out of bounds. Then, still running, the

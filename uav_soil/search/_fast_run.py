@@ -232,10 +232,10 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     assert draws is not None and draws.uni.shape == (n_img, n_img), \
         "ObservationDraws made for another camera size"
     if kind == 3:
-        from uav_soil.search._fast_seek import seek_runner
+        from uav_soil.search._fast_seek import SeekRun
 
         used = _seek_loop(mask, fl, it, work, draws, config, crop, base_alpha, views,
-                          seek_runner(config, heuristic, seek, world, waypoints))
+                          SeekRun(config, heuristic, seek, world, waypoints))
     else:
         used, reads = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config,
                                      crop, base_alpha, views)

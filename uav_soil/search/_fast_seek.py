@@ -29,7 +29,7 @@ from uav_soil.search.seek import (
 )
 from uav_soil.world.camera import LEVELS
 
-__all__ = ["DEPENDENCIES_STAMPED", "SeekRun", "seek_episode", "seek_runner"]
+__all__ = ["DEPENDENCIES_STAMPED", "SeekRun", "seek_episode"]
 
 
 @functools.lru_cache(maxsize=32)
@@ -53,11 +53,6 @@ class SeekRun:
         self.ist, self.seen, self.soil = st.ist, st.seen, st.soil
         self.exx, self.exy = st.exx, st.exy
         self.act = np.zeros(4)
-
-
-def seek_runner(config: Any, heuristic: Any, seek_cfg: SeekConfig | None, world: Any,
-                waypoints: np.ndarray) -> SeekRun:
-    return SeekRun(config, heuristic, seek_cfg, world, waypoints)
 
 
 def _seek_episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
