@@ -92,16 +92,20 @@ class Autopilot:
         self.counters = Counters()
         self.fence = GeoFence(world, max_items=FENCE_LIMITS[self.flavour.name])
         """The geofence: uploaded polygons (mission protocol, FENCE) or the world's box."""
-        self.state = State()
+        tn, te = world.takeoff_ne_m
+        self.ekf_origin_ned_m: tuple[float, float, float] = (tn, te, 0.0)
+        """Where the vehicle booted, in the world's NED metres: the origin of its
+        LOCAL_POSITION_NED and of local setpoints, as a real EKF's is its first fix."""
+        self.state = State(pos_ned_m=self.ekf_origin_ned_m)
         px4 = self.flavour.name == "px4"
         self.quirks: frozenset[str] = frozenset(
             q for q in config.quirks if px4 or q == "duplicate-camera")
         """The opt-in real-PX4 behaviour in force (:mod:`sim_vehicle.px4`)."""
         self.mode: Mode = Mode.MANUAL if "manual-mode" in self.quirks else self.flavour.boot_mode
-        self.home = HomeEstimator(origin_lla=world.home, drift="home-drift" in self.quirks,
+        self.home = HomeEstimator(origin_ned_m=self.ekf_origin_ned_m,
+                                  drift="home-drift" in self.quirks,
                                   rng=np.random.default_rng([config.seed, config.sysid, 0x40E]))
-        """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin
-        (the world's home)."""
+        """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin."""
         self.events = EventLog()
         self._text_id = 0
         self.armed = False
@@ -112,7 +116,7 @@ class Autopilot:
         """Broadcast messages (STATUSTEXT, heartbeats on failsafe) for the vehicle to send."""
         self._base_dyn = config.dynamics
         self._dyn = self._dynamics_config()
-        self._hold_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._hold_ned: tuple[float, float, float] = self.ekf_origin_ned_m
         self._hold_yaw: float | None = None
         self._takeoff_down_m = 0.0
         self._taking_off = False
@@ -170,6 +174,18 @@ class Autopilot:
     def home_lla(self) -> tuple[float, float, float]:
         """The current home (lat, lon, alt AMSL): what HOME_POSITION and relative_alt use."""
         return self.world.ned_to_geodetic(*self.home.home_ned_m)
+
+    def to_local_ned(self, world_ned_m: tuple[float, float, float]
+                     ) -> tuple[float, float, float]:
+        """World NED (map centre) -> the vehicle's local NED (about its EKF origin)."""
+        o = self.ekf_origin_ned_m
+        return (world_ned_m[0] - o[0], world_ned_m[1] - o[1], world_ned_m[2] - o[2])
+
+    def from_local_ned(self, local_ned_m: tuple[float, float, float]
+                       ) -> tuple[float, float, float]:
+        """The vehicle's local NED -> world NED."""
+        o = self.ekf_origin_ned_m
+        return (local_ned_m[0] + o[0], local_ned_m[1] + o[1], local_ned_m[2] + o[2])
 
     def height_above_home_m(self) -> float:
         """Height above the current home: GLOBAL_POSITION_INT and the camera's relative_alt."""

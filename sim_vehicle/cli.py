@@ -38,7 +38,7 @@ __all__ = ["build_parser", "main", "sim_config_from_args"]
 
 _DEFAULT_OUTS = ("udp:127.0.0.1:14540", "udp:127.0.0.1:14550")
 _WORLD_KEYS = {"seed", "abundance", "map", "resolution_m_px", "visibility_theta", "hfov_deg",
-               "home", "map_size_px", "fence_margin_m", "image_mode", "rgb_px"}
+               "home", "takeoff", "map_size_px", "fence_margin_m", "image_mode", "rgb_px"}
 
 _EPILOG = """\
 Ports: vehicle i (i = instance + index in --count) binds --bind's port + i and sends to every
@@ -46,8 +46,8 @@ Ports: vehicle i (i = instance + index in --count) binds --bind's port + i and s
 station (QGroundControl, MAVProxy --master=udpin:127.0.0.1:14550) at 14550.
 
 World JSON (--world-json FILE): an object with any of the keys seed, abundance, map,
-resolution_m_px, visibility_theta, hfov_deg, home ([lat, lon, alt]), map_size_px,
-fence_margin_m, image_mode, rgb_px; explicit flags override it.
+resolution_m_px, visibility_theta, hfov_deg, home ([lat, lon, alt]), takeoff ([lat, lon]),
+map_size_px, fence_margin_m, image_mode, rgb_px; explicit flags override it.
 
 Output: one JSON line {"event": "ready", ..., "vehicles": [{"sysid", "bind", "out",
 "camera_url"}]} on start; on SIGINT/SIGTERM a {"event": "stopped", ...} line with each
@@ -64,6 +64,14 @@ def _home(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError("--home takes LAT,LON,ALT (degrees, degrees, m AMSL)")
     lat, lon, alt = (_float(p) for p in parts)
     return lat, lon, alt
+
+
+def _latlon(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError("--takeoff takes LAT,LON (degrees, degrees)")
+    lat, lon = (_float(p) for p in parts)
+    return lat, lon
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -106,7 +114,10 @@ def _add_world_flags(p: argparse.ArgumentParser, *, fence: bool = True) -> None:
     g.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
                    help="geodetic home at the map centre (default 47.397742,8.545594,488; "
                         "`camera --follow`: the followed autopilot's HOME_POSITION)")
-    if fence:  # the vehicle's geofence; the camera follower has none
+    if fence:  # the vehicle's geofence and take-off point; the camera follower has neither
+        g.add_argument("--takeoff", type=_latlon, default=None, metavar="LAT,LON",
+                       help="where the vehicle stands at boot: its home and EKF origin, at "
+                            "the map's ground altitude (default: the map centre, --home)")
         g.add_argument("--fence-margin", type=_float, default=None, metavar="M",
                        help="geofence = map extent plus this margin (default 10 m)")
     g.add_argument("--image-mode", choices=("gray", "rgb"), default=None,
@@ -216,7 +227,8 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
                               if isinstance(data, dict) else "--world-json must be an object")
     explicit = {"seed": args.seed, "abundance": args.abundance, "map": args.map,
                 "resolution_m_px": args.resolution, "visibility_theta": args.visibility,
-                "hfov_deg": args.hfov, "home": args.home, "map_size_px": args.map_size,
+                "hfov_deg": args.hfov, "home": args.home,
+                "takeoff": getattr(args, "takeoff", None), "map_size_px": args.map_size,
                 "fence_margin_m": getattr(args, "fence_margin", None),
                 "image_mode": args.image_mode,
                 "rgb_px": args.rgb_px}
@@ -242,6 +254,10 @@ def _world_config(args: argparse.Namespace) -> WorldConfig:
         if "home" in data:
             lat, lon, alt = (float(x) for x in data["home"])
             kw.update(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt)
+        key = "takeoff"
+        if data.get("takeoff") is not None:
+            lat, lon = (float(x) for x in data["takeoff"])
+            kw.update(takeoff_lat_deg=lat, takeoff_lon_deg=lon)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"--world-json {key}: {data.get(key)!r} is not valid: {exc}"
                           ) from exc

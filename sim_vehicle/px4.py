@@ -164,14 +164,15 @@ class HomeEstimator:
     one a change the caller announces with HOME_POSITION.
     """
 
-    def __init__(self, *, origin_lla: tuple[float, float, float], drift: bool,
+    def __init__(self, *, origin_ned_m: tuple[float, float, float], drift: bool,
                  rng: np.random.Generator, config: HomeDriftConfig | None = None) -> None:
-        self.origin_lla = origin_lla
+        self.origin_ned_m = origin_ned_m
+        """The EKF origin (where the vehicle booted) in the world's NED metres."""
         self.drift = drift
         self.config = config or HomeDriftConfig()
         self._rng = rng
-        self.home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        """Home in the EKF origin's local NED frame (down = minus the altitude error)."""
+        self.home_ned_m: tuple[float, float, float] = origin_ned_m
+        """Home in the world's NED metres (down = minus the altitude error)."""
         self.changes = 0
         """How often home moved (arming re-sets and altitude re-estimates)."""
         self._window: tuple[float, float] | None = None  # (start_s, next_update_s)
@@ -189,8 +190,9 @@ class HomeEstimator:
         c = self.config
         angle = float(self._rng.uniform(0.0, 2 * math.pi))
         dz = float(np.clip(self._rng.normal(0.0, c.arm_alt_sigma_m), -c.limit_m, c.limit_m))
-        self.home_ned_m = (c.arm_offset_m * math.cos(angle), c.arm_offset_m * math.sin(angle),
-                           -dz)
+        on, oe, _ = self.origin_ned_m
+        self.home_ned_m = (on + c.arm_offset_m * math.cos(angle),
+                           oe + c.arm_offset_m * math.sin(angle), -dz)
         self._window = None
         self._done = 0
         self.changes += 1

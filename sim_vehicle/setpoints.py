@@ -96,6 +96,8 @@ def on_local_setpoint(ap: Autopilot, m: Msg) -> None:
                  M.MAV_FRAME_BODY_NED):
         n0, e0, d0 = ap.state.pos_ned_m
         x, y, z = x + n0, y + e0, z + d0
+    else:  # MAV_FRAME_LOCAL_NED is about the EKF origin, not the map centre
+        x, y, z = ap.from_local_ned((x, y, z))
     pos = (x, y, z) if use_pos else None
     vel = (vx, vy, vz) if use_vel else None
     yaw = math.degrees(float(m.yaw)) % 360.0 if use_yaw else None

@@ -55,7 +55,8 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
             _i32(ap.height_above_home_m() * 1000),
             _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), int(s.yaw_deg * 100) % 36000)
     if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-        return M.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
+        ln, le, ld = ap.to_local_ned((n, e, d))
+        return M.MAVLink_local_position_ned_message(tb, ln, le, ld, vn, ve, vd)
     if msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
         roll, pitch, yaw = ap.attitude_rad()
         yr = math.radians(s.yaw_rate_deg_s)
@@ -98,7 +99,7 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
             int((1.0 - frac) * 5000), -1, int(round(frac * 100)), 0, charge)
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
         lat, lon, alt = ap.home_lla
-        hx, hy, hz = ap.home.home_ned_m
+        hx, hy, hz = ap.to_local_ned(ap.home.home_ned_m)
         return M.MAVLink_home_position_message(
             _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), hx, hy, hz,
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(ap.clock.time_s * 1e6))

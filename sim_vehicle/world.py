@@ -4,8 +4,10 @@ Coordinate convention (every other module relies on it):
 
 * Map pixels are ``(x_px, y_px) = (col, row)``: x grows east, y grows south, as in
   :mod:`uav_soil.world`.
-* Home is the map's centre pixel ``(cx, cy) = (width // 2, height // 2)`` (the paper's start).
-* Local NED metres around home: ``north_m = -(y_px - cy) * res`` and
+* Home is the map's centre pixel ``(cx, cy) = (width // 2, height // 2)`` (the paper's start),
+  unless a take-off point is given: the vehicle then boots there (its HOME_POSITION and the
+  origin of its LOCAL_POSITION_NED, as a real EKF's), and the map stays where it is.
+* World NED metres around the map centre (``home`` below): ``north_m = -(y_px - cy) * res`` and
   ``east_m = (x_px - cx) * res``; ``down_m = 0`` is the ground (a flat field at home altitude).
 * Geodetic: local NED <-> WGS-84 with :func:`pymap3d.ned2geodetic` / :func:`pymap3d.geodetic2ned`
   about home (lat, lon, alt AMSL); MAVLink carries lat/lon in degE7 and altitudes in mm.
@@ -75,6 +77,11 @@ class WorldConfig:
     """Home longitude, degrees."""
     home_alt_m: float = _DEFAULT_HOME[2]
     """Home (ground) altitude above mean sea level, metres."""
+    takeoff_lat_deg: float | None = None
+    """Where the vehicle stands at boot (its home and EKF origin), latitude in degrees; None
+    = the map centre. A field is flown from wherever the truck stopped, not from its centre."""
+    takeoff_lon_deg: float | None = None
+    """Longitude of the take-off point, degrees (given with ``takeoff_lat_deg``)."""
     fence_margin_m: float = 10.0
     """The horizontal geofence is the map's extent plus this margin on every side, metres."""
     image_mode: ImageMode = "gray"
@@ -106,6 +113,15 @@ class WorldConfig:
             raise ConfigError(f"fence margin must be >= 0 m, got {self.fence_margin_m}")
         if self.image_mode not in ("gray", "rgb"):
             raise ConfigError(f"image mode must be 'gray' or 'rgb', got {self.image_mode!r}")
+        if (self.takeoff_lat_deg is None) != (self.takeoff_lon_deg is None):
+            raise ConfigError("a take-off point needs both latitude and longitude")
+        if self.takeoff_lat_deg is not None and not (
+                _finite(self.takeoff_lat_deg, self.takeoff_lon_deg or 0.0)
+                and -85.0 <= self.takeoff_lat_deg <= 85.0
+                and -180.0 <= (self.takeoff_lon_deg or 0.0) <= 180.0):
+            raise ConfigError(f"take-off point must be a latitude in [-85, 85] and a longitude "
+                              f"in [-180, 180], got {self.takeoff_lat_deg}, "
+                              f"{self.takeoff_lon_deg}")
         if not 16 <= self.rgb_px <= 2000:
             raise ConfigError(f"rgb_px must be in [16, 2000], got {self.rgb_px}")
 
@@ -161,6 +177,21 @@ class World:
         nan3 = (math.nan, math.nan, math.nan)
         self._geo_cache: tuple[tuple[float, float, float], tuple[float, float, float]] = (
             nan3, nan3)
+        self.takeoff_ne_m = self._takeoff_ne_m()
+        """Where the vehicle boots, metres from the map centre (its home and EKF origin)."""
+
+    def _takeoff_ne_m(self) -> tuple[float, float]:
+        c = self.config
+        if c.takeoff_lat_deg is None or c.takeoff_lon_deg is None:
+            return (0.0, 0.0)
+        n, e, _ = self.geodetic_to_ned(c.takeoff_lat_deg, c.takeoff_lon_deg, self.home[2])
+        n0, n1, e0, e1 = self.fence_ne_m
+        if not (n0 < n < n1 and e0 < e < e1):
+            raise WorldError(
+                f"take-off point {c.takeoff_lat_deg:.7f}, {c.takeoff_lon_deg:.7f} is "
+                f"{math.hypot(n, e):.0f} m from the map centre, outside the simulated world "
+                f"(N {n0:+.0f} … {n1:+.0f} m, E {e0:+.0f} … {e1:+.0f} m with its fence margin)")
+        return (n, e)
 
     # --- coordinates -------------------------------------------------------------------------
 

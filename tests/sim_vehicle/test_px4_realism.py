@@ -160,7 +160,7 @@ def test_home_is_reset_at_arming_and_its_altitude_reestimated_after_takeoff() ->
 
 def test_home_estimator_without_drift_is_the_origin_for_ever() -> None:
     import numpy as np
-    est = HomeEstimator(origin_lla=WORLD.home, drift=False, rng=np.random.default_rng(1))
+    est = HomeEstimator(origin_ned_m=(0.0, 0.0, 0.0), drift=False, rng=np.random.default_rng(1))
     assert not est.on_arm()
     est.on_takeoff(0.0)
     assert not any(est.step(t * 0.5) for t in range(400))
