@@ -155,7 +155,8 @@ def test_one_capture_per_request_and_the_height_is_amsl_minus_the_agents_home(
             vehicle = Vehicle(link, SafetySpec(), events)
             async with vehicle:
                 vehicle.sysid = 1
-                vehicle.decoder.home = LocalFrame(HOME)  # the agent's own fixed home
+                vehicle.decoder.frame = LocalFrame(HOME)  # the agent's own fixed frame
+                vehicle.decoder.vehicle_home = HOME
                 with FakeCamera(link.local_port, base_url, relative_alt_error_m=-1.8) as fake:
                     cam = MavlinkCamera(vehicle)
                     await cam.wait_present(5.0)

@@ -103,8 +103,8 @@ BAD = [
                                                 "polygon": [[47.0, 8.0]]}), "at least 3"),
     ("area.home", lambda d: _set(d, "area", {"polygon": [[47.0, 8.0], [47.1, 8.0],
                                                          [47.1, 8.1]]}), "needs home"),
-    ("area.polygon", lambda d: _set(d, "area", {"home": [47.5, 8.5, 0.0], "polygon": [
-        [47.0, 8.0], [47.1, 8.0], [47.1, 8.1]]}), "home must lie inside"),
+    ("area.home", lambda d: _set(d, "area", {"home": [47.5, 8.5, 0.0], "polygon": [
+        [47.0, 8.0], [47.1, 8.0], [47.1, 8.1]]}), "north-east of the field"),
     ("area.polygon[1]", lambda d: _set(d, "area", {"home": [47.0, 8.0, 0.0], "polygon": [
         [47.0, 8.0], [147.1, 8.0], [47.1, 8.1]]}), "[lat_deg, lon_deg]"),
     ("area.bogus", lambda d: _set(d, "area.bogus", 1), "unknown key"),

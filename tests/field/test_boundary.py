@@ -150,7 +150,7 @@ def test_mission_boundary_errors_name_mission_field_and_boundary_file(tmp_path: 
         load_mission(m)
     # home in the U's gap: outside the field
     m = _mission(tmp_path, '[area]\nboundary = "u.geojson"\nhome = [47.397742, 8.545594, 488]')
-    with pytest.raises(MissionError, match="home must lie inside the field"):
+    with pytest.raises(MissionError, match="must lie inside the field"):
         load_mission(m)
     # the CLI turns it into exit 2 and one line
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2

@@ -127,7 +127,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     events.emit("sim_started", pid=sim.pid, ready=sim.ready)
                 vehicle = await stack.enter_async_context(
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
-                            allow_arm=allow_arm, sysid=sysid))
+                            allow_arm=allow_arm, sysid=sysid, field_anchor=mission.home))
                 vehicle.interrupt = control.interrupt
                 vehicle.abort = control.abort
                 camera: MavlinkCamera | OpenCvCamera
@@ -304,13 +304,19 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
         out["not_found_reason"] = flight.not_found_reason
     if flight is not None and flight.fence is not None:
         out["fence"] = flight.fence
+    if flight is not None and flight.takeoff_point is not None:
+        tp = flight.takeoff_point
+        out["takeoff_point"] = {"north_m": tp.north_m, "east_m": tp.east_m,
+                                "outside_field_m": tp.outside_m,
+                                "leg_to_field": list(tp.leg_ne[1]) if tp.leg_ne else None,
+                                "ground_step_m": tp.ground_step_m}
     d, cap = st.last_decision, st.last_capture
     if cap is not None and d is not None:
         out["soil_fraction_end"] = d.soil_fraction
         out["level_end"] = d.level
         pos = {"north_m": cap.north_m, "east_m": cap.east_m, "height_m": cap.height_m}
-        if vehicle is not None and vehicle.home is not None:
-            g = vehicle.home.to_geodetic(cap.north_m, cap.east_m, 0.0)
+        if vehicle is not None and vehicle.frame is not None:
+            g = vehicle.frame.to_geodetic(cap.north_m, cap.east_m, 0.0)
             pos.update(lat_deg=g.lat_deg, lon_deg=g.lon_deg)
         out["found" if status == "found" else "last_capture"] = pos
     if vehicle is not None:
@@ -326,9 +332,12 @@ def _summary(mission: Mission, status: str, code: int, error: str, flight: _Flig
                        "command_retries": vehicle.command_retries_used,
                        "setpoints_streamed": vehicle.streamer.sent,
                        "stream_stopped": vehicle.streamer.stopped_reason}
-        if vehicle.home is not None:
-            h = vehicle.home.home
+        if vehicle.vehicle_home is not None and vehicle.frame is not None:
+            h, o = vehicle.vehicle_home, vehicle.frame.home
             out["home"] = {"lat_deg": h.lat_deg, "lon_deg": h.lon_deg, "alt_m": h.alt_m}
+            out["frame"] = {"origin": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg,
+                                       "alt_m": o.alt_m},
+                            "anchor": "field" if mission.home is not None else "vehicle home"}
     if flight is not None and isinstance(flight.cam, MavlinkCamera):
         out["camera"] = {"captures": flight.cam.captures, "retries": flight.cam.retries,
                          "duplicates_ignored": flight.cam.duplicates}

@@ -7,7 +7,9 @@ area are :class:`uav_soil.field.FieldShape`'s (shapely): concave fields and hole
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -15,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from uav_soil.errors import ConfigError
 from uav_soil.field import FieldShape, RingNE, load_boundary
 from uav_soil.field.sampling import MAX_CELLS, SCHEMES, SamplingSpec
+from uav_soil.field.where import offset_from_field
 from uav_soil.frames import GeoPoint, LocalFrame
 
 if TYPE_CHECKING:
@@ -46,6 +49,15 @@ class Area:
     """Setpoints are kept this far inside the area (from every edge, holes included)."""
     boundary_path: str = ""
     """The boundary file the polygon came from ("" when given in the mission)."""
+    takeoff_distance_m: float = 30.0
+    """Before arming, the vehicle must stand in the field or at most this far from its edge
+    (the edge of a field is where people stand); it then flies one straight leg in."""
+    max_ground_step_m: float = 3.0
+    """A take-off altitude this far from the field's ground altitude is warned about and
+    recorded (heights are above the take-off point; the ground is taken as flat)."""
+    ground_alt_m: float | None = None
+    """The field's ground altitude AMSL, metres (``ground_alt_m``, else ``[area] home``'s
+    altitude; None for a box flown about the take-off point)."""
     shape: FieldShape = field(init=False, repr=False, compare=False)
     """The area as a shapely polygon (x east, y north), built from the fields above."""
 
@@ -54,6 +66,12 @@ class Area:
                 self.geofence_margin_m)
         if not all(math.isfinite(v) for v in vals):
             raise ConfigError(f"area bounds and margin must be finite, got {vals}")
+        if not (math.isfinite(self.takeoff_distance_m) and self.takeoff_distance_m >= 0
+                and math.isfinite(self.max_ground_step_m) and self.max_ground_step_m >= 0):
+            raise ConfigError("takeoff_distance_m and max_ground_step_m must be finite and "
+                              f">= 0, got {self.takeoff_distance_m}, {self.max_ground_step_m}")
+        if self.ground_alt_m is not None and not math.isfinite(self.ground_alt_m):
+            raise ConfigError(f"ground_alt_m must be finite, got {self.ground_alt_m}")
         if self.geofence_margin_m < 0:
             raise ConfigError(f"geofence margin must be >= 0 m, got {self.geofence_margin_m}")
         if self.holes_ne and not self.polygon_ne:
@@ -128,9 +146,16 @@ def _latlon_polygon(r: _Reader, pts: object) -> list[tuple[float, float]]:
 def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
     """The ``[area]`` section: a box, a lat/lon ``polygon`` or a ``boundary`` file."""
     sec = r.section("area", required=True)
-    r.check_keys("area", sec, (*_BOX_KEYS, "polygon", "boundary", "home", "geofence_margin_m"))
+    r.check_keys("area", sec, (*_BOX_KEYS, "polygon", "boundary", "home", "geofence_margin_m",
+                               "takeoff_distance_m", "max_ground_step_m", "ground_alt_m"))
     margin = r.num("area", sec, "geofence_margin_m", 1.0, lo=0.0)
+    takeoff_m = r.num("area", sec, "takeoff_distance_m", 30.0, lo=0.0, hi=10_000.0)
+    step_m = r.num("area", sec, "max_ground_step_m", 3.0, lo=0.0, hi=1000.0)
+    ground_alt: float | None = None
+    if "ground_alt_m" in sec:
+        ground_alt = r.num("area", sec, "ground_alt_m", None, lo=-500.0, hi=9000.0)
     home = _home(r, sec)
+    swapped_inside: Callable[[], bool] = lambda: False  # noqa: E731
     given: list[str] = [k for k in ("polygon", "boundary") if k in sec]
     if any(k in sec for k in _BOX_KEYS):
         given.append("north/east box")
@@ -154,16 +179,24 @@ def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
                     f"the field, for example {boundary.suggest_home()}")
             area = Area.from_shape(boundary.to_local(LocalFrame(home)),
                                    geofence_margin_m=margin, boundary_path=str(p))
+            h0 = home
+
+            def swapped_inside() -> bool:
+                sw = _swapped(h0)
+                return sw is not None and boundary.to_local(LocalFrame(sw)).contains(0.0, 0.0)
         elif "polygon" in sec:
             where = "area.polygon"
             if home is None:
                 raise r.fail("area.home", "a lat/lon polygon needs home = [lat, lon, alt]")
-            frame = LocalFrame(home)
-            ring = [frame.to_ned(GeoPoint(lat, lon, home.alt_m))[:2]
-                    for lat, lon in _latlon_polygon(r, sec["polygon"])]
-            area = Area.from_shape(FieldShape.from_rings(ring), geofence_margin_m=margin)
+            latlon = _latlon_polygon(r, sec["polygon"])
+            area = Area.from_shape(_latlon_shape(latlon, home), geofence_margin_m=margin)
             if area.area_m2 < 1.0:
                 raise ConfigError("encloses less than 1 m²")
+            h1 = home
+
+            def swapped_inside() -> bool:
+                sw = _swapped(h1)
+                return sw is not None and _latlon_shape(latlon, sw).contains(0.0, 0.0)
         else:
             vals = {k: r.num("area", sec, k, None) for k in _BOX_KEYS}
             area = Area(north_min_m=vals["north_min_m"], north_max_m=vals["north_max_m"],
@@ -174,9 +207,12 @@ def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
             raise
         raise r.fail(where, str(exc)) from exc
     if area.polygon_ne:
-        if not area.contains(0.0, 0.0):
-            raise r.fail(where if where != "area" else "area.home",
-                         "home must lie inside the field (not in a hole)")
+        off = offset_from_field(area.shape, 0.0, 0.0)
+        if off is not None:
+            hint = ("; its latitude and longitude look swapped (swapped, it lies in the field)"
+                    if swapped_inside() else "")
+            raise r.fail("area.home", off.describe("home") + ": [area] home is the planned "
+                         "take-off point and must lie inside the field (not in a hole)" + hint)
     else:
         if not area.north_min_m < 0.0 < area.north_max_m:
             raise r.fail("area.north_min_m", "the box must contain home: north_min_m < 0 < "
@@ -187,7 +223,23 @@ def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
     if 2 * margin >= min(area.width_m, area.height_m) or area.shape.inset(margin).is_empty:
         raise r.fail("area.geofence_margin_m", f"margin {margin} m leaves no room in a "
                      f"{area.width_m:.1f} × {area.height_m:.1f} m area")
-    return area, home
+    if home is not None:
+        ground_alt = home.alt_m if ground_alt is None else ground_alt
+    return dataclasses.replace(area, ground_alt_m=ground_alt, takeoff_distance_m=takeoff_m,
+                               max_ground_step_m=step_m), home
+
+
+def _swapped(home: GeoPoint) -> GeoPoint | None:
+    """``home`` with latitude and longitude exchanged, when that is a valid position."""
+    if abs(home.lon_deg) > 90.0 or home.lat_deg == home.lon_deg:
+        return None
+    return GeoPoint(home.lon_deg, home.lat_deg, home.alt_m)
+
+
+def _latlon_shape(latlon: list[tuple[float, float]], home: GeoPoint) -> FieldShape:
+    frame = LocalFrame(home)
+    return FieldShape.from_rings([frame.to_ned(GeoPoint(lat, lon, home.alt_m))[:2]
+                                  for lat, lon in latlon])
 
 
 def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:

@@ -234,15 +234,15 @@ class MavlinkCamera:
         message's ``relative_alt`` is not used: it is relative to the autopilot's *current*
         home, which PX4 re-estimates after take-off and re-sets at arming."""
         v = self.vehicle
-        assert v.home is not None
+        assert v.frame is not None
         alt_amsl_m = m.alt / 1000.0
-        n, e, _ = v.home.to_ned(GeoPoint(m.lat / 1e7, m.lon / 1e7, alt_amsl_m))
+        n, e, _ = v.frame.to_ned(GeoPoint(m.lat / 1e7, m.lon / 1e7, alt_amsl_m))
         yaw = quaternion_to_yaw_deg(list(m.q))
         if not math.isfinite(yaw):
             yaw = v.tel.yaw_deg
         if img.ndim == 3:  # a colour camera: segment soil by colour
             img = (self.segmenter or ColourSegmenter()).segment(img)
-        return Capture(image=img, north_m=n, east_m=e, height_m=alt_amsl_m - v.home.home.alt_m,
+        return Capture(image=img, north_m=n, east_m=e, height_m=alt_amsl_m - v.frame.home.alt_m,
                        yaw_deg=yaw, time_s=m.time_boot_ms / 1000.0, index=int(m.image_index))
 
 

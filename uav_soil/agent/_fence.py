@@ -32,10 +32,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import shapely
+
 from uav_soil.agent._link import MavLink, Msg, mavlink
 from uav_soil.errors import ConfigError, FenceError
 from uav_soil.field.geometry import FenceRings, FieldShape, fence_rings
-from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.frames import LocalFrame
 
 if TYPE_CHECKING:
     from uav_soil.agent._vehicle import Vehicle
@@ -45,6 +47,7 @@ __all__ = ["FENCE_VERTEX_LIMITS", "FenceDownload", "FenceItem", "FenceUpload", "
            "upload_mission_fence"]
 
 M = mavlink
+PointNE = tuple[float, float]
 FENCE = M.MAV_MISSION_TYPE_FENCE
 INCLUSION = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 EXCLUSION = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
@@ -387,25 +390,39 @@ async def upload_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
             "rerequests": up.rerequests, "wall_s": time.monotonic() - t0}
 
 
-async def upload_mission_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
-                               mission_home: GeoPoint | None, *, timeout_s: float = 1.5,
-                               retries: int = 5) -> dict[str, Any]:
-    """``fly --upload-fence``: the mission's area as the vehicle's fence, placed about the
-    mission's home (the field's own place on the Earth), else the vehicle's. A vehicle whose
-    home is farther than the margin from the mission's would fly a field the fence does not
-    match: refused."""
-    if vehicle.home is None:
+async def upload_mission_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float, *,
+                               takeoff_ne: tuple[PointNE, PointNE] | None = None,
+                               timeout_s: float = 1.5, retries: int = 5) -> dict[str, Any]:
+    """``fly --upload-fence``: the mission's area as the vehicle's fence, placed in the field
+    frame (the field where it lies on the Earth, whatever the take-off point). A take-off
+    point outside the field adds the corridor of its straight leg in
+    (:func:`with_takeoff_corridor`), so the vehicle is inside its fence from arming on."""
+    if vehicle.frame is None:
         raise FenceError("fence upload needs the vehicle's home position")
-    frame = vehicle.home
-    if mission_home is not None:
-        n, e, _ = vehicle.home.to_ned(mission_home)
-        off = math.hypot(n, e)
-        if off > max(margin_m, 0.5):
-            raise FenceError(f"the vehicle's home is {off:.1f} m from the mission's home: the "
-                             f"fence would not match the area flown (margin {margin_m:g} m)")
-        frame = LocalFrame(mission_home)
-    return await upload_fence(vehicle, shape, margin_m, frame, timeout_s=timeout_s,
-                              retries=retries)
+    if takeoff_ne is not None:
+        shape = with_takeoff_corridor(shape, takeoff_ne)
+    out = await upload_fence(vehicle, shape, margin_m, vehicle.frame, timeout_s=timeout_s,
+                             retries=retries)
+    out["takeoff_corridor"] = takeoff_ne is not None
+    return out
+
+
+TAKEOFF_CORRIDOR_M = 5.0
+"""Half-width of the fence corridor round the leg from a take-off point outside the field:
+GNSS error and hover wander, with room to spare."""
+
+
+def with_takeoff_corridor(shape: FieldShape,
+                          leg_ne: tuple[PointNE, PointNE]) -> FieldShape:
+    """The field joined with the corridor of a take-off leg (a rectangle round the segment,
+    :data:`TAKEOFF_CORRIDOR_M` each side and beyond each end)."""
+    (n0, e0), (n1, e1) = leg_ne
+    corridor = shapely.LineString([(e0, n0), (e1, n1)]).buffer(
+        TAKEOFF_CORRIDOR_M, cap_style="square", join_style="mitre")
+    joined = shape.polygon.union(corridor)
+    if not isinstance(joined, shapely.Polygon):  # the leg always touches the field
+        raise FenceError("the take-off corridor does not join the field")
+    return FieldShape(joined)
 
 
 def fence_preview(shape: FieldShape, margin_m: float) -> dict[str, dict[str, Any]]:

@@ -20,6 +20,7 @@ from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
 from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
 from uav_soil.agent._route import move_legs, split_path
+from uav_soil.agent._takeoff import TakeoffPoint, check_takeoff_point
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import VehicleError
 
@@ -86,6 +87,8 @@ class _Flight:
         """A sampling flight's record (:class:`._sampling.SampleLog`); None for one search."""
         self.upload_fence = False
         self.fence: dict[str, Any] | None = None
+        self.takeoff_point: TakeoffPoint | None = None
+        """Where the vehicle stood before arming, checked against the field."""
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -200,11 +203,13 @@ class _Flight:
         await v.connect()
         self.phase = "preflight"
         await v.wait_ready()
+        self.takeoff_point = check_takeoff_point(m, v, self.events)
         if self.upload_fence:  # before arming: a fence that fails refuses the take-off
             from uav_soil.agent._fence import upload_mission_fence
             self.phase = "fence"
             self.fence = await upload_mission_fence(
-                v, m.area.shape, m.area.geofence_margin_m, m.home,
+                v, m.area.shape, m.area.geofence_margin_m,
+                takeoff_ne=self.takeoff_point.leg_ne,
                 timeout_s=m.safety.command_timeout_s, retries=m.safety.command_retries)
             self.events.emit("fence_uploaded", **self.fence)
         await self.cam.wait_present(m.safety.connect_timeout_s)
@@ -214,6 +219,12 @@ class _Flight:
         tel = v.tel
         here = self.pl.clamp(Setpoint(tel.north_m, tel.east_m, start.down_m, start.yaw_deg))[0]
         await v.start_setpoints(here)
+        if self.takeoff_point is not None and self.takeoff_point.leg_ne is not None:
+            # Taken off outside the field: one straight leg in, the only flight outside it.
+            self.phase = "to field"
+            self.events.emit("leg_to_field", start=self.takeoff_point.leg_ne[0],
+                             end=(here.north_m, here.east_m))
+            await self._settle(here)
         self.phase = "searching"
 
     async def run(self) -> str:

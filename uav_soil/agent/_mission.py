@@ -201,11 +201,15 @@ class SimSpec:
     theta: float = 0.7
     """The true visibility θ of the simulated camera."""
     home_lat_deg: float = 47.397742
-    """Home latitude of the simulator."""
+    """Latitude of the simulated vehicle's take-off point (its home): ``[sim] home``, else
+    ``[area] home`` (the field is flown where it is), else PX4 SITL's default."""
     home_lon_deg: float = 8.545594
-    """Home longitude."""
+    """Its longitude."""
     home_alt_m: float = 488.0
-    """Home altitude AMSL."""
+    """Its altitude AMSL (the simulated ground is flat at the field's altitude)."""
+    home_from: Literal["sim", "area", "default"] = "default"
+    """Where that take-off point came from, for messages: ``[sim] home``, ``[area] home`` or
+    the default."""
     speedup: float = 10.0
     """Default simulation speed-up."""
     image_mode: Literal["gray", "rgb"] = "gray"
@@ -446,7 +450,9 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         if not mp.is_file():
             raise r.fail("sim.map", f"no such file: {mp}")
         map_png = str(mp)
-    sim_home = si.get("home", [47.397742, 8.545594, 488.0])
+    home_from = "sim" if "home" in si else "area" if home is not None else "default"
+    sim_home = si.get("home", [home.lat_deg, home.lon_deg, home.alt_m] if home is not None
+                      else [47.397742, 8.545594, 488.0])
     if (not isinstance(sim_home, list) or len(sim_home) != 3
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in sim_home)):
         raise r.fail("sim.home", f"must be [lat_deg, lon_deg, alt_m], got {sim_home!r}")
@@ -460,7 +466,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         abundance=r.num("sim", si, "abundance", 0.0, lo=0.0, hi=0.95),
         theta=r.num("sim", si, "theta", 0.7, lo=0.0, lo_open=True, hi=100.0),
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
-        home_alt_m=float(sim_home[2]),
+        home_alt_m=float(sim_home[2]), home_from=home_from,  # type: ignore[arg-type]
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
         image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
 

@@ -20,6 +20,9 @@ from uav_soil._style import FOUND, HOME, NOT_SOIL, SCAN, TRACK, soil_cmap, soil_
 from uav_soil.agent._events import TrackWriter
 from uav_soil.agent._mission import Mission
 
+TAKEOFF = "#ff9f1c"
+"""The vehicle's own take-off point, where it is not the field's planned one."""
+
 __all__ = ["plot_trajectory"]
 
 
@@ -103,7 +106,7 @@ def _draw_cells(ax: Any, sampling: Any, lw: float, inset_m: float) -> None:
 
 def _draw(ax: Any, mission: Mission, world: Any, scans: list[list[tuple[float, float]]],
           rows: list[tuple[float, float]], found: dict[str, float] | None, lw: float,
-          sampling: Any = None) -> None:
+          sampling: Any = None, takeoff_ne: tuple[float, float] | None = None) -> None:
     a = mission.area
     if world is not None:
         m = world.soil.mask
@@ -129,6 +132,8 @@ def _draw(ax: Any, mission: Mission, world: Any, scans: list[list[tuple[float, f
     if rows:
         ax.plot([e for e, _ in rows], [n for _, n in rows], "-", color=TRACK, lw=1.4 * lw)
     ax.plot([0], [0], "^", ms=9, mfc=HOME, mec="k", mew=1.2)
+    if takeoff_ne is not None:
+        ax.plot([takeoff_ne[1]], [takeoff_ne[0]], "s", ms=8, mfc=TAKEOFF, mec="k", mew=1.2)
     if found:
         ax.plot([found["east_m"]], [found["north_m"]], "*", ms=18, mfc=FOUND, mec="k",
                 mew=1.0)
@@ -154,6 +159,10 @@ def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
                                 cam.footprint_m(max(c["height_m"], 0.0)), yaw))
     rows = [(e, n) for n, e, _ in track.rows if math.isfinite(n) and math.isfinite(e)]
     found = summary.get("found") or None
+    tp = summary.get("takeoff_point") or {}
+    takeoff_ne = None  # drawn where the vehicle's home is not the field's planned take-off
+    if tp and math.hypot(tp["north_m"], tp["east_m"]) > 1.0:
+        takeoff_ne = (float(tp["north_m"]), float(tp["east_m"]))
     points = rows + [p for poly in scans for p in poly] + [(0.0, 0.0)]
     side = max(a.east_max_m - a.east_min_m, a.north_max_m - a.north_min_m)
     box = _flown_box(points, pad=1.0)
@@ -162,16 +171,18 @@ def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
                              squeeze=False)
     full = axes[0][0]
     _draw(full, mission, world, scans, rows, found, lw=0.7 if zoom else 1.0,
-          sampling=sampling)
+          sampling=sampling, takeoff_ne=takeoff_ne)
     pad = 2.0
-    full.set_xlim(a.east_min_m - pad, a.east_max_m + pad)
-    full.set_ylim(a.north_min_m - pad, a.north_max_m + pad)
+    tn, te = takeoff_ne or (0.0, 0.0)
+    full.set_xlim(min(a.east_min_m, te) - pad, max(a.east_max_m, te) + pad)
+    full.set_ylim(min(a.north_min_m, tn) - pad, max(a.north_max_m, tn) + pad)
     full.set_title("whole area" if zoom else "", fontsize=10)
     if zoom:
         e0, e1, n0, n1 = box
         full.add_patch(Rectangle((e0, n0), e1 - e0, n1 - n0, fill=False, ec=FOUND, lw=1.5))
         z = axes[0][1]
-        _draw(z, mission, world, scans, rows, found, lw=1.6, sampling=sampling)
+        _draw(z, mission, world, scans, rows, found, lw=1.6, sampling=sampling,
+              takeoff_ne=takeoff_ne)
         z.set_xlim(e0, e1)
         z.set_ylim(n0, n1)
         z.set_title(f"flown region ({e1 - e0:.0f} m × {n1 - n0:.0f} m, red box)", fontsize=10)
@@ -179,14 +190,16 @@ def plot_trajectory(path: Path, mission: Mission, track: TrackWriter,
             sp.set_edgecolor(FOUND)
             sp.set_linewidth(1.5)
     for ax in axes[0]:
-        ax.set_xlabel("east of home [m]")
-    full.set_ylabel("north of home [m]")
+        ax.set_xlabel("east of [area] home [m]")
+    full.set_ylabel("north of [area] home [m]")
     handles = [
         *(soil_legend_handles() if world is not None else []),
         Line2D([], [], color=TRACK, lw=2, label="track"),
         Patch(fc=NOT_SOIL if world is not None else "tab:green",
               ec=SCAN if world is not None else "tab:green", label="scans (footprints)"),
-        Line2D([], [], ls="", marker="^", ms=9, mfc=HOME, mec="k", label="home"),
+        Line2D([], [], ls="", marker="^", ms=9, mfc=HOME, mec="k", label="[area] home"),
+        *([Line2D([], [], ls="", marker="s", ms=8, mfc=TAKEOFF, mec="k",
+                  label="take-off (vehicle home)")] if takeoff_ne is not None else []),
         Patch(fc="none", ec="k" if world is None else "0.5", ls="--",
               label="area (and its holes)" if a.holes_ne else "area"),
     ]

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -75,7 +76,8 @@ class SampleRecord:
     """``sampled``, ``not_found``, or ``found`` (soil found, the on_found action not
     completed: the flight ended during it)."""
     lat: float
-    """WGS84 latitude of the sample (``not_found``: of the best image), degrees."""
+    """WGS84 latitude of the sample, degrees: the vehicle's own GLOBAL_POSITION_INT over the
+    found point (at touchdown for a landing); ``not_found``: the best image's position."""
     lon: float
     """WGS84 longitude, degrees."""
     time_utc: str
@@ -219,12 +221,26 @@ async def _hold(flight: _Flight, seconds: float) -> None:
         await v.sleep(0.05)  # its guard raises on Ctrl-C, an abort or a takeover
 
 
-async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
+def _vehicle_latlon(flight: _Flight, north_m: float, east_m: float) -> tuple[float, float]:
+    """The vehicle's last GLOBAL_POSITION_INT; the field-frame point converted only when the
+    vehicle has sent none (it always has once ready)."""
+    tel = flight.v.tel
+    if math.isfinite(tel.lat_deg) and math.isfinite(tel.lon_deg):
+        return tel.lat_deg, tel.lon_deg
+    frame = flight.v.frame
+    assert frame is not None
+    g = frame.to_geodetic(north_m, east_m)
+    return g.lat_deg, g.lon_deg
+
+
+async def _land_and_take_off(flight: _Flight, height_m: float) -> tuple[float, float]:
     """Land on the sample, then take off again to ``height_m`` with the vehicle's own
-    phases (the authority's rules hold on the ground too)."""
+    phases (the authority's rules hold on the ground too). Returns the vehicle's lat/lon at
+    touchdown (its GLOBAL_POSITION_INT once disarmed): where the sample was taken."""
     v, tel, timeout_s = flight.v, flight.v.tel, flight.m.vehicle.takeoff_timeout_s
     flight.phase = "landing"
     await v.land_to_sample(timeout_s)
+    touchdown = _vehicle_latlon(flight, tel.north_m, tel.east_m)
     flight.phase = "takeoff"
     # The stream still holds the found point's height; an autopilot that follows targets as
     # soon as it flies (ArduPilot GUIDED) would stop the climb there: aim it at the take-off.
@@ -233,6 +249,7 @@ async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
     v.set_target(here)
     await v.arm_and_takeoff(height_m, timeout_s)
     await v.start_setpoints(here)
+    return touchdown
 
 
 async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.Generator,
@@ -254,11 +271,11 @@ async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.
 def _not_found_record(flight: _Flight, cell: Cell, caps: list[dict[str, float]],
                       world: SimWorld | None, height_m: float) -> SampleRecord:
     """A cell whose budget ran out: where its best image was, and why there is no sample."""
-    m, home = flight.m, flight.v.home
-    assert home is not None
+    m, frame = flight.m, flight.v.frame
+    assert frame is not None
     best = max(caps, key=lambda c: c["soil_fraction"], default=None)
     n, e = (best["north_m"], best["east_m"]) if best else (cell.north_m, cell.east_m)
-    g = home.to_geodetic(n, e)
+    g = frame.to_geodetic(n, e)
     text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil at level "
             f"<= {m.found.max_level} in {len(caps)} steps (sampling.max_steps_per_sample)")
     if best is not None:
@@ -279,8 +296,8 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
     field_pl = flight.pl
     await flight.take_off()
     v = flight.v
-    assert v.home is not None
-    log = SampleLog(run_dir, plan, v.home, world)
+    assert v.frame is not None
+    log = SampleLog(run_dir, plan, v.frame, world)
     flight.sampling = log
     band = m.altitude
     transit_h = band.altitude(band.start_level)
@@ -302,10 +319,12 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 d = flight.stats.last_decision
                 assert d is not None and d.found
                 action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
-                g = v.home.to_geodetic(cap.north_m, cap.east_m)
+                # The vehicle's own GLOBAL_POSITION_INT over the found point, not a conversion
+                # through a frame that could differ from the autopilot's.
+                lat, lon = _vehicle_latlon(flight, cap.north_m, cap.east_m)
                 rec = SampleRecord(
-                    id=cell.id, cell=cell.label, status="found", lat=g.lat_deg,
-                    lon=g.lon_deg, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
+                    id=cell.id, cell=cell.label, status="found", lat=lat,
+                    lon=lon, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
                     soil_fraction=round(d.soil_fraction, 4),
                     steps=len(caps),
                     in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
@@ -315,7 +334,8 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 if m.on_found == "hover":
                     await _hold(flight, HOVER_S)
                 elif m.on_found == "land":
-                    await _land_and_take_off(flight, transit_h)
+                    touchdown = await _land_and_take_off(flight, transit_h)
+                    rec = replace(rec, lat=touchdown[0], lon=touchdown[1])
                 rec = replace(rec, status="sampled", reason=f"found; {action}")
                 log.replace_last(rec)
             else:

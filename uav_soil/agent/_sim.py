@@ -8,6 +8,9 @@ the simulator keeps flying while the agent holds and returns, and is stopped onl
 actions, with SIGINT (it prints its final status), then SIGTERM, then SIGKILL — only that PID.
 Before it starts, the mission area must lie inside the simulated world (a ConfigError, exit 2,
 otherwise): outside it the simulator's fence refuses the setpoints and its failsafe takes over.
+The world is centred on the field's reference point (``[area] home``) and the simulated
+vehicle boots at ``[sim] home`` (default: ``[area] home``) or ``--sim-takeoff``, which must obey
+the take-off rule (in the field or within ``[area] takeoff_distance_m`` of it).
 The world is recomputed here from the same seed and flags with :mod:`uav_soil.world`, to judge
 whether the found point lies in soil.
 """
@@ -28,7 +31,9 @@ import numpy as np
 
 from uav_soil.agent._mission import Area, Mission
 from uav_soil.errors import ConfigError, VehicleError
+from uav_soil.field.where import offset_from_field
 from uav_soil.field.world import world_size_px
+from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.world import MapConfig, SoilMap, generate_map, load_map_png
 
 __all__ = ["SimProcess", "SimWorld"]
@@ -101,8 +106,10 @@ class SimProcess:
     def __init__(self, mission: Mission, *, out_port: int, seed: int, speedup: float,
                  autopilot: str = "px4", loss: float = 0.0, log_dir: Path | None = None,
                  extra_args: tuple[str, ...] = (), ready_timeout_s: float = 30.0,
-                 gcs: tuple[str, ...] = ()) -> None:
+                 gcs: tuple[str, ...] = (), takeoff: tuple[float, float] | None = None) -> None:
         self.mission = mission
+        self.takeoff_override = takeoff
+        """``--sim-takeoff``: rehearse a take-off at this lat/lon instead of ``[sim] home``."""
         self.out_port = out_port
         self.seed = seed
         self.speedup = speedup
@@ -118,16 +125,62 @@ class SimProcess:
         self._stderr: Any = None
         self._world: SimWorld | None = None
 
+    @property
+    def world_center(self) -> GeoPoint:
+        """The simulated map's centre: the field's reference point (``[area] home``), so the
+        world lies where the field does whatever the take-off point; without one (a box
+        mission) the simulated vehicle's home."""
+        m, s = self.mission, self.mission.sim
+        return m.home if m.home is not None else GeoPoint(s.home_lat_deg, s.home_lon_deg,
+                                                          s.home_alt_m)
+
+    @property
+    def takeoff(self) -> GeoPoint:
+        """Where the simulated vehicle boots, at the world's (flat) ground altitude."""
+        s, c = self.mission.sim, self.world_center
+        lat, lon = self.takeoff_override or (s.home_lat_deg, s.home_lon_deg)
+        return GeoPoint(lat, lon, c.alt_m)
+
+    def check_takeoff(self) -> None:
+        """ConfigError (exit 2) unless the simulated take-off point obeys the take-off rule
+        that the agent applies before arming: in the field or within
+        ``[area] takeoff_distance_m`` of it."""
+        m = self.mission
+        if m.home is None:
+            return  # a box flown about the take-off point
+        t = self.takeoff
+        try:
+            n, e, _ = LocalFrame(m.home).to_ned(t)
+        except ConfigError as exc:
+            raise ConfigError(f"simulated take-off point: {exc}") from exc
+        off = offset_from_field(m.area.shape, n, e)
+        if off is None or off.distance_m <= m.area.takeoff_distance_m:
+            return
+        src = ("--sim-takeoff" if self.takeoff_override else
+               {"sim": "[sim] home", "area": "[area] home",
+                "default": "the default sim home"}[m.sim.home_from])
+        fix = ("give a point within reach" if self.takeoff_override else
+               "remove [sim] home (it defaults to [area] home, the field's planned take-off "
+               "point) or move it" if m.sim.home_from == "sim" else "set [sim] home")
+        raise ConfigError(
+            f"{src} {t.lat_deg:.7f}, {t.lon_deg:.7f}: "
+            + off.describe("the simulated take-off point")
+            + f", farther than [area] takeoff_distance_m = {m.area.takeoff_distance_m:g} m "
+            f"from the field ([area] home {m.home.lat_deg:.7f}, {m.home.lon_deg:.7f}): {fix}")
+
     def argv(self) -> list[str]:
         m, s = self.mission, self.mission.sim
+        c, t = self.world_center, self.takeoff
         args = [sys.executable, "-m", "sim_vehicle", "--bind", "127.0.0.1:0",
                 "--out", f"udp:127.0.0.1:{self.out_port}", "--seed", str(self.seed),
                 "--speedup", repr(self.speedup), "--resolution", repr(s.resolution_m_px),
                 "--map-size", str(self.map_size_px()), "--visibility", repr(s.theta),
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
-                "--home", f"{s.home_lat_deg!r},{s.home_lon_deg!r},{s.home_alt_m!r}",
+                "--home", f"{c.lat_deg!r},{c.lon_deg!r},{c.alt_m!r}",
                 # the simulated battery lasts the mission vehicle's endurance in hover
                 "--param", f"SIM_BAT_DRAIN={1.0 / m.vehicle.endurance_s!r}"]
+        if (t.lat_deg, t.lon_deg) != (c.lat_deg, c.lon_deg):
+            args += ["--takeoff", f"{t.lat_deg!r},{t.lon_deg!r}"]
         if s.image_mode != "gray":
             args += ["--image-mode", s.image_mode]
         if s.map_png:
@@ -168,6 +221,7 @@ class SimProcess:
 
     async def __aenter__(self) -> SimProcess:
         self.world().check_area(self.mission.area)
+        self.check_takeoff()
         stderr: Any = asyncio.subprocess.DEVNULL
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)

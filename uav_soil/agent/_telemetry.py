@@ -1,8 +1,14 @@
 """Telemetry and readiness decoded from the autopilot's messages, without I/O.
 
-Positions are kept in mission NED relative to home: GLOBAL_POSITION_INT through the home's
-local frame until LOCAL_POSITION_NED arrives, then LOCAL_POSITION_NED minus an offset fixed once
-from the first pair of both. Readiness is per flavour:
+Positions are kept in the **field frame**: NED metres about the field's own reference point
+(the mission's ``[area] home``, its planned take-off point) at the altitude of the vehicle's
+home, so the field is flown where it lies whatever the take-off point, and heights are above
+the take-off point. A mission without a geodetic anchor (a north/east box) is flown about the
+vehicle's home. The frame is fixed by the first HOME_POSITION and never moves after (PX4
+re-sets and re-estimates home; the field does not move with it). GLOBAL_POSITION_INT is placed
+in it with pymap3d until LOCAL_POSITION_NED arrives, then LOCAL_POSITION_NED (about the
+vehicle's EKF origin) minus an offset fixed once from the first pair of both. Readiness is per
+flavour:
 
 * PX4: SYS_STATUS health of gyro, accelerometer and GPS, and MAV_SYS_STATUS_PREARM_CHECK in
   ``onboard_control_sensors_health`` (PX4 sets that bit only in *health*, never in *present*);
@@ -53,19 +59,25 @@ class Readiness:
 
 
 class TelemetryDecoder:
-    """Messages of the selected autopilot in, :class:`Telemetry` and :class:`Readiness` out."""
+    """Messages of the selected autopilot in, :class:`Telemetry` and :class:`Readiness` out.
 
-    def __init__(self, autopilot: str = "") -> None:
+    ``anchor`` is the field's reference point (None: the vehicle's home is the origin)."""
+
+    def __init__(self, autopilot: str = "", *, anchor: GeoPoint | None = None) -> None:
         self.autopilot = autopilot
+        self.anchor = anchor
         self.tel = Telemetry()
         self.ready = Readiness()
-        self.home: LocalFrame | None = None
+        self.frame: LocalFrame | None = None
+        """The field frame, fixed by the first HOME_POSITION (module docstring)."""
+        self.vehicle_home: GeoPoint | None = None
+        """The vehicle's home as first reported (HOME_POSITION): its take-off point."""
         self.local_offset = (0.0, 0.0, 0.0)
         self.local_offset_set = False
         self._local: tuple[float, float, float] | None = None
 
     def feed(self, m: Msg, now_s: float) -> bool:
-        """One message; returns True when it set home (the first HOME_POSITION)."""
+        """One message; returns True when it fixed the frame (the first HOME_POSITION)."""
         t = m.get_type()
         tel = self.tel
         if t == "GLOBAL_POSITION_INT":
@@ -75,16 +87,16 @@ class TelemetryDecoder:
             if m.hdg != 65535:
                 tel.yaw_deg = m.hdg / 100.0
             self.ready.global_pos = True
-            if self.home is not None and self._local is None:
-                n, e, d = self.home.to_ned(GeoPoint(tel.lat_deg, tel.lon_deg, tel.alt_amsl_m))
+            if self.frame is not None and self._local is None:
+                n, e, d = self.frame.to_ned(GeoPoint(tel.lat_deg, tel.lon_deg, tel.alt_amsl_m))
                 tel.north_m, tel.east_m, tel.down_m = n, e, d
                 tel.updated = now_s
                 tel.time_boot_ms = m.time_boot_ms
         elif t == "LOCAL_POSITION_NED":
             self.ready.local_pos = True
             self._local = (m.x, m.y, m.z)
-            if not self.local_offset_set and self.home is not None and self.ready.global_pos:
-                n, e, d = self.home.to_ned(GeoPoint(tel.lat_deg, tel.lon_deg, tel.alt_amsl_m))
+            if not self.local_offset_set and self.frame is not None and self.ready.global_pos:
+                n, e, d = self.frame.to_ned(GeoPoint(tel.lat_deg, tel.lon_deg, tel.alt_amsl_m))
                 if all(math.isfinite(v) for v in (n, e, d, m.x, m.y, m.z)):
                     self.local_offset = (m.x - n, m.y - e, m.z - d)
                     self.local_offset_set = True
@@ -97,9 +109,12 @@ class TelemetryDecoder:
             tel.yaw_deg = math.degrees(m.yaw) % 360.0
         elif t == "HOME_POSITION":
             self.ready.home = True
-            if self.home is None:
-                self.home = LocalFrame(GeoPoint(m.latitude / 1e7, m.longitude / 1e7,
-                                                m.altitude / 1000.0))
+            if self.frame is None:
+                home = GeoPoint(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+                self.vehicle_home = LocalFrame(home).home  # range-checked
+                a = self.anchor
+                self.frame = LocalFrame(home if a is None else GeoPoint(
+                    a.lat_deg, a.lon_deg, home.alt_m))
                 return True
         elif t == "SYS_STATUS":
             health = m.onboard_control_sensors_health

@@ -146,7 +146,7 @@ class Vehicle(VehicleLink):
         """Arm (refused on a vehicle we did not start unless allowed) and climb to a height
         above home. Already airborne and armed: nothing to do (taking control of it needs the
         same permission). A height that is not known never counts as reached."""
-        assert self.home is not None
+        assert self.vehicle_home is not None
         h = self.tel.height_m
         airborne = self.tel.armed and math.isfinite(h) and h > 1.0
         if not self.started_by_us and not self.allow_arm:
@@ -176,7 +176,7 @@ class Vehicle(VehicleLink):
         self.authority.doing("taking off")
         if self.autopilot == "px4":
             self.authority.expect(frozenset({FlightMode.HOLD, FlightMode.TAKEOFF}))
-            alt = self.home.home.alt_m + height_m  # PX4: param7 is AMSL
+            alt = self.vehicle_home.alt_m + height_m  # PX4: param7 is AMSL
         else:
             self.authority.expect(frozenset({FlightMode.OFFBOARD}))
             alt = height_m  # ArduPilot: relative to home

@@ -50,7 +50,7 @@ from uav_soil.errors import (
     VehicleError,
     VehicleFailsafeError,
 )
-from uav_soil.frames import LocalFrame
+from uav_soil.frames import GeoPoint, LocalFrame
 
 __all__ = ["AbortRequested", "InterruptRequested", "VehicleLink", "yield_error"]
 
@@ -80,7 +80,8 @@ class VehicleLink:
     """One autopilot over a MavLink: its state, its guards and its commands."""
 
     def __init__(self, link: MavLink, safety: SafetySpec, events: EventLog, *,
-                 started_by_us: bool = False, allow_arm: bool = False, sysid: int = 0) -> None:
+                 started_by_us: bool = False, allow_arm: bool = False, sysid: int = 0,
+                 field_anchor: GeoPoint | None = None) -> None:
         if not 0 <= sysid <= 255:
             raise ConfigError(f"--sysid must be in 1..255 (0: the first heard), got {sysid}")
         self.link = link
@@ -100,7 +101,7 @@ class VehicleLink:
         self.sysid = 0
         self.other_sysids: set[int] = set()
         """Autopilots heard that are not the selected one."""
-        self.decoder = TelemetryDecoder()
+        self.decoder = TelemetryDecoder(anchor=field_anchor)
         self.authority = Authority()
         self._joiner = StatusTextJoiner()
         self.last_autopilot_rx = 0.0
@@ -130,8 +131,14 @@ class VehicleLink:
         return self.decoder.tel
 
     @property
-    def home(self) -> LocalFrame | None:
-        return self.decoder.home
+    def frame(self) -> LocalFrame | None:
+        """The field frame every position of the agent is in (:mod:`._telemetry`)."""
+        return self.decoder.frame
+
+    @property
+    def vehicle_home(self) -> GeoPoint | None:
+        """The vehicle's own home (its take-off point), as first reported."""
+        return self.decoder.vehicle_home
 
     @property
     def override(self) -> str | None:
@@ -203,9 +210,12 @@ class VehicleLink:
             self.last_autopilot_rx = now
         if t == "STATUSTEXT":
             self._on_statustext(m, now)
-        elif self.decoder.feed(m, now) and self.home is not None:
-            h = self.home.home
-            self.events.emit("home", lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_m)
+        elif self.decoder.feed(m, now) and self.frame is not None:
+            h, o = self.vehicle_home, self.frame.home
+            assert h is not None
+            self.events.emit("home", lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_m,
+                             frame={"lat_deg": o.lat_deg, "lon_deg": o.lon_deg,
+                                    "alt_m": o.alt_m})
 
     def _on_statustext(self, m: Msg, now: float) -> None:
         for st in self._joiner.feed(source=(m.get_srcSystem(), m.get_srcComponent()),

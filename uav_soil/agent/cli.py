@@ -102,6 +102,10 @@ def register(sub: Any) -> None:
     p.add_argument("--speedup", type=_float, default=None, metavar="F",
                    help="simulation speed-up in [0.05, 1000] (default: the mission's [sim] "
                         "speedup)")
+    p.add_argument("--sim-takeoff", type=_latlon, default=None, metavar="LAT,LON",
+                   help="with --sim: rehearse a take-off from this point (the simulated "
+                        "vehicle's home; the world stays on the field). Default: [sim] home, "
+                        "which defaults to [area] home")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="simulator flavour (default px4)")
     p.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
@@ -128,6 +132,18 @@ def register(sub: Any) -> None:
                    help="one-line live status on stderr (default: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.set_defaults(func=run)
+
+
+def _latlon(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, got {text!r}") from None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise argparse.ArgumentTypeError(f"expected a latitude in [-90, 90] and a longitude in "
+                                         f"[-180, 180], got {text!r}")
+    return lat, lon
 
 
 def _print_plan(plan: dict[str, Any]) -> None:
@@ -276,6 +292,8 @@ def run(args: argparse.Namespace) -> int:
     if args.camera is not None:
         _check_camera(args.camera)
     _check_sim_map(mission)
+    if args.sim_takeoff is not None and not args.sim:
+        raise ConfigError("--sim-takeoff is for --sim (a real vehicle takes off where it is)")
     if args.gcs and not args.sim:
         raise ConfigError("--gcs is for --sim (a real autopilot has its own ground-station link)")
     for url in args.gcs:
@@ -323,7 +341,8 @@ def run(args: argparse.Namespace) -> int:
         def factory(port: int) -> SimProcess:
             return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
                               autopilot=args.autopilot, loss=args.loss, log_dir=run_dir,
-                              gcs=tuple(args.gcs))
+                              gcs=tuple(args.gcs), takeoff=args.sim_takeoff)
+        factory(0).check_takeoff()  # before anything starts: exit 2 naming both points
     else:
         url = args.connect
     result = asyncio.run(fly_mission(mission, url, run_dir, started_by_us=bool(args.sim),

@@ -184,11 +184,11 @@ class WebServer:
         self._captures.add(int(index), cap.image)  # a reference: encoded when a page asks
 
     def _geo(self, cap: dict[str, Any]) -> dict[str, float] | None:
-        home: Any = getattr(getattr(self.flight, "v", None), "home", None)
-        if home is None:
+        frame: Any = getattr(getattr(self.flight, "v", None), "frame", None)
+        if frame is None:
             return None
         try:
-            g = home.to_geodetic(float(cap["north_m"]), float(cap["east_m"]), 0.0)
+            g = frame.to_geodetic(float(cap["north_m"]), float(cap["east_m"]), 0.0)
         except (AttributeError, KeyError, TypeError, ValueError):
             return None
         return {"lat": g.lat_deg, "lon": g.lon_deg}
