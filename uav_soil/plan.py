@@ -121,6 +121,9 @@ def register(sub: Any) -> None:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="firmware type written in plan.plan (default px4)")
     p.add_argument("--json", action="store_true", help="print plan.json to stdout")
+    p.add_argument("--basemap", default=None, metavar="FILE",
+                   help="draw plan.png over this georeferenced image (GeoTIFF, or PNG/JPEG "
+                        "with a world file), placed by lat/lon from the mission's home")
     p.set_defaults(func=run)
 
 
@@ -133,6 +136,10 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(resolve_mission(args.mission))
     plan = sampling_plan(mission)
     frame, home_from = _frame(mission)
+    under = None
+    if getattr(args, "basemap", None):
+        from uav_soil.web._basemap import load_basemap, place
+        under = place(load_basemap(args.basemap), frame)
     out: Path = args.out
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -146,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "plan.geojson", plan_geojson(plan, frame))
     (out / "plan.kml").write_text(plan_kml(plan, frame, mission.name))
     plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
-              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped")
+              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped", basemap=under)
     doc = summary(mission, plan)
     doc["home"] = {"lat_deg": frame.home.lat_deg, "lon_deg": frame.home.lon_deg,
                    "alt_m": frame.home.alt_m, "from": home_from}

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_safe
+from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_safe, keep_mission
 from uav_soil.agent._flight import Control, _Aborted, _Flight, _Interrupted, _Stats
 from uav_soil.agent._link import MavLink
 from uav_soil.agent._mission import Mission
@@ -77,11 +77,12 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                       mqtt_url: str | None = None, live: bool = False,
                       control: Control | None = None, sysid: int = 0, web: str | None = None,
                       sim_factory: Callable[[int], SimProcess] | None = None,
-                      upload_fence: bool = False) -> FlightResult:
+                      upload_fence: bool = False, basemap: Any = None) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
-    the mission view is served (uav_soil.web)."""
+    the mission view is served (uav_soil.web), over ``basemap`` (a
+    :class:`uav_soil.web._basemap.Basemap`) when given."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -91,8 +92,9 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
     status, code, error = "error", EXIT_VEHICLE, ""
     flight: _Flight | None = None
     vehicle: Vehicle | None = None
+    kept = keep_mission(mission, run_dir)  # the run folder replays from anywhere
     events.emit("start", mission=mission.name, file=mission.path, url=url,
-                method=mission.search.spec.name)
+                method=mission.search.spec.name, copy=kept["mission_file"])
     bridge: Any = None
     async with contextlib.AsyncExitStack() as outer:
         if mqtt_url:
@@ -105,7 +107,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
         if web is not None:
             from uav_soil.web import serve_flight
             server = await outer.enter_async_context(
-                serve_flight(web, mission, events, control))
+                serve_flight(web, mission, events, control, basemap=basemap))
             server.bridge = bridge
             print(f"web view     {server.url}", file=sys.stderr, flush=True)
         try:
@@ -224,13 +226,13 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 status, error = "error", f"{type(leaf).__name__}: {leaf}"
                 _finish(run_dir, mission, status,
                         2 if isinstance(leaf, UavSoilError) else EXIT_INTERNAL, error, flight,
-                        vehicle, url, sim_context, events, track, live)
+                        vehicle, url, sim_context, events, track, live, kept)
                 raise leaf from None
         y = vehicle.authority.yielded if vehicle is not None else None
         if y is not None:  # a foreign mode decides, whatever the agent was doing
             status, code, error = y.status, y.exit_code, y.message()
         result = _finish(run_dir, mission, status, code, error, flight, vehicle, url, sim_context,
-                         events, track, live)
+                         events, track, live, kept)
     if bridge is not None:  # closed now: what reached the broker, what did not
         result.summary["mqtt"] = bridge.report()
         (run_dir / "summary.json").write_text(json.dumps(result.summary, indent=2,
@@ -247,11 +249,12 @@ def _leaf(exc: BaseException) -> BaseException:
 def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
             flight: _Flight | None, vehicle: Vehicle | None, url: str,
             sim_context: dict[str, Any] | None, events: EventLog, track: TrackWriter,
-            live: bool) -> FlightResult:
+            live: bool, kept: dict[str, Any]) -> FlightResult:
     track.close()
     if flight is not None and flight.images is not None:
         flight.images.close()
     summary = _summary(mission, status, code, error, flight, vehicle, url, sim_context)
+    summary.update(kept)
     if live:
         sys.stderr.write("\n")
     for failed in summary.get("end_action_failed") or ():

@@ -122,6 +122,9 @@ def register(sub: Any) -> None:
     p.add_argument("--web", default=None, metavar="[HOST:]PORT",
                    help="serve the live mission view (host default 127.0.0.1, port 0 = any "
                         "free one; the printed URL carries the control token; docs/web.md)")
+    p.add_argument("--basemap", default=None, metavar="FILE",
+                   help="with --web: draw this georeferenced image (GeoTIFF, or PNG/JPEG "
+                        "with a world file) under the field, placed by lat/lon")
     p.add_argument("--out", type=nonempty, default=None, metavar="DIR",
                    help="artefact directory (default runs/<UTC time>)")
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
@@ -261,6 +264,12 @@ def run(args: argparse.Namespace) -> int:
     if args.web is not None:
         from uav_soil.web import parse_web_address
         parse_web_address(args.web)
+    basemap = None
+    if args.basemap is not None:
+        if args.web is None:
+            raise ConfigError("--basemap is drawn in the mission view: give --web too")
+        from uav_soil.web._basemap import load_basemap
+        basemap = load_basemap(args.basemap)  # a bad file says so before anything flies
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     if args.connect:
@@ -330,7 +339,8 @@ def run(args: argparse.Namespace) -> int:
                                      sysid=args.sysid,
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory,
-                                     web=args.web, upload_fence=args.upload_fence))
+                                     web=args.web, upload_fence=args.upload_fence,
+                                     basemap=basemap))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))

@@ -4,6 +4,7 @@ the tour, east to the right and north up, in metres from home."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -32,11 +33,19 @@ def _add(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
         ax.add_patch(_patch(p, **kw))
 
 
-def plot_plan(plan: SamplingPlan, path: str | Path, *, title: str = "") -> None:
-    """Draw the plan to a PNG."""
+def plot_plan(plan: SamplingPlan, path: str | Path, *, title: str = "",
+              basemap: Any = None) -> None:
+    """Draw the plan to a PNG, over ``basemap`` (a placed basemap of the mission view:
+    ``image_bgra``, ``east_min_m``, ``north_max_m``, ``width_m``, ``height_m``) if given."""
     fig = Figure(figsize=(8, 8), dpi=110)
     ax = fig.add_subplot()
-    _add(ax, plan.shape.polygon, fc="#d8f0d0", ec="#2a7a2a", lw=1.5, zorder=1)
+    if basemap is not None:
+        b = basemap
+        ax.imshow(b.image_bgra[:, :, [2, 1, 0, 3]], zorder=0, interpolation="bilinear",
+                  extent=(b.east_min_m, b.east_min_m + b.width_m,
+                          b.north_max_m - b.height_m, b.north_max_m))
+    _add(ax, plan.shape.polygon, fc="none" if basemap is not None else "#d8f0d0",
+         ec="#2a7a2a", lw=1.5, zorder=1)
     for h in plan.shape.polygon.interiors:
         ax.add_patch(_patch(Polygon(h), fc="#9cc7f0", ec="#1f5fa0", lw=1.0, zorder=2))
     for c in plan.cells:

@@ -1,18 +1,19 @@
 """A finished run, replayed in the mission view: its artefacts turned into the page's messages.
 
-``events.jsonl`` gives the ``ev`` messages as they were; ``track.csv`` (5 Hz) gives ``tel``
-messages, shifted onto the event clock by the step numbers both record (the track's clock
-starts when the flight object is made, the events' when the log is opened). ``summary.json``
-names the mission (its area is drawn) and, for a simulated run, the world seed: the true soil
-map is regenerated for the background and, when the run folder holds no images
-(``images/<index>.png``), the camera views are re-rendered from it and marked as such.
+Every file is read through the reader beside its writer (:mod:`uav_soil.agent._events`).
+``events.jsonl`` gives the ``ev`` messages as they were; ``track.csv`` (a row per position
+message) gives ``tel`` messages, shifted onto the event clock by the step numbers both record
+(both are wall clocks, started at different moments). ``summary.json`` names the run's own
+copy of the mission (``mission/``, so a run folder replays from anywhere; older runs fall back
+to the file flown): its area is drawn and, for a sampling flight, its plan's cells, with the
+status the events give them. For a simulated run the world seed regenerates the true soil map
+for the background; the camera images are the run's own (``images/poses.csv`` names them),
+or, when it stored none, re-rendered from that map and marked as such.
 """
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,9 +22,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uav_soil.agent._events import read_events, read_poses, read_track
 from uav_soil.errors import ConfigError
 from uav_soil.web._images import png, soilmap_extent, soilmap_png
-from uav_soil.web._state import ViewState, mission_info
+from uav_soil.web._state import ViewState, cells_info, mission_info
 
 __all__ = ["Run", "load_run"]
 
@@ -47,7 +49,11 @@ class Run:
     world: Any = None
     """The simulator's world, for a simulated run whose mission loaded."""
     skipped_lines: int = 0
-    """Lines of events.jsonl or track.csv that could not be read."""
+    """Lines of events.jsonl, track.csv or images/poses.csv that could not be read."""
+    poses: dict[int, dict[str, Any]] | None = None
+    """The stored images by capture index (``images/poses.csv``)."""
+    basemap: Any = None
+    """The operator's basemap (``view --basemap``), once placed."""
 
     def image_png(self, index: int, kind: str) -> bytes | None:
         """The PNG of capture ``index`` (``kind`` "image" or its soil "mask")."""
@@ -62,8 +68,9 @@ class Run:
         return png(img)
 
     def _image(self, index: int) -> np.ndarray | None:
-        for name in (f"{index}.png", f"{index:04d}.png", f"{index:06d}.png"):
-            p = self.path / "images" / name
+        pose = (self.poses or {}).get(index)
+        if pose is not None and pose.get("file"):
+            p = self.path / "images" / Path(str(pose["file"])).name
             if p.is_file():
                 img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
                 return None if img is None else np.asarray(img)
@@ -96,9 +103,18 @@ class Run:
         return soilmap_png(self.world.soil.mask), self.state.soilmap
 
     def final_state(self) -> ViewState:
-        """The state at the end of the run."""
+        """The state at the end of the run (the same messages the page plays)."""
+        st = self.state_at(self.duration_s)
+        return st
+
+    def state_at(self, t: float) -> ViewState:
+        """The state after every message up to ``t`` (seconds from the first event)."""
         st = ViewState(self.state.mission, mode="replay")
+        st.cells = [dict(c) for c in self.state.cells]
+        st.soilmap, st.basemap = self.state.soilmap, self.state.basemap
         for m in self.timeline:
+            if m["t"] > t:
+                break
             st.apply(m)
         return st
 
@@ -108,83 +124,56 @@ class Run:
                 "duration": self.duration_s, "images": self.images}
 
 
-def _read_events(path: Path) -> tuple[list[dict[str, Any]], int]:
-    recs: list[dict[str, Any]] = []
-    bad = 0
-    with path.open(encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                bad += 1
-                continue
-            if isinstance(rec, dict) and isinstance(rec.get("t_rel_s"), int | float):
-                recs.append(rec)
-            else:
-                bad += 1
-    return recs, bad
-
-
-def _f(text: str | None) -> float:
-    try:
-        return float(text) if text not in (None, "") else math.nan
-    except ValueError:
-        return math.nan
-
-
-def _read_track(path: Path) -> tuple[list[dict[str, Any]], int]:
-    rows: list[dict[str, Any]] = []
-    bad = 0
-    if not path.is_file():
-        return rows, bad
-    with path.open(newline="", encoding="utf-8", errors="replace") as fh:
-        for row in csv.DictReader(fh):
-            t = _f(row.get("t_rel_s"))
-            if not math.isfinite(t):
-                bad += 1
-                continue
-            try:
-                step = int(row.get("step") or 0)
-            except ValueError:
-                step = 0
-            rows.append({"t": t, "north_m": _f(row.get("north_m")),
-                         "east_m": _f(row.get("east_m")), "height_m": _f(row.get("height_m")),
-                         "yaw_deg": _f(row.get("yaw_deg")), "lat": _f(row.get("lat_deg")),
-                         "lon": _f(row.get("lon_deg")), "mode": row.get("mode") or None,
-                         "step": step})
-    return rows, bad
-
-
 def _track_offset(track: list[dict[str, Any]], events: list[dict[str, Any]]) -> float:
     """Seconds to add to the track's clock to put it on the events' clock."""
     first_row: dict[int, float] = {}
     for r in track:
-        first_row.setdefault(r["step"], r["t"])
+        if r["step"] is not None:
+            first_row.setdefault(r["step"], r["t"])
     diffs = [float(e["t_rel_s"]) - first_row[int(e["step"])] for e in events
-             if e.get("event") == "step" and int(e.get("step") or -1) in first_row]
+             if e.get("event") == "step" and isinstance(e.get("step"), int)
+             and e["step"] in first_row]
     if diffs:
-        # the row that first shows step k is written up to one period (0.2 s) after it
-        return statistics.median(diffs) + 0.1
+        # the row that first shows step k is the next position message after it
+        return statistics.median(diffs)
     starts = [float(e["t_rel_s"]) for e in events if e.get("event") == "sim_started"]
     return starts[0] if starts else 0.0
 
 
-def _load_mission(summary: dict[str, Any], events: list[dict[str, Any]]) -> Any:
+def _load_mission(path: Path, summary: dict[str, Any], events: list[dict[str, Any]]) -> Any:
+    """The run's copy of its mission (relative to the run folder), else the file flown."""
     from uav_soil.agent._mission import load_mission
-    from uav_soil.agent.cli import _resolve_mission
+    from uav_soil.shipped import resolve_mission
 
-    names = [summary.get("mission_file")] + [e.get("file") for e in events
-                                             if e.get("event") == "start"]
-    for name in names:
-        if not name:
+    starts = [e for e in events if e.get("event") == "start"]
+    copies = [summary.get("mission_file")] + [e.get("copy") for e in starts]
+    for name in copies:
+        if isinstance(name, str) and name and (path / name).is_file():
+            try:
+                return load_mission(path / name)
+            except Exception:  # a damaged copy: try the original
+                break
+    for name in [summary.get("mission_source"), summary.get("mission_file")] + \
+            [e.get("file") for e in starts]:
+        if not isinstance(name, str) or not name:
             continue
         try:
-            return load_mission(_resolve_mission(str(name)))
+            return load_mission(resolve_mission(name))
         except Exception:  # a moved or edited mission file: replay without its area
             continue
     return None
+
+
+def _cells(mission: Any) -> list[dict[str, Any]]:
+    """A sampling mission's cells, planned as the agent plans them."""
+    if mission is None or mission.sampling.scheme == "single":
+        return []
+    from uav_soil.plan import sampling_plan
+
+    try:
+        return cells_info(sampling_plan(mission))
+    except Exception:  # a plan that no longer fits: replay without the cells
+        return []
 
 
 def _world(mission: Any, summary: dict[str, Any]) -> Any:
@@ -199,13 +188,33 @@ def _world(mission: Any, summary: dict[str, Any]) -> Any:
         return None
 
 
-def load_run(run_dir: str | Path) -> Run:
-    """Read a run folder (``uav-soil fly --out``) for the replay."""
+def _home_frame(events: list[dict[str, Any]], mission: Any) -> Any:
+    """The frame the run was flown in: the vehicle's home (its ``home`` event), else the
+    mission's (as ``plan`` takes it)."""
+    from uav_soil.frames import GeoPoint, LocalFrame
+
+    for e in events:
+        if e.get("event") == "home":
+            try:
+                return LocalFrame(GeoPoint(float(e["lat_deg"]), float(e["lon_deg"]),
+                                           float(e["alt_m"])))
+            except (ConfigError, KeyError, TypeError, ValueError):
+                break
+    if mission is None:
+        raise ConfigError("--basemap: this run records no home and its mission could not "
+                          "be read: nowhere to place the map")
+    from uav_soil.plan import _frame
+    return _frame(mission)[0]
+
+
+def load_run(run_dir: str | Path, *, basemap: str | Path | None = None) -> Run:
+    """Read a run folder (``uav-soil fly --out``) for the replay, over ``basemap`` (a
+    georeferenced image file) when given."""
     path = Path(run_dir)
     ev_path = path / "events.jsonl"
     if not ev_path.is_file():
         raise ConfigError(f"{path}: not a run folder (no events.jsonl)")
-    events, bad = _read_events(ev_path)
+    events, bad = read_events(ev_path)
     if not events:
         raise ConfigError(f"{ev_path}: no readable events")
     summary: dict[str, Any] = {}
@@ -216,10 +225,13 @@ def load_run(run_dir: str | Path) -> Run:
             summary = obj if isinstance(obj, dict) else {}
         except (ValueError, OSError):
             bad += 1
-    track, bad_rows = _read_track(path / "track.csv")
-    mission = _load_mission(summary, events)
+    rows, bad_rows = read_track(path / "track.csv")
+    track = [_tel_row(r) for r in rows]
+    poses, bad_poses = read_poses(path / "images")
+    mission = _load_mission(path, summary, events)
     world = _world(mission, summary)
     state = ViewState(mission_info(mission) if mission is not None else None, mode="replay")
+    state.cells = _cells(mission)
     if world is not None:
         state.soilmap = soilmap_extent(world)
     t0 = float(events[0]["t_rel_s"])
@@ -232,37 +244,54 @@ def load_run(run_dir: str | Path) -> Run:
         timeline.append({"type": "ev", "t": round(float(rec["t_rel_s"]) - t0, 4), "rec": rec})
     timeline.extend(_telemetry(track, events, _track_offset(track, events) - t0))
     timeline.sort(key=lambda m: (m["t"], m["type"] == "ev"))
-    images = "stored" if (path / "images").is_dir() else ("rendered" if world else None)
+    images = "stored" if poses else ("rendered" if world else None)
+    placed = None
+    if basemap is not None:
+        from uav_soil.web._basemap import load_basemap, place
+        placed = place(load_basemap(basemap), _home_frame(events, mission))
+        state.basemap = placed.extent()
     return Run(path, state, timeline, timeline[-1]["t"] if timeline else 0.0, images,
-               mission, world, bad + bad_rows)
+               mission, world, bad + bad_rows + bad_poses, poses, placed)
+
+
+def _tel_row(r: dict[str, Any]) -> dict[str, Any]:
+    """A track row as the page's telemetry (every column kept; the page's names beside)."""
+    return {**r, "t": r["t_wall_s"], "lat": r["lat_deg"], "lon": r["lon_deg"],
+            "armed": bool(r["armed"])}
 
 
 def _telemetry(track: list[dict[str, Any]], events: list[dict[str, Any]], offset: float
                ) -> list[dict[str, Any]]:
-    """``tel`` messages from the track, with the phase and arming the events tell."""
-    marks: list[tuple[float, str, Any]] = []
+    """``tel`` messages from the track (arming as the vehicle reported it in each row), with
+    the agent's phase as the events tell it: a pause returns to the phase it interrupted."""
+    marks: list[tuple[float, str]] = []
+    phase = "takeoff"
     for e in events:
         k, t = e.get("event"), float(e["t_rel_s"])
-        if "armed" in e:
-            marks.append((t, "armed", bool(e["armed"])))
-        if k == "step" and e.get("step") == 1:
-            marks.append((t, "phase", "searching"))
-        elif k in ("paused", "resumed"):
-            marks.append((t, "phase", "paused" if k == "paused" else "searching"))
+        if k == "step" and e.get("step") == 1 and phase == "takeoff":
+            phase = "searching"
+        elif k == "cell_start":
+            phase = f"to {e.get('cell')}"
+        elif k == "step" and phase.startswith("to "):
+            phase = f"cell {phase[3:]}"
+        elif k == "paused":
+            phase = "paused"
+        elif k == "resumed":
+            before = [m for m in marks if m[1] != "paused"]
+            phase = before[-1][1] if before else "searching"
         elif k in ("end_action", "abort_requested", "interrupted"):
-            marks.append((t, "phase", "ending"))
+            phase = "ending"
         elif k == "end":
-            marks.append((t, "phase", "ended"))
-    marks.sort(key=lambda m: m[0])
+            phase = "ended"
+        else:
+            continue
+        marks.append((t, phase))
     out: list[dict[str, Any]] = []
-    i, armed, phase = 0, False, "takeoff"
+    i, phase = 0, "takeoff"
     for r in track:
         t = r["t"] + offset
         while i < len(marks) and marks[i][0] <= t:
-            if marks[i][1] == "armed":
-                armed = marks[i][2]
-            else:
-                phase = marks[i][2]
+            phase = marks[i][1]
             i += 1
-        out.append({"type": "tel", **r, "t": round(t, 4), "armed": armed, "phase": phase})
+        out.append({"type": "tel", **r, "t": round(t, 4), "phase": phase})
     return out

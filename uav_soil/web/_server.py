@@ -7,7 +7,9 @@ sampled beside the decision loop (like the MQTT bridge's), never from inside it.
 
 Routes: ``/`` the page, ``/static/*`` its assets, ``/ws`` the live stream, ``GET /api/state``,
 ``POST /api/command``, ``/api/image/{index}.png`` (``?kind=mask`` for the soil mask) and
-``/api/soilmap.png`` (simulation only). Commands need the per-run token.
+``/api/soilmap.png`` (simulation only), ``/api/basemap.png`` (``--basemap``, once home is
+known: it is placed by lat/lon in the vehicle's own frame). Commands need the per-run token.
+Every error, the server's own (404, 405, 413) included, is a JSON object with ``error``.
 """
 
 from __future__ import annotations
@@ -29,11 +31,12 @@ from aiohttp import WSMsgType, web
 from uav_soil.agent._events import json_safe
 from uav_soil.errors import ConfigError
 from uav_soil.web._images import CaptureImages, soilmap_extent, soilmap_png
-from uav_soil.web._state import ViewState
+from uav_soil.web._state import ViewState, cells_info
 
 if TYPE_CHECKING:
     from uav_soil.agent._agent import Control
     from uav_soil.agent._events import EventLog
+    from uav_soil.web._basemap import Basemap, PlacedBasemap
 
 __all__ = ["COMMANDS", "WebServer", "parse_web_address"]
 
@@ -102,7 +105,8 @@ class WebServer:
                  token: str | None = None, telemetry_hz: float = 10.0, queue_size: int = 256,
                  images: Callable[[int, str], bytes | None] | None = None,
                  soilmap: Callable[[], tuple[bytes, dict[str, float]] | None] | None = None,
-                 final_state: ViewState | None = None) -> None:
+                 final_state: ViewState | None = None, basemap: Basemap | None = None,
+                 placed_basemap: PlacedBasemap | None = None) -> None:
         self.host, self.port = parse_web_address(address)
         self.state = state
         self.events = events
@@ -121,6 +125,13 @@ class WebServer:
         """The simulator's world (the true soil map layer)."""
         self._images_fn = images
         self._soilmap_fn = soilmap
+        self.basemap = basemap
+        """The operator's map, placed when the vehicle's home is known (live)."""
+        self.placed_basemap = placed_basemap
+        """The basemap in the local frame (a replay passes it placed)."""
+        self.basemap_error: str | None = None
+        """Why the basemap could not be placed (shown in the page's log)."""
+        self._cells_sent = False
         self._pending: deque[dict[str, Any]] = deque(maxlen=4 * queue_size)
         self._wake = asyncio.Event()
         self._pages: set[_Page] = set()
@@ -166,7 +177,34 @@ class WebServer:
             msg["rec"] = rec
         elif kind == "sim_started" and self.sim_world is not None:
             msg["soilmap"] = soilmap_extent(self.sim_world)
+        elif kind == "cell_start" and not self._cells_sent:
+            # the plan the agent flies, in its own frame (not re-planned here)
+            plan = getattr(getattr(self.flight, "sampling", None), "plan", None)
+            if plan is not None:
+                msg["cells"] = cells_info(plan)
+                self._cells_sent = True
+        elif kind == "home" and self.basemap is not None and self.placed_basemap is None \
+                and self._tg is not None:
+            self._tasks.append(self._tg.create_task(self._place_basemap(rec),
+                                                    name="web-basemap"))
         self.publish(msg)
+
+    async def _place_basemap(self, home: dict[str, Any]) -> None:
+        from uav_soil.frames import GeoPoint, LocalFrame
+        from uav_soil.web._basemap import place
+
+        assert self.basemap is not None
+        try:
+            frame = LocalFrame(GeoPoint(float(home["lat_deg"]), float(home["lon_deg"]),
+                                        float(home["alt_m"])))
+            placed = await asyncio.to_thread(place, self.basemap, frame)
+        except (ConfigError, KeyError, TypeError, ValueError) as exc:
+            self.basemap_error = str(exc)
+            self.publish({"type": "ev", "rec": {"event": "basemap_error", "error": str(exc),
+                                                "t_rel_s": None}})
+            return
+        self.placed_basemap = placed
+        self.publish({"type": "basemap", "basemap": placed.extent()})
 
     def publish(self, msg: dict[str, Any]) -> None:
         """Queue a message for the state and every page (drop-oldest, counted)."""
@@ -247,7 +285,8 @@ class WebServer:
     # -- network side -----------------------------------------------------------------------
 
     async def __aenter__(self) -> WebServer:
-        app = web.Application(client_max_size=64 * 1024, middlewares=[self._loopback_only])
+        app = web.Application(client_max_size=64 * 1024,
+                              middlewares=[self._json_errors, self._loopback_only])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static)
         app.router.add_get("/ws", self._ws)
@@ -255,6 +294,7 @@ class WebServer:
         app.router.add_post("/api/command", self._api_command)
         app.router.add_get("/api/image/{index}.png", self._image)
         app.router.add_get("/api/soilmap.png", self._soilmap_png)
+        app.router.add_get("/api/basemap.png", self._basemap_png)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)
         await self._runner.setup()
@@ -300,6 +340,24 @@ class WebServer:
             self.publish(msg)
 
     @web.middleware
+    async def _json_errors(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        """aiohttp's own refusals (no such route, wrong method, a body too large) as JSON,
+        like the API's."""
+        try:
+            resp: web.StreamResponse = await handler(request)
+        except web.HTTPException as exc:
+            if exc.status < 400:
+                raise
+            text = exc.text if exc.text and not exc.text.startswith(f"{exc.status}:") \
+                else exc.reason
+            out = _error(exc.status, text or exc.reason)
+            for h in ("Allow",):
+                if h in exc.headers:
+                    out.headers[h] = exc.headers[h]
+            return out
+        return resp
+
+    @web.middleware
     async def _loopback_only(self, request: web.Request, handler: Any) -> web.StreamResponse:
         """Bound to loopback, answer only requests addressed to loopback: a web page
         elsewhere cannot read the flight through a DNS name rebound to 127.0.0.1."""
@@ -330,6 +388,7 @@ class WebServer:
         snap = self.state.snapshot()
         snap.update(type="init", control=control and self.control is not None,
                     soilmap=self.state.soilmap, replay=self.replay,
+                    basemap=self.placed_basemap.extent() if self.placed_basemap else None,
                     server_t=round(time.monotonic() - self._t0, 3))
         return snap
 
@@ -435,6 +494,15 @@ class WebServer:
         if self._soilmap is None:
             raise web.HTTPNotFound(text="no soil map: this is not a simulated flight")
         return web.Response(body=self._soilmap[0], content_type="image/png",
+                            headers={"Cache-Control": "max-age=3600"})
+
+
+    async def _basemap_png(self, request: web.Request) -> web.Response:
+        if self.placed_basemap is None:
+            raise web.HTTPNotFound(text=self.basemap_error or (
+                "no basemap: serve with --basemap FILE" if self.basemap is None
+                else "the basemap is placed once the vehicle's home is known"))
+        return web.Response(body=self.placed_basemap.png, content_type="image/png",
                             headers={"Cache-Control": "max-age=3600"})
 
 

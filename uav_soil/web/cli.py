@@ -21,6 +21,9 @@ def register(sub: Any) -> None:
                    "track.csv, summary.json)")
     p.add_argument("--web", default="127.0.0.1:0", metavar="[HOST:]PORT",
                    help="where to serve (default 127.0.0.1:0, any free port)")
+    p.add_argument("--basemap", default=None, metavar="FILE",
+                   help="draw this georeferenced image (GeoTIFF, or PNG/JPEG with a world "
+                        "file) under the field, placed by lat/lon from the run's home")
     p.set_defaults(func=run)
 
 
@@ -28,7 +31,7 @@ async def _serve(args: argparse.Namespace) -> int:
     from uav_soil.web._replay import load_run
     from uav_soil.web._server import WebServer
 
-    replay = await asyncio.to_thread(load_run, args.run_dir)
+    replay = await asyncio.to_thread(load_run, args.run_dir, basemap=args.basemap)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -36,7 +39,8 @@ async def _serve(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
     async with WebServer(args.web, replay.state, replay=replay.replay_info(),
                          images=replay.image_png, soilmap=replay.soilmap,
-                         final_state=replay.final_state()) as server:
+                         final_state=replay.final_state(),
+                         placed_basemap=replay.basemap) as server:
         print(f"replay       {replay.path}: {len(replay.timeline)} messages, "
               f"{replay.duration_s:.1f} s" + (f" ({replay.skipped_lines} unreadable lines "
                                               "skipped)" if replay.skipped_lines else ""),

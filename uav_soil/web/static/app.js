@@ -19,11 +19,13 @@
       tel: {}, phase: init.phase || "connecting", step: 0, status: null,
       scans: [], track: [], log: [], samples: [], soilmap: init.soilmap || null,
       lastImage: -1, lastSoil: null, events: 0,
+      cells: (init.cells || []).map((c) => ({...c})), cell: null, cellStep0: 0, sortie: 1,
+      exitCode: null, basemap: init.basemap || null, home: null, prevPhase: null,
     };
   }
   function applyTel(m) {
     S.tel = m;
-    if (m.phase) S.phase = m.phase;
+    if (m.phase && !S.status) S.phase = m.phase;
     if (typeof m.step === "number") S.step = Math.max(S.step, m.step);
     const n = m.north_m, e = m.east_m;
     if (typeof n === "number" && typeof e === "number") {
@@ -43,18 +45,43 @@
         !!rec.found, c.index === undefined ? -1 : c.index]);
       if (typeof c.index === "number") S.lastImage = c.index;
       if (rec.found) {
-        const g = rec.geo || {};
+        const g = rec.geo || {}, cell = S.cell;
+        if (cell) { cell.status = "found"; cellsChanged++; }
         S.samples.push({north_m: c.north_m, east_m: c.east_m, soil_fraction: rec.soil_fraction,
-          step: rec.step, lat: g.lat, lon: g.lon});
+          step: rec.step, lat: g.lat, lon: g.lon,
+          id: cell ? cell.label : `S${S.samples.length + 1}`, cell: cell ? cell.id : null});
       }
+    } else if (k === "cell_start") {
+      S.cell = cellById(rec.id) || {id: rec.id, label: rec.cell};
+      S.cell.status = "flying"; S.cellStep0 = S.step;
+      if (typeof rec.sortie === "number") S.sortie = rec.sortie;
+      cellsChanged++;
+    } else if (k === "cell_end") {
+      const cell = cellById(rec.id);
+      if (cell && rec.status) cell.status = rec.status;
+      for (const sm of S.samples) {
+        if (sm.cell === rec.id && typeof rec.lat === "number") { sm.lat = rec.lat; sm.lon = rec.lon; }
+      }
+      S.cell = null; cellsChanged++;
+    } else if (k === "home") {
+      S.home = {lat_deg: rec.lat_deg, lon_deg: rec.lon_deg, alt_m: rec.alt_m};
     } else if (k === "end") {
-      S.status = rec.status; S.phase = "ended";
+      S.status = rec.status; S.phase = "ended"; S.cell = null;
+      S.exitCode = typeof rec.exit_code === "number" ? rec.exit_code : null;
+      for (const cell of S.cells) if (cell.status === "pending" || cell.status === "flying") cell.status = "not_visited";
+      cellsChanged++;
     } else if (k === "paused") {
-      S.phase = "paused";
+      S.prevPhase = rec.phase || S.phase; S.phase = "paused";
+    } else if (k === "resumed") {
+      if (S.phase === "paused") S.phase = S.prevPhase || "searching";
     }
     if (extra && extra.soilmap) { S.soilmap = extra.soilmap; loadSoilmap(); }
   }
+  let cellsChanged = 0;
+  function cellById(id) { return S.cells.find((c) => c.id !== null && c.id === id) || null; }
   function apply(m) {
+    if (Array.isArray(m.cells)) { S.cells = m.cells.map((c) => ({...c})); cellsChanged++; }
+    if (m.basemap) { S.basemap = m.basemap; loadBasemap(); }
     if (m.type === "tel") applyTel(m);
     else if (m.type === "ev") applyEv(m.rec, m);
   }
@@ -68,6 +95,10 @@
     S.log = init.log || [];
     S.samples = init.samples || [];
     S.events = init.events || 0;
+    S.sortie = init.sortie || 1;
+    S.exitCode = typeof init.exit_code === "number" ? init.exit_code : null;
+    S.home = init.home || null;
+    if (init.cell) { S.cell = cellById(init.cell.id); S.cellStep0 = init.cell_step0 || 0; }
     const last = S.scans[S.scans.length - 1];
     if (last) { S.lastImage = last[7]; S.lastSoil = last[4]; }
   }
@@ -77,6 +108,15 @@
   const ctx = canvas.getContext("2d");
   const view = {cn: 0, ce: 0, s: 4, fitted: false};
   let soilImg = null, soilFor = null, dirty = true, uiDirty = false, frameQueued = false;
+  let baseImg = null, baseFor = null;
+  function loadBasemap() {
+    if (!S.basemap || baseFor === S.basemap.url) return;
+    baseFor = S.basemap.url;
+    const img = new Image();
+    img.onload = () => { baseImg = img; redraw(); };
+    img.src = S.basemap.url;
+  }
+  const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
   function schedule() { if (!frameQueued) { frameQueued = true; requestAnimationFrame(onFrame); } }
   function redraw() { dirty = true; schedule(); }
   function loadSoilmap() {
@@ -143,7 +183,14 @@
     for (let n = Math.ceil(nMin / g) * g; n <= nMax; n += g) {
       if (Y(n) > 60 && Y(n) < h - 70) c.fillText(`N${n}`, 3, Y(n) - 2);
     }
-    if (a) { poly(c, a.boundary); c.fillStyle = "rgba(64, 128, 84, 0.16)"; c.fill(); }
+    const base = baseImg && S.basemap && $("layer-basemap").checked;
+    if (base) {
+      const bm = S.basemap;
+      c.save(); c.imageSmoothingEnabled = true;
+      c.drawImage(baseImg, X(bm.east_min_m), Y(bm.north_max_m), bm.width_m * view.s, bm.height_m * view.s);
+      c.restore();
+    }
+    if (a && !base) { poly(c, a.boundary); c.fillStyle = "rgba(64, 128, 84, 0.16)"; c.fill(); }
     if (soilImg && S.soilmap && $("layer-soil").checked) {
       const sm = S.soilmap;
       c.save(); c.globalAlpha = 0.55; c.imageSmoothingEnabled = view.s < 6;
@@ -151,13 +198,28 @@
       c.restore();
     }
     if (!a) return;
-    for (const cell of a.cells || []) { poly(c, cell); c.strokeStyle = "rgba(127,208,138,.35)"; c.lineWidth = 1; c.stroke(); }
+    for (const cell of S.cells) drawCell(c, cell);
     for (const hole of a.holes || []) {
       poly(c, hole); c.fillStyle = "rgba(11,17,23,.85)"; c.fill();
       c.setLineDash([4, 3]); c.strokeStyle = "#f2b33d"; c.lineWidth = 1.5; c.stroke(); c.setLineDash([]);
     }
     poly(c, a.boundary); c.setLineDash([6, 4]); c.strokeStyle = "#7fd08a"; c.lineWidth = 1.5; c.stroke();
     c.setLineDash([]);
+  }
+  // a cell in the colour of its status (pending: outline only), its record id at its point
+  function drawCell(c, cell) {
+    const col = css(`--cell-${cell.status}`) || "#7fd08a";
+    for (const ring of cell.rings || []) {
+      poly(c, ring);
+      if (cell.status !== "pending") { c.globalAlpha = cell.status === "flying" ? 0.22 : 0.34; c.fillStyle = col; c.fill(); c.globalAlpha = 1; }
+      c.strokeStyle = col; c.lineWidth = cell.status === "flying" ? 2.5 : 1.2;
+      if (cell.status === "skipped") c.setLineDash([3, 3]);
+      c.stroke(); c.setLineDash([]);
+    }
+    if (typeof cell.north_m === "number" && view.s * 20 > 18) {
+      c.fillStyle = col; c.font = "bold 11px system-ui, sans-serif";
+      c.fillText(cell.label, X(cell.east_m) + 4, Y(cell.north_m) - 4);
+    }
   }
   // footprint side = 2 h tan(hfov / 2), turned by the capture heading
   function scanPath(c, sc, k) {
@@ -199,7 +261,8 @@
     if (!S) { ctx.fillStyle = "#0b1117"; ctx.fillRect(0, 0, pw, ph); return; }
     if (!view.fitted) fit();
     const m = S.mission;
-    const key = [pw, ph, dpr, view.cn, view.ce, view.s, !!soilImg, gen, $("layer-soil").checked,
+    const key = [pw, ph, dpr, view.cn, view.ce, view.s, !!soilImg, !!baseImg, cellsChanged, gen,
+      $("layer-soil").checked, $("layer-basemap").checked,
       $("layer-scans").checked, $("layer-track").checked].join();
     if (key !== layerKey || S.scans.length < drawnScans || S.track.length < drawnTrack) {
       layerKey = key; drawnScans = 0; drawnTrack = 0;
@@ -223,7 +286,7 @@
       const x = X(s.east_m), y = Y(s.north_m);
       ctx.beginPath(); ctx.arc(x, y, 11, 0, 2 * Math.PI); ctx.strokeStyle = SAMPLE; ctx.lineWidth = 2.5; ctx.stroke();
       ctx.beginPath(); ctx.arc(x, y, 3, 0, 2 * Math.PI); ctx.fillStyle = SAMPLE; ctx.fill();
-      ctx.font = "bold 12px system-ui, sans-serif"; ctx.fillText(`S${i + 1}`, x + 14, y - 8);
+      ctx.font = "bold 12px system-ui, sans-serif"; ctx.fillText(s.id || `S${i + 1}`, x + 14, y - 8);
     });
     // the vehicle, its nose on its heading (north up)
     const t = S.tel;
@@ -284,7 +347,7 @@
   }, {passive: false});
   canvas.addEventListener("dblclick", fit);
   $("fit").addEventListener("click", fit);
-  for (const id of ["layer-soil", "layer-scans", "layer-track"]) $(id).addEventListener("change", redraw);
+  for (const id of ["layer-basemap", "layer-soil", "layer-scans", "layer-track"]) $(id).addEventListener("change", redraw);
 
   // -- panels --------------------------------------------------------------------------------
   function logLine(rec) {
@@ -292,6 +355,8 @@
     let text = "";
     if (k === "step") text = `step ${r.step}: soil ${pct(r.soil_fraction)} level ${r.level} ${r.found ? "FOUND" : r.reason || ""}`;
     else if (k === "end") text = `end: ${r.status} (exit ${r.exit_code})${r.error ? " " + r.error : ""}`;
+    else if (k === "cell_start") text = `cell ${r.cell} (${r.id} of ${S.cells.filter((c) => c.id !== null).length || "?"}): on the way`;
+    else if (k === "cell_end") text = `cell ${r.cell}: ${r.status} · ${r.reason || ""}`;
     else if (k === "web_command" || k === "mqtt_command") text = `${k.replace("_", " ")}: ${r.command}${r.accepted ? "" : " (refused)"}`;
     else {
       const rest = Object.entries(r).filter(([x]) => !["t_wall", "t_rel_s", "event"].includes(x))
@@ -321,8 +386,12 @@
   function renderCamera() {
     if (S.lastImage === imageShown) return;
     imageShown = S.lastImage;
-    if (S.lastImage < 0) return;
     const img = $("cam-image"), mask = $("cam-mask");
+    if (S.lastImage < 0) {  // nothing yet: empty frames, not broken images
+      img.removeAttribute("src"); mask.removeAttribute("src"); delete img.dataset.index;
+      $("cam-note").textContent = "no image yet"; $("cam-caption").textContent = "";
+      return;
+    }
     const rendered = S.mode === "replay" && RP.images === "rendered";
     img.onerror = () => { $("cam-note").textContent = `image ${imageShown} is not stored in this run`; };
     img.onload = () => {
@@ -348,7 +417,17 @@
     ph.textContent = S.status ? S.status : S.phase;
     ph.className = "chip " + (S.status === "found" ? "ok" : S.status ? "warn" : S.phase === "paused" ? "warn" : "");
     set("st-phase", S.phase + (t.paused && S.phase !== "paused" ? " (pause requested)" : ""));
-    set("st-step", `${S.step} / ${m.max_steps || "–"}`);
+    const sampling = m.scheme && m.scheme !== "single";
+    set("st-step", sampling ? `${S.step} in all` : `${S.step} / ${m.max_steps || "–"}`);
+    const nCells = S.cells.filter((c) => c.id !== null).length;
+    if (!sampling) set("st-cell", "– (one search)");
+    else if (S.cell) set("st-cell", `${S.cell.label} · cell ${S.cell.id} of ${nCells} · step ${S.step - S.cellStep0} / ${m.max_steps_per_sample || "–"} · sortie ${S.sortie}`);
+    else {
+      const done = S.cells.filter((c) => ["sampled", "found", "not_found"].includes(c.status)).length;
+      set("st-cell", `${done} of ${nCells} cells done · sortie ${S.sortie}`);
+    }
+    $("legend-cells").hidden = !S.cells.length;
+    $("layer-basemap").parentElement.hidden = !S.basemap;
     set("st-mode", t.mode || "–");
     set("st-armed", t.armed === undefined ? "–" : t.armed ? "armed" : "disarmed", t.armed ? "warned" : "");
     set("st-ne", `${fmt(t.north_m, 2)} / ${fmt(t.east_m, 2)} m`);
@@ -376,16 +455,20 @@
       res.hidden = false;
       res.className = S.status === "found" ? "found" : "other";
       const sm = S.samples[S.samples.length - 1];
-      res.textContent = S.status === "found" && sm
+      res.textContent = (S.status === "found" && sm
         ? `found soil at N ${fmt(sm.north_m, 2)} m, E ${fmt(sm.east_m, 2)} m`
-        : `flight ended: ${S.status}`;
+        : `flight ended: ${S.status}`) + (S.exitCode !== null ? ` · exit ${S.exitCode}` : "");
+      const sub = document.createElement("span"); sub.className = "sub";
+      sub.textContent = S.mode === "replay" ? "the run as recorded"
+        : `the agent no longer commands the vehicle${wsUp ? "" : " · the agent has exited; telemetry stopped"}`;
+      res.appendChild(sub);
     } else res.hidden = true;
     const ol = $("samples");
     if (ol.childElementCount !== S.samples.length) {
       ol.textContent = "";
       S.samples.forEach((s, i) => {
         const li = document.createElement("li");
-        li.textContent = `S${i + 1} N ${fmt(s.north_m, 2)} E ${fmt(s.east_m, 2)} · ${pct(s.soil_fraction)}` +
+        li.textContent = `${s.id || "S" + (i + 1)} N ${fmt(s.north_m, 2)} E ${fmt(s.east_m, 2)} · ${pct(s.soil_fraction)}` +
           (typeof s.lat === "number" ? ` · ${s.lat.toFixed(7)}, ${s.lon.toFixed(7)}` : "");
         ol.appendChild(li);
       });
@@ -397,6 +480,7 @@
     $("btn-abort").disabled = !live;
     const note = $("control-note");
     if (S.mode === "replay") set("control-note", "replay: nothing to command.", note.className);
+    else if (S.status) set("control-note", `flight over (${S.status}): the agent no longer commands the vehicle.`, "muted small");
     else if (S.control && !note.classList.contains("reply")) {
       set("control-note", "you hold this run's token: commands go to the vehicle.", note.className);
     }
@@ -437,7 +521,7 @@
     if (init.replay) { startReplay(init); return; }
     fromSnapshot(init);
     view.fitted = false;
-    loadSoilmap();
+    loadSoilmap(); loadBasemap();
     $("mission-name").textContent = S.mission ? `· ${S.mission.name} · ${S.mission.method}` : "";
     render();
   }
@@ -461,7 +545,8 @@
     ws.onclose = () => {
       wsUp = false;
       if (S && S.mode === "replay") return;
-      conn(S && S.status ? "flight over" : "reconnecting", S && S.status ? "warn" : "off");
+      conn(S && S.status ? "agent exited" : "reconnecting", S && S.status ? "warn" : "off");
+      if (S) render();
       setTimeout(connect, backoff); backoff = Math.min(5000, backoff * 2);
     };
   }
@@ -485,7 +570,7 @@
     t = Math.max(0, Math.min(RP.duration, t));
     if (t < RP.t || !S || S.mode !== "replay") {
       S = fresh(RP.base); S.mode = "replay"; RP.i = 0; logFor = null; imageShown = null;
-      loadSoilmap();
+      cellsChanged++; loadSoilmap(); loadBasemap();
     }
     while (RP.i < RP.timeline.length && RP.timeline[RP.i].t <= t) apply(RP.timeline[RP.i++]);
     RP.t = t;
@@ -517,6 +602,9 @@
   window.uavView = {
     get state() { return S; }, latencies, perf, get connected() { return wsUp; },
     get replay() { return {t: RP.t, duration: RP.duration, playing: RP.playing}; },
+    // where a local point is drawn, in CSS pixels of the map canvas
+    toScreen: (n, e) => { const r = canvas.getBoundingClientRect(); return [r.left + X(e), r.top + Y(n)]; },
+    fit,
     seek, setSpeed: (x) => { RP.speed = x; },
   };
   connect();
