@@ -15,7 +15,7 @@ import aiohttp
 import pytest
 
 from uav_soil.agent._agent import Control
-from uav_soil.agent._events import EventLog
+from uav_soil.agent._events import EventLog, TrackWriter
 from uav_soil.agent._mission import load_mission
 from uav_soil.errors import ConfigError
 from uav_soil.web import ViewState, WebServer, mission_info, parse_web_address
@@ -153,23 +153,29 @@ def test_a_slow_page_drops_the_oldest_counts_it_and_resyncs() -> None:
 
 
 def _write_run(d: Path) -> None:
+    """A run folder written by the record's own writers (EventLog's format, TrackWriter)."""
     recs = [{"t_rel_s": 0.0, "event": "start", "file": "missions/paper-high-visibility.toml"},
             {"t_rel_s": 1.0, "event": "sim_started", "pid": 1, "ready": {}},
             {"t_rel_s": 2.0, "event": "vehicle_mode", "mode": "offboard", "armed": True}]
     recs += [{"t_rel_s": 2.0 + i, "event": "step", **_step(i, found=i == 3)}
              for i in (1, 2, 3)]
+    recs.insert(4, {"t_rel_s": 3.2, "event": "paused", "step": 1, "phase": "searching"})
+    recs.insert(5, {"t_rel_s": 3.6, "event": "resumed", "step": 1})
     recs.append({"t_rel_s": 6.0, "event": "end", "status": "found", "exit_code": 0})
     lines = [json.dumps(r) for r in recs]
     lines.insert(3, "{torn line")
     (d / "events.jsonl").write_text("\n".join(lines) + "\n")
-    rows = ["t_rel_s,north_m,east_m,down_m,height_m,yaw_deg,lat_deg,lon_deg,alt_amsl_m,mode,"
-            "step"]
-    for k in range(30):  # the track's clock starts 1.5 s after the events'
+    track = TrackWriter(d / "track.csv")
+    for k in range(30):  # the track's wall clock starts 1.5 s after the events'
         t = 0.2 * k
         step = sum(1 for i in (1, 2, 3) if 2.0 + i <= t + 1.5)
-        rows.append(f"{t:.1f},{t:.2f},0,-3,3,0,47.0,8.0,500,offboard,{step}")
-    rows.append("bad,row")
-    (d / "track.csv").write_text("\n".join(rows) + "\n")
+        track.write(t_vehicle_s=4 * t, time_boot_ms=int(4000 * t), t_wall_s=t, north_m=t,
+                    east_m=0.0, down_m=-3.0, height_m=3.0, yaw_deg=0.0, lat_deg=47.0,
+                    lon_deg=8.0, alt_amsl_m=500.0, armed=1, mode="offboard", step=step,
+                    distance_m=t)
+    track.close()
+    with (d / "track.csv").open("a") as fh:
+        fh.write("bad,row\n")
     (d / "summary.json").write_text(json.dumps({
         "status": "found", "steps": 3, "mission_file": "missions/paper-high-visibility.toml",
         "found": {"north_m": 3.0, "east_m": -3.0, "lat_deg": 47.1, "lon_deg": 8.1}}))
@@ -182,13 +188,20 @@ def test_replay_of_a_run_folder(tmp_path: Path) -> None:
     ts = [m["t"] for m in run.timeline]
     assert ts == sorted(ts) and run.duration_s == ts[-1]
     tel = [m for m in run.timeline if m["type"] == "tel"]
+    assert len(tel) == 30  # every row of the track (the old reader dropped them all)
+    assert set(TrackWriter.FIELDS) <= set(tel[0])
     first3 = next(m for m in tel if m["step"] == 3)
     step3 = next(m for m in run.timeline if m.get("rec", {}).get("event") == "step"
                  and m["rec"]["step"] == 3)
     assert 0 <= first3["t"] - step3["t"] <= 0.25  # the track is on the events' clock
     assert tel[-1]["armed"] is True
+    # a pause, then the phase it interrupted again
+    assert [m["phase"] for m in tel if 3.25 < m["t"] < 3.55] and \
+        {m["phase"] for m in tel if 3.25 < m["t"] < 3.55} == {"paused"}
+    assert {m["phase"] for m in tel if 3.65 < m["t"] < 4.9} == {"searching"}
     end = run.final_state()
     assert end.status == "found" and end.samples[0].lat == 47.1 and len(end.scans) == 3
+    assert end.samples[0].label == "S1" and end.exit_code == 0
     assert run.image_png(0, "image") is None  # no images stored, no world to render from
 
 
@@ -214,18 +227,112 @@ def test_the_page_is_small_and_fetches_nothing_from_outside() -> None:
         assert "http://" not in text and "https://" not in text and "//cdn" not in text, n
 
 
-def test_the_page_gets_the_field_polygon_with_its_holes_and_cells() -> None:
+def test_the_page_gets_the_field_polygon_with_its_holes() -> None:
     import dataclasses
     from types import SimpleNamespace
 
     ring = ((-10.0, -10.0), (20.0, -10.0), (20.0, 30.0), (-10.0, 30.0))
     hole = ((0.0, 0.0), (5.0, 0.0), (5.0, 5.0))
     area = SimpleNamespace(north_min_m=-10.0, north_max_m=20.0, east_min_m=-10.0,
-                           east_max_m=30.0, polygon_ne=ring, holes_ne=(hole,),
-                           cells_ne=(ring[:3], ((1.0, 1.0), (2.0, 2.0))))  # a degenerate cell
+                           east_max_m=30.0, polygon_ne=ring, holes_ne=(hole, hole[:2]))
     info = mission_info(dataclasses.replace(MISSION, area=area))
     assert info["area"]["boundary"] == [list(p) for p in ring]
-    assert info["area"]["holes"] == [[list(p) for p in hole]]
-    assert len(info["area"]["cells"]) == 1  # fewer than 3 vertices: nothing to draw
+    assert info["area"]["holes"] == [[list(p) for p in hole]]  # fewer than 3 vertices: none
     box = mission_info(MISSION)["area"]
     assert box["holes"] == [] and len(box["boundary"]) == 4
+
+
+@pytest.mark.asyncio
+async def test_every_error_is_json_the_servers_own_included() -> None:
+    events, control = EventLog(None), Control()
+    async with WebServer("127.0.0.1:0", ViewState(mission_info(MISSION)), events=events,
+                         control=control) as srv, aiohttp.ClientSession() as http:
+        checks = [("GET", "api/command", None, 405), ("PUT", "api/state", None, 405),
+                  ("POST", "api/command", b"x" * (200 * 1024), 413),
+                  ("GET", "no/such/page", None, 404), ("GET", "api/basemap.png", None, 404)]
+        for method, path, data, want in checks:
+            async with http.request(method, f"{srv.base_url}{path}", data=data) as r:
+                assert r.status == want, (method, path)
+                assert r.content_type == "application/json", (method, path)
+                body = await r.json()
+                assert isinstance(body["error"], str) and body["error"], body
+        assert not control.abort.is_set() and not control.paused
+
+
+def _cell_events(events: EventLog) -> None:
+    """What fly_sampling emits for three cells: the first sampled, the second not found,
+    the third interrupted after its soil was found."""
+    events.emit("home", lat_deg=47.0, lon_deg=8.0, alt_m=400.0)
+    events.emit("cell_start", id=1, cell="G001", north_m=1.0, east_m=2.0)
+    events.emit("step", **_step(1))
+    events.emit("step", **_step(2, found=True))
+    events.emit("cell_end", id=1, cell="G001", status="sampled", lat=47.00001, lon=8.00002,
+                reason="found; landed")
+    events.emit("cell_start", id=2, cell="G002", north_m=5.0, east_m=2.0)
+    for i in (3, 4, 5):
+        events.emit("step", **_step(i))
+    events.emit("cell_end", id=2, cell="G002", status="not_found", lat=47.0, lon=8.0,
+                reason="truncated")
+    events.emit("cell_start", id=3, cell="G003", north_m=9.0, east_m=2.0)
+    events.emit("step", **_step(6))
+
+
+def test_the_state_follows_a_sampling_flight_cell_by_cell() -> None:
+    from uav_soil.plan import sampling_plan
+    from uav_soil.shipped import resolve_mission
+    from uav_soil.web._state import cells_info
+
+    mission = load_mission(resolve_mission("grid-sampling"))
+    st = ViewState(mission_info(mission))
+    st.cells = cells_info(sampling_plan(mission))
+    n = sum(1 for c in st.cells if c["id"] is not None)
+    assert n == 11 and all(len(c["rings"][0]) >= 4 for c in st.cells)
+    events = EventLog(None)
+    events.subscribe(lambda rec: st.apply({"type": "ev", "rec": rec}))
+    _cell_events(events)
+    api = st.api_state()
+    assert api["cell"] == {"id": 3, "label": "G003", "of": 11, "step": 1, "max_steps": 25}
+    assert api["sortie"] == 1 and api["step"] == 6
+    assert api["cells"] == {"pending": 8, "flying": 1, "sampled": 1, "not_found": 1}
+    [sample] = api["samples"]  # labelled with the record's id, placed by the record
+    assert sample["id"] == "G001" and sample["cell"] == 1 and sample["lat"] == 47.00001
+    events.emit("step", **_step(7, found=True))
+    events.emit("end", status="interrupted", exit_code=130, error="")
+    api = st.api_state()
+    assert api["exit_code"] == 130 and api["cell"] is None and api["phase"] == "ended"
+    assert api["cells"] == {"found": 1, "sampled": 1, "not_found": 1, "not_visited": 8}
+    assert [s["id"] for s in api["samples"]] == ["G001", "G003"]
+    st.apply({"type": "tel", "phase": "ending", "north_m": 1.0, "east_m": 1.0})
+    assert st.phase == "ended"  # telemetry after the end keeps the end
+
+
+@pytest.mark.asyncio
+async def test_the_live_page_gets_the_cells_the_agent_flies() -> None:
+    from types import SimpleNamespace
+
+    from uav_soil.plan import sampling_plan
+    from uav_soil.shipped import resolve_mission
+
+    mission = load_mission(resolve_mission("grid-sampling"))
+    plan = sampling_plan(mission)
+    events, control = EventLog(None), Control()
+    async with WebServer("127.0.0.1:0", ViewState(mission_info(mission)), events=events,
+                         control=control) as srv, aiohttp.ClientSession() as http:
+        srv.flight = SimpleNamespace(sampling=SimpleNamespace(plan=plan))
+        async with http.ws_connect(f"{srv.base_url}ws") as page:
+            assert (await _recv(page, "init"))["cells"] == []
+            _cell_events(events)
+            msg = await _recv(page, "cell_start")
+            assert [c["label"] for c in msg["cells"] if c["id"]] == [c.label for c in plan.cells]
+            for _ in range(100):
+                if srv.state.step == 6:
+                    break
+                await asyncio.sleep(0.02)
+        async with http.ws_connect(f"{srv.base_url}ws") as late:
+            init = await _recv(late, "init")
+            assert init["cell"]["label"] == "G003" and init["cell_step0"] == 5
+            assert [c["status"] for c in init["cells"][:3]] == ["sampled", "not_found",
+                                                                "flying"]
+        async with http.get(f"{srv.base_url}api/state") as r:
+            state = await r.json()
+        assert state["cell"]["label"] == "G003" and state["sortie"] == 1
