@@ -76,10 +76,11 @@ class Served:
                 self.proc.wait(timeout=10)
 
 
-def serve(args: list[str], out: Path, timeout: float = 60.0) -> Served:
-    """Start ``uav-soil ARGS`` and wait (bounded) for the URL it prints on stderr."""
+def serve(args: list[str], out: Path, timeout: float = 60.0, cwd: Path = REPO) -> Served:
+    """Start ``uav-soil ARGS`` in ``cwd`` and wait (bounded) for the URL it prints on
+    stderr."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([PY, "-m", "uav_soil.cli", *args], cwd=REPO, env=env, text=True,
+    proc = subprocess.Popen([PY, "-m", "uav_soil.cli", *args], cwd=cwd, env=env, text=True,
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, bufsize=1)
     lines: list[str] = []

@@ -602,8 +602,12 @@
   window.uavView = {
     get state() { return S; }, latencies, perf, get connected() { return wsUp; },
     get replay() { return {t: RP.t, duration: RP.duration, playing: RP.playing}; },
-    // where a local point is drawn, in CSS pixels of the map canvas
-    toScreen: (n, e) => { const r = canvas.getBoundingClientRect(); return [r.left + X(e), r.top + Y(n)]; },
+    // where a local point is drawn: the map canvas's pixel, and its colour there
+    toCanvas: (n, e) => { const d = window.devicePixelRatio || 1; return [Math.round(X(e) * d), Math.round(Y(n) * d)]; },
+    pixel: (n, e) => {
+      const d = window.devicePixelRatio || 1;
+      return Array.from(ctx.getImageData(Math.round(X(e) * d), Math.round(Y(n) * d), 1, 1).data);
+    },
     fit,
     seek, setSpeed: (x) => { RP.speed = x; },
   };
