@@ -30,13 +30,16 @@ def write_orthophoto(path: Path, *, center: tuple[float, float], size_m: float,
     cx, cy = tr.transform(center[1], center[0])
     n = int(round(size_m / res_m))
     x0, y0 = cx - size_m / 2, cy + size_m / 2
-    # a field-like texture: green-brown noise, smoothed stripes
-    base = rng.normal(0.0, 1.0, (n, n)).cumsum(axis=1)
+    # a field-like texture: green and brown patches (smoothed noise), faint drill rows
+    import cv2
+
+    base = cv2.GaussianBlur(rng.normal(0.0, 1.0, (n, n)).astype(np.float32), (0, 0), 18.0)
     base = (base - base.min()) / max(1e-9, float(np.ptp(base)))
+    rows = 0.06 * (np.arange(n) % 6 < 3)[None, :]
     img = np.empty((n, n, 3), np.uint8)
-    img[..., 0] = (70 + 60 * base).astype(np.uint8)
-    img[..., 1] = (95 + 50 * (1 - base)).astype(np.uint8)
-    img[..., 2] = (45 + 20 * base).astype(np.uint8)
+    img[..., 0] = np.clip(80 + 70 * base + 40 * rows, 0, 255).astype(np.uint8)
+    img[..., 1] = np.clip(120 + 20 * (1 - base) + 40 * rows, 0, 255).astype(np.uint8)
+    img[..., 2] = np.clip(50 + 25 * base, 0, 255).astype(np.uint8)
     mx, my = tr.transform(mark[1], mark[0])
     col, row = (mx - x0) / res_m, (y0 - my) / res_m
     half = mark_m / res_m / 2

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import shutil
 import urllib.request
 from pathlib import Path
@@ -25,6 +26,8 @@ from uav_soil.frames import GeoPoint, LocalFrame
 SIM_HOME = GeoPoint(47.397742, 8.545594, 488.0)
 MARK_NE = (120.0, 150.0)
 """Where the basemap's marker is (outside the L-shaped field, inside the map's view)."""
+SHOTS = os.environ.get("UAV_SOIL_SHOTS")
+"""A folder to copy the screenshots to (docs/web.md's: ``UAV_SOIL_SHOTS=docs/figures``)."""
 FILL_ALPHA = {"sampled": 0.34, "not_found": 0.34}
 """How opaque the page fills a finished cell (app.js drawCell)."""
 
@@ -149,8 +152,9 @@ def test_a_sampling_job_live_then_replayed_from_another_folder(browser: Any,
         poll(lambda: all(abs(a - b) <= 3 for a, b in zip(_pixel(p, *spot)[:3], want,
                                                            strict=True)), 10,
              f"the {status} colour {want} at {spot} (was {before})")
-        p.page.screenshot(path=str(tmp_path / "live.png"))
-        _layers(p, soil=True, scans=True, track=True)
+        _layers(p, scans=True, track=True)
+        p.page.screenshot(path=str(tmp_path / "web-sampling-live.png"))
+        _layers(p, soil=True)
         code = fly.wait(400)
         summary = json.loads((here / "run" / "summary.json").read_text())
         # the end: status and exit code, nobody commanding, the last telemetry kept
@@ -171,7 +175,12 @@ def test_a_sampling_job_live_then_replayed_from_another_folder(browser: Any,
         with (here / "run" / "samples.csv").open() as fh:
             ids = [r["cell"] for r in csv.DictReader(fh) if r["status"] in ("sampled", "found")]
         assert end["samples"] == ids and len(ids) >= 2
-        p.page.screenshot(path=str(tmp_path / "live-end.png"))
+        # no broken image, even for a capture the agent exited before serving
+        poll(lambda: p.page.evaluate(
+            "() => [...document.querySelectorAll('.camera img')].every((i) =>"
+            " i.getAttribute('src') === null || (i.complete && i.naturalWidth > 0))"), 10,
+             "camera frames without broken images")
+        p.page.screenshot(path=str(tmp_path / "web-sampling-live-end.png"))
         assert p.refused == [] and p.errors == []
     finally:
         fly.stop()
@@ -205,6 +214,10 @@ def _replay_elsewhere(browser: Any, tmp_path: Path, here: Path, cells: dict[str,
             assert s is not None
             return s
 
+        at(0.0)  # before the first capture: empty camera frames, no broken-image text
+        assert p.page.evaluate("() => document.getElementById('cam-image')"
+                               ".getAttribute('src')") is None
+        assert p.page.text_content("#cam-note") == "no image yet"
         # the vehicle at three moments is where the track says it was then
         by_ms = {r["time_boot_ms"]: r for r in rows}
         seen = []
@@ -248,11 +261,14 @@ def _replay_elsewhere(browser: Any, tmp_path: Path, here: Path, cells: dict[str,
         _layers(p, soil=False)
         mark = _mark_ne(p)
         poll(lambda: _pixel(p, *mark)[:3] == list(MARK_RGB), 20, "the marker in the replay")
-        _layers(p, soil=True)
         at(0.62 * dur)
         p.page.wait_for_timeout(300)
-        p.page.screenshot(path=str(tmp_path / "replay.png"))
+        p.page.screenshot(path=str(tmp_path / "web-sampling-replay.png"))
         assert p.refused == [] and p.errors == []
     finally:
         view.stop()
     assert view.proc.returncode == 0
+    if SHOTS:
+        for name in ("web-sampling-live.png", "web-sampling-live-end.png",
+                     "web-sampling-replay.png"):
+            shutil.copy(tmp_path / name, Path(SHOTS) / name)

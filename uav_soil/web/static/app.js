@@ -393,7 +393,15 @@
       return;
     }
     const rendered = S.mode === "replay" && RP.images === "rendered";
-    img.onerror = () => { $("cam-note").textContent = `image ${imageShown} is not stored in this run`; };
+    // a failed image leaves an empty frame and says why, never broken-image alt text
+    const failed = (el) => () => {
+      el.removeAttribute("src");
+      if (el !== img) return;
+      $("cam-note").textContent = S.mode === "replay" ? `image ${imageShown} is not stored in this run`
+        : !wsUp ? `image ${imageShown} could not be loaded: the agent has exited`
+        : `image ${imageShown} is no longer kept by the agent (it keeps the last 64)`;
+    };
+    img.onerror = failed(img); mask.onerror = failed(mask);
     img.onload = () => {
       $("cam-note").textContent = rendered
         ? "re-rendered from the true soil map (the run did not store the camera's images)" : "";
