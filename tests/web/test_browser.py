@@ -162,6 +162,10 @@ def test_replay_reaches_the_found_point(browser: Any, tmp_path: Path) -> None:
         end = poll(lambda: (lambda s: s if s and s["status"] == "found" else None)(_state(p)),
                    60, "the replay's end")
         assert end["scans"] == summary["steps"]
+        # the vehicle and its track are shown (the replay once dropped every track row)
+        assert isinstance(end["tel"].get("north_m"), float)
+        assert p.page.evaluate("() => window.uavView.state.track.length") > 20
+        assert p.page.text_content("#st-ne") != "– / – m"
         [sample] = end["samples"]
         assert math.isclose(sample["north_m"], found["north_m"], abs_tol=1e-6)
         assert math.isclose(sample["east_m"], found["east_m"], abs_tol=1e-6)

@@ -20,6 +20,7 @@ import hmac
 import json
 import math
 import secrets
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -198,8 +199,9 @@ class WebServer:
             frame = LocalFrame(GeoPoint(float(home["lat_deg"]), float(home["lon_deg"]),
                                         float(home["alt_m"])))
             placed = await asyncio.to_thread(place, self.basemap, frame)
-        except (ConfigError, KeyError, TypeError, ValueError) as exc:
+        except Exception as exc:  # a picture must never stop the view (or the flight)
             self.basemap_error = str(exc)
+            print(f"uav-soil: basemap not shown: {exc}", file=sys.stderr, flush=True)
             self.publish({"type": "ev", "rec": {"event": "basemap_error", "error": str(exc),
                                                 "t_rel_s": None}})
             return
