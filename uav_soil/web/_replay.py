@@ -104,8 +104,7 @@ class Run:
 
     def final_state(self) -> ViewState:
         """The state at the end of the run (the same messages the page plays)."""
-        st = self.state_at(self.duration_s)
-        return st
+        return self.state_at(self.duration_s)
 
     def state_at(self, t: float) -> ViewState:
         """The state after every message up to ``t`` (seconds from the first event)."""
