@@ -155,7 +155,11 @@ def test_a_sampling_job_live_then_replayed_from_another_folder(browser: Any,
         _layers(p, scans=True, track=True)
         p.page.screenshot(path=str(tmp_path / "web-sampling-live.png"))
         _layers(p, soil=True)
-        code = fly.wait(400)
+        # wait in the page's own calls: its requests pass through this process's route
+        # handler (open_offline), which a blocking wait would hold back
+        poll(lambda: p.page.wait_for_timeout(100) or fly.proc.poll() is not None, 400,
+             "the agent's exit", period=0.01)
+        code = fly.wait(10)
         summary = json.loads((here / "run" / "summary.json").read_text())
         # the end: status and exit code, nobody commanding, the last telemetry kept
         end = poll(lambda: (lambda s: s if s and s["status"] else None)(_state(p)), 30,
@@ -175,11 +179,12 @@ def test_a_sampling_job_live_then_replayed_from_another_folder(browser: Any,
         with (here / "run" / "samples.csv").open() as fh:
             ids = [r["cell"] for r in csv.DictReader(fh) if r["status"] in ("sampled", "found")]
         assert end["samples"] == ids and len(ids) >= 2
-        # no broken image, even for a capture the agent exited before serving
+        # the last capture's image: the view stayed up for the page to fetch it
         poll(lambda: p.page.evaluate(
             "() => [...document.querySelectorAll('.camera img')].every((i) =>"
-            " i.getAttribute('src') === null || (i.complete && i.naturalWidth > 0))"), 10,
-             "camera frames without broken images")
+            " i.complete && i.naturalWidth > 0) && Number(document.getElementById("
+            "'cam-image').dataset.index) === window.uavView.state.lastImage"), 10,
+             "the last camera image and its mask")
         p.page.screenshot(path=str(tmp_path / "web-sampling-live-end.png"))
         assert p.refused == [] and p.errors == []
     finally:

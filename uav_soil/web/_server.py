@@ -42,6 +42,10 @@ if TYPE_CHECKING:
 __all__ = ["COMMANDS", "WebServer", "parse_web_address"]
 
 COMMANDS = ("pause", "resume", "abort")
+_LINGER_S = 2.0
+"""After the flight, how long the view may stay up for the pages' last requests."""
+_QUIET_S = 0.3
+"""...and how long without a request ends that wait."""
 _LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
           ".svg": "image/svg+xml"}
@@ -133,6 +137,8 @@ class WebServer:
         self.basemap_error: str | None = None
         """Why the basemap could not be placed (shown in the page's log)."""
         self._cells_sent = False
+        self._last_request = 0.0
+        self._in_flight = 0
         self._pending: deque[dict[str, Any]] = deque(maxlen=4 * queue_size)
         self._wake = asyncio.Event()
         self._pages: set[_Page] = set()
@@ -319,11 +325,14 @@ class WebServer:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        # Let the last messages (the end of the flight) reach the pages, bounded.
+        # Let the last messages (the end of the flight) reach the pages, and the pages fetch
+        # what they show of it (the last capture's image), bounded: until the queues are
+        # empty and no request came for _QUIET_S, at most _LINGER_S.
         self.publish_final()
-        end = time.monotonic() + 1.0
-        while (self._pending or any(p.queue for p in self._pages)) and \
-                time.monotonic() < end:
+        end = time.monotonic() + _LINGER_S
+        while time.monotonic() < end and (
+                self._pending or any(p.queue for p in self._pages) or self._in_flight or
+                (self._pages and time.monotonic() - self._last_request < _QUIET_S)):
             await asyncio.sleep(0.02)
         for t in self._tasks:
             t.cancel()
@@ -345,6 +354,10 @@ class WebServer:
     async def _json_errors(self, request: web.Request, handler: Any) -> web.StreamResponse:
         """aiohttp's own refusals (no such route, wrong method, a body too large) as JSON,
         like the API's."""
+        counted = request.path != "/ws"  # a page's stream lasts as long as the page
+        if counted:
+            self._last_request = time.monotonic()
+            self._in_flight += 1
         try:
             resp: web.StreamResponse = await handler(request)
         except web.HTTPException as exc:
@@ -357,6 +370,9 @@ class WebServer:
                 if h in exc.headers:
                     out.headers[h] = exc.headers[h]
             return out
+        finally:
+            if counted:
+                self._in_flight -= 1
         return resp
 
     @web.middleware
