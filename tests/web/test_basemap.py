@@ -122,6 +122,11 @@ def test_what_cannot_be_placed_is_one_clear_error(tmp_path: Path) -> None:
                         "--basemap", str(tmp_path / "plain.tif")], capture_output=True,
                        text=True, timeout=60, cwd=REPO)
     assert r.returncode == 2 and "GeoTIFF tags" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "uav_soil.cli", "fly", "--sim", "--web", "0",
+                        "--basemap", str(far), "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert r.returncode == 2 and "over 50 km" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "run").exists()  # refused before anything flew
 
 
 def test_plan_png_is_drawn_over_the_basemap(tmp_path: Path) -> None:

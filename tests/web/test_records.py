@@ -121,3 +121,18 @@ def test_the_mission_copy_stands_alone(tmp_path: Path) -> None:
     # a mission that cannot be copied is said so; the flight is not stopped
     gone = keep_mission(original, tmp_path / "run2")
     assert gone["mission_file"] == original.path and "mission_copy_error" in gone
+
+
+def test_a_boundary_outside_the_missions_folder_is_copied_beside_it(tmp_path: Path) -> None:
+    (tmp_path / "fields").mkdir()
+    (tmp_path / "missions").mkdir()
+    shutil.copy(REPO / "missions" / "fields" / "demo-farm.geojson", tmp_path / "fields")
+    (tmp_path / "missions" / "farm.toml").write_text(
+        (REPO / "missions" / "grid-sampling.toml").read_text().replace(
+            '"fields/demo-farm.geojson"', '"../fields/demo-farm.geojson"'))
+    original = load_mission(tmp_path / "missions" / "farm.toml")
+    kept = keep_mission(original, tmp_path / "run")
+    shutil.rmtree(tmp_path / "fields")
+    copy = load_mission(tmp_path / "run" / kept["mission_file"])
+    assert (tmp_path / "run" / "mission" / "demo-farm.geojson").is_file()
+    assert copy.area.polygon_ne == original.area.polygon_ne

@@ -268,8 +268,11 @@ def run(args: argparse.Namespace) -> int:
     if args.basemap is not None:
         if args.web is None:
             raise ConfigError("--basemap is drawn in the mission view: give --web too")
-        from uav_soil.web._basemap import load_basemap
+        from uav_soil.web._basemap import load_basemap, place
         basemap = load_basemap(args.basemap)  # a bad file says so before anything flies
+        if args.sim or mission.home is not None:  # where home will be is known: near it?
+            from uav_soil.plan import _frame
+            place(basemap, _frame(mission)[0])
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     if args.connect:
