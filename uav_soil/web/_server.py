@@ -7,7 +7,9 @@ sampled beside the decision loop (like the MQTT bridge's), never from inside it.
 
 Routes: ``/`` the page, ``/static/*`` its assets, ``/ws`` the live stream, ``GET /api/state``,
 ``POST /api/command``, ``/api/image/{index}.png`` (``?kind=mask`` for the soil mask) and
-``/api/soilmap.png`` (simulation only). Commands need the per-run token.
+``/api/soilmap.png`` (simulation only), ``/api/basemap.png`` (``--basemap``, once home is
+known: it is placed by lat/lon in the vehicle's own frame). Commands need the per-run token.
+Every error, the server's own (404, 405, 413) included, is a JSON object with ``error``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import hmac
 import json
 import math
 import secrets
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -29,15 +32,20 @@ from aiohttp import WSMsgType, web
 from uav_soil.agent._events import json_safe
 from uav_soil.errors import ConfigError
 from uav_soil.web._images import CaptureImages, soilmap_extent, soilmap_png
-from uav_soil.web._state import ViewState
+from uav_soil.web._state import ViewState, cells_info
 
 if TYPE_CHECKING:
     from uav_soil.agent._agent import Control
     from uav_soil.agent._events import EventLog
+    from uav_soil.web._basemap import Basemap, PlacedBasemap
 
 __all__ = ["COMMANDS", "WebServer", "parse_web_address"]
 
 COMMANDS = ("pause", "resume", "abort")
+_LINGER_S = 2.0
+"""After the flight, how long the view may stay up for the pages' last requests."""
+_QUIET_S = 0.3
+"""...and how long without a request ends that wait."""
 _LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
           ".svg": "image/svg+xml"}
@@ -102,7 +110,8 @@ class WebServer:
                  token: str | None = None, telemetry_hz: float = 10.0, queue_size: int = 256,
                  images: Callable[[int, str], bytes | None] | None = None,
                  soilmap: Callable[[], tuple[bytes, dict[str, float]] | None] | None = None,
-                 final_state: ViewState | None = None) -> None:
+                 final_state: ViewState | None = None, basemap: Basemap | None = None,
+                 placed_basemap: PlacedBasemap | None = None) -> None:
         self.host, self.port = parse_web_address(address)
         self.state = state
         self.events = events
@@ -121,6 +130,15 @@ class WebServer:
         """The simulator's world (the true soil map layer)."""
         self._images_fn = images
         self._soilmap_fn = soilmap
+        self.basemap = basemap
+        """The operator's map, placed when the vehicle's home is known (live)."""
+        self.placed_basemap = placed_basemap
+        """The basemap in the local frame (a replay passes it placed)."""
+        self.basemap_error: str | None = None
+        """Why the basemap could not be placed (shown in the page's log)."""
+        self._cells_sent = False
+        self._last_request = 0.0
+        self._in_flight = 0
         self._pending: deque[dict[str, Any]] = deque(maxlen=4 * queue_size)
         self._wake = asyncio.Event()
         self._pages: set[_Page] = set()
@@ -166,7 +184,35 @@ class WebServer:
             msg["rec"] = rec
         elif kind == "sim_started" and self.sim_world is not None:
             msg["soilmap"] = soilmap_extent(self.sim_world)
+        elif kind == "cell_start" and not self._cells_sent:
+            # the plan the agent flies, in its own frame (not re-planned here)
+            plan = getattr(getattr(self.flight, "sampling", None), "plan", None)
+            if plan is not None:
+                msg["cells"] = cells_info(plan)
+                self._cells_sent = True
+        elif kind == "home" and self.basemap is not None and self.placed_basemap is None \
+                and self._tg is not None:
+            self._tasks.append(self._tg.create_task(self._place_basemap(rec),
+                                                    name="web-basemap"))
         self.publish(msg)
+
+    async def _place_basemap(self, home: dict[str, Any]) -> None:
+        from uav_soil.frames import GeoPoint, LocalFrame
+        from uav_soil.web._basemap import place
+
+        assert self.basemap is not None
+        try:
+            frame = LocalFrame(GeoPoint(float(home["lat_deg"]), float(home["lon_deg"]),
+                                        float(home["alt_m"])))
+            placed = await asyncio.to_thread(place, self.basemap, frame)
+        except Exception as exc:  # a picture must never stop the view (or the flight)
+            self.basemap_error = str(exc)
+            print(f"uav-soil: basemap not shown: {exc}", file=sys.stderr, flush=True)
+            self.publish({"type": "ev", "rec": {"event": "basemap_error", "error": str(exc),
+                                                "t_rel_s": None}})
+            return
+        self.placed_basemap = placed
+        self.publish({"type": "basemap", "basemap": placed.extent()})
 
     def publish(self, msg: dict[str, Any]) -> None:
         """Queue a message for the state and every page (drop-oldest, counted)."""
@@ -247,7 +293,8 @@ class WebServer:
     # -- network side -----------------------------------------------------------------------
 
     async def __aenter__(self) -> WebServer:
-        app = web.Application(client_max_size=64 * 1024, middlewares=[self._loopback_only])
+        app = web.Application(client_max_size=64 * 1024,
+                              middlewares=[self._json_errors, self._loopback_only])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static)
         app.router.add_get("/ws", self._ws)
@@ -255,6 +302,7 @@ class WebServer:
         app.router.add_post("/api/command", self._api_command)
         app.router.add_get("/api/image/{index}.png", self._image)
         app.router.add_get("/api/soilmap.png", self._soilmap_png)
+        app.router.add_get("/api/basemap.png", self._basemap_png)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
                                      shutdown_timeout=1.0)
         await self._runner.setup()
@@ -277,11 +325,14 @@ class WebServer:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        # Let the last messages (the end of the flight) reach the pages, bounded.
+        # Let the last messages (the end of the flight) reach the pages, and the pages fetch
+        # what they show of it (the last capture's image), bounded: until the queues are
+        # empty and no request came for _QUIET_S, at most _LINGER_S.
         self.publish_final()
-        end = time.monotonic() + 1.0
-        while (self._pending or any(p.queue for p in self._pages)) and \
-                time.monotonic() < end:
+        end = time.monotonic() + _LINGER_S
+        while time.monotonic() < end and (
+                self._pending or any(p.queue for p in self._pages) or self._in_flight or
+                (self._pages and time.monotonic() - self._last_request < _QUIET_S)):
             await asyncio.sleep(0.02)
         for t in self._tasks:
             t.cancel()
@@ -298,6 +349,31 @@ class WebServer:
         msg = self._telemetry()
         if msg is not None:
             self.publish(msg)
+
+    @web.middleware
+    async def _json_errors(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        """aiohttp's own refusals (no such route, wrong method, a body too large) as JSON,
+        like the API's."""
+        counted = request.path != "/ws"  # a page's stream lasts as long as the page
+        if counted:
+            self._last_request = time.monotonic()
+            self._in_flight += 1
+        try:
+            resp: web.StreamResponse = await handler(request)
+        except web.HTTPException as exc:
+            if exc.status < 400:
+                raise
+            text = exc.text if exc.text and not exc.text.startswith(f"{exc.status}:") \
+                else exc.reason
+            out = _error(exc.status, text or exc.reason)
+            for h in ("Allow",):
+                if h in exc.headers:
+                    out.headers[h] = exc.headers[h]
+            return out
+        finally:
+            if counted:
+                self._in_flight -= 1
+        return resp
 
     @web.middleware
     async def _loopback_only(self, request: web.Request, handler: Any) -> web.StreamResponse:
@@ -330,6 +406,7 @@ class WebServer:
         snap = self.state.snapshot()
         snap.update(type="init", control=control and self.control is not None,
                     soilmap=self.state.soilmap, replay=self.replay,
+                    basemap=self.placed_basemap.extent() if self.placed_basemap else None,
                     server_t=round(time.monotonic() - self._t0, 3))
         return snap
 
@@ -435,6 +512,15 @@ class WebServer:
         if self._soilmap is None:
             raise web.HTTPNotFound(text="no soil map: this is not a simulated flight")
         return web.Response(body=self._soilmap[0], content_type="image/png",
+                            headers={"Cache-Control": "max-age=3600"})
+
+
+    async def _basemap_png(self, request: web.Request) -> web.Response:
+        if self.placed_basemap is None:
+            raise web.HTTPNotFound(text=self.basemap_error or (
+                "no basemap: serve with --basemap FILE" if self.basemap is None
+                else "the basemap is placed once the vehicle's home is known"))
+        return web.Response(body=self.placed_basemap.png, content_type="image/png",
                             headers={"Cache-Control": "max-age=3600"})
 
 
