@@ -16,18 +16,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 import pymap3d
 
 from uav_soil.errors import ConfigError
+from uav_soil.frames import GeoPoint, LocalFrame
 
-if TYPE_CHECKING:
-    from uav_soil.frames import LocalFrame
-
-__all__ = ["Basemap", "PlacedBasemap", "load_basemap", "place"]
+__all__ = ["Basemap", "PlacedBasemap", "frame_of_home_event", "load_basemap", "place"]
 
 MAX_PX = 2048
 """Largest side of the warped image (the page scales it; more only costs memory)."""
@@ -204,6 +202,15 @@ def _from_crs(crs: str, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.nd
     tr = Transformer.from_crs(CRS.from_user_input(crs), CRS.from_epsg(4326), always_xy=True)
     lon, lat = tr.transform(x, y)
     return np.asarray(lat), np.asarray(lon)
+
+
+def frame_of_home_event(rec: dict[str, Any]) -> LocalFrame:
+    """The frame a run's positions are in, from its ``home`` event: the field frame the agent
+    reports with it (``frame``: its origin at ``[area] home``), or in a run recorded before
+    the field frame existed, the vehicle's home itself. Raises on a malformed event."""
+    frame = rec.get("frame")
+    o: dict[str, Any] = frame if isinstance(frame, dict) else rec
+    return LocalFrame(GeoPoint(float(o["lat_deg"]), float(o["lon_deg"]), float(o["alt_m"])))
 
 
 def place(bm: Basemap, frame: LocalFrame, *, max_px: int = MAX_PX) -> PlacedBasemap:

@@ -188,15 +188,15 @@ def _world(mission: Any, summary: dict[str, Any]) -> Any:
 
 
 def _home_frame(events: list[dict[str, Any]], mission: Any) -> Any:
-    """The frame the run was flown in: the vehicle's home (its ``home`` event), else the
-    mission's (as ``plan`` takes it)."""
-    from uav_soil.frames import GeoPoint, LocalFrame
+    """The frame the run was flown in: the field frame its ``home`` event reports (the
+    vehicle's home in runs before the field frame), else the mission's (as ``plan`` takes
+    it)."""
+    from uav_soil.web._basemap import frame_of_home_event
 
     for e in events:
         if e.get("event") == "home":
             try:
-                return LocalFrame(GeoPoint(float(e["lat_deg"]), float(e["lon_deg"]),
-                                           float(e["alt_m"])))
+                return frame_of_home_event(e)
             except (ConfigError, KeyError, TypeError, ValueError):
                 break
     if mission is None:

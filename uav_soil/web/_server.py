@@ -197,13 +197,11 @@ class WebServer:
         self.publish(msg)
 
     async def _place_basemap(self, home: dict[str, Any]) -> None:
-        from uav_soil.frames import GeoPoint, LocalFrame
-        from uav_soil.web._basemap import place
+        from uav_soil.web._basemap import frame_of_home_event, place
 
         assert self.basemap is not None
         try:
-            frame = LocalFrame(GeoPoint(float(home["lat_deg"]), float(home["lon_deg"]),
-                                        float(home["alt_m"])))
+            frame = frame_of_home_event(home)
             placed = await asyncio.to_thread(place, self.basemap, frame)
         except Exception as exc:  # a picture must never stop the view (or the flight)
             self.basemap_error = str(exc)
