@@ -147,6 +147,3 @@ class Endpoint:
             enc = self._encoders[compid]
         enc.send(msg)
         return self._sinks[compid].take()
-
-    def forget_peer(self, peer: Hashable) -> None:
-        self._decoders.pop(peer, None)

@@ -39,10 +39,3 @@ def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float
     cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def quaternion_yaw_deg(q: tuple[float, float, float, float]) -> float:
-    """Yaw (degrees, [0, 360)) of a (w, x, y, z) quaternion."""
-    w, x, y, z = q
-    yaw = math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
-    return yaw % 360.0

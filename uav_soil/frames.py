@@ -122,10 +122,6 @@ class PixelGrid:
         """(x_px, y_px) of a north/east position."""
         return self.cx + east_m / self.res_m, self.cy - north_m / self.res_m
 
-    def offset_to_ne(self, dx_px: float, dy_px: float) -> tuple[float, float]:
-        """A pixel offset (x east, y south) as (d_north_m, d_east_m)."""
-        return -dy_px * self.res_m, dx_px * self.res_m
-
 
 def image_offset_to_ned(du_px: float, dv_px: float, yaw_deg: float, gsd_m: float
                         ) -> tuple[float, float]:

@@ -9,7 +9,7 @@ default and the paper's ``variance 0.15`` is the ``paper`` preset.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -58,16 +58,9 @@ class VisibilityModel:
             return cls(theta=theta, nu_sd=math.sqrt(0.15))
         raise ConfigError(f"unknown visibility preset {name!r}; use 'calibrated' or 'paper'")
 
-    def with_theta(self, theta: float) -> VisibilityModel:
-        return replace(self, theta=theta)
-
     def base_alpha(self, level: int) -> float:
         """sigmoid(zh / theta), the noise weight before nu."""
         return sigmoid(level_to_zh(level) / self.theta)
-
-    def decision_probability(self, level: int) -> float:
-        """f(zh, theta) of Eq. 5: the same sigmoid, used by the heuristic's dive/explore draw."""
-        return self.base_alpha(level)
 
     def observe(self, view: np.ndarray, level: int, rng: np.random.Generator) -> np.ndarray:
         """The binary image (bool) the agent sees for a true grey view (uint8, 0..255)."""
