@@ -13,6 +13,15 @@ Strictness (what real autopilots refuse, so an agent meets it here first): OFFBO
 recent setpoint, arming before the position estimate is good (ArduPilot: GUIDED too), NaN/inf
 or out-of-fence setpoints (ignored and counted in :class:`Counters`), disarming in the air
 without the force magic number, manual modes without RC.
+
+What they do by themselves on the ground, in sim time: both disarm a vehicle left armed on the
+ground (PX4 COM_DISARM_PRFLT before a take-off and COM_DISARM_LAND after a landing, in any
+mode; ArduPilot DISARM_DELAY, and LAND at once on touchdown). ArduCopter's GUIDED take-off
+stays landed while the motors spool up, and a position target that arrives in that time
+replaces the take-off: a landed copter never lifts for a target (ModeGuided's
+``is_disarmed_or_landed``), so it idles until DISARM_DELAY disarms it. PX4 returns on every
+disarm to the last mode the user chose that is not a take-off, a landing or a return
+(``UserModeIntention::onDisarm``): after an OFFBOARD flight and a LAND, OFFBOARD while disarmed.
 """
 
 from __future__ import annotations
@@ -54,6 +63,8 @@ class Counters:
     """Refused for a position outside the geofence."""
     setpoints_unsupported: int = 0
     """Refused for a frame or type mask this vehicle does not follow."""
+    takeoffs_overridden: int = 0
+    """ArduPilot GUIDED take-offs replaced by a position target before leaving the ground."""
     commands_accepted: int = 0
     """COMMAND_LONG/INT answered ACCEPTED."""
     commands_denied: int = 0
@@ -98,6 +109,8 @@ class Autopilot:
             q for q in config.quirks if px4 or q == "duplicate-camera")
         """The opt-in real-PX4 behaviour in force (:mod:`sim_vehicle.px4`)."""
         self.mode: Mode = Mode.MANUAL if "manual-mode" in self.quirks else self.flavour.boot_mode
+        self.mode_after_disarm: Mode = self.mode
+        """PX4: the mode every disarm returns to (the user's last one that arms)."""
         self.home = HomeEstimator(origin_lla=world.home, drift="home-drift" in self.quirks,
                                   rng=np.random.default_rng([config.seed, config.sysid, 0x40E]))
         """Home as the autopilot estimates it; LOCAL_POSITION_NED stays about the EKF origin
@@ -116,6 +129,10 @@ class Autopilot:
         self._hold_yaw: float | None = None
         self._takeoff_down_m = 0.0
         self._taking_off = False
+        self._liftoff_s = 0.0
+        """ArduPilot: sim time the GUIDED take-off leaves the ground (spooled up)."""
+        self._flown = False
+        """Airborne since arming (PX4's disarm delay is COM_DISARM_LAND then)."""
         self._rtl_phase = "climb"
         self._rtl_down_m = 0.0
         self._speed_limit: float | None = None
@@ -205,6 +222,25 @@ class Autopilot:
         if mode == Mode.OFFBOARD and self.flavour.name == "ardupilot":
             self.setpoint = None  # GUIDED starts by holding where it is
 
+    def user_mode(self) -> None:
+        """The mode now is one a user (a ground station, the agent) chose: PX4 keeps it for
+        after a disarm unless it is one that cannot arm (LAND, RTL) or a take-off."""
+        if self.flavour.name == "px4" and self.mode not in (Mode.LAND, Mode.RTL, Mode.TAKEOFF):
+            self.mode_after_disarm = self.mode
+
+    def disarm(self, text: str) -> None:
+        """Disarm (commanded or by the autopilot itself); PX4 then takes its after-disarm
+        mode, the heartbeat says so at once."""
+        self.armed = False
+        self._ground_since = None
+        self._taking_off = False
+        self._flown = False
+        if self.flavour.name == "px4" and self.mode != self.mode_after_disarm:
+            self._set_mode(self.mode_after_disarm)
+        if text:
+            self._text(M.MAV_SEVERITY_INFO, text)
+        self.outbox.append(self.heartbeat())
+
     # --- the tick ------------------------------------------------------------------------------
 
     def step(self) -> None:
@@ -220,6 +256,7 @@ class Autopilot:
         self.clock.tick()
         self._transitions()
         if self.armed and self.in_air:
+            self._flown = True
             self.home.on_takeoff(self.clock.time_s)
         if self.home.step(self.clock.time_s):
             self.outbox.append(self.message(M.MAVLINK_MSG_ID_HOME_POSITION))
@@ -250,6 +287,10 @@ class Autopilot:
             return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2], down_m=None,
                            vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)))
         # OFFBOARD / GUIDED
+        if self.flavour.name == "ardupilot" and s.on_ground and (
+                not self._taking_off or self.clock.time_s < self._liftoff_s):
+            # Landed in GUIDED: ground idle, whatever the target, until a take-off spooled up.
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=0.0, yaw_deg=self._hold_yaw)
         sp = self.setpoint
         if (sp is not None and sp.vel_ned_m_s is not None and sp.pos_ned_m is None
                 and self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 3.0)):
@@ -270,6 +311,7 @@ class Autopilot:
         if self.mode == Mode.TAKEOFF and abs(s.pos_ned_m[2] - self._takeoff_down_m) < 0.15:
             hn, he, _ = self._hold_ned
             self._set_mode(Mode.HOLD)
+            self.user_mode()  # PX4's commander selects Hold as the user's mode
             self._hold_ned = (hn, he, self._takeoff_down_m)  # hold the takeoff altitude
             self.outbox.append(self.heartbeat())
         if self._taking_off and self.mode == Mode.OFFBOARD and self.in_air:
@@ -290,18 +332,25 @@ class Autopilot:
         if not s.on_ground:
             self._ground_since = None
             return
+        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land")
+        px4 = self.flavour.name == "px4"
         if self._ground_since is None:
             self._ground_since = now
-        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land")
-        delay = self.p("disarm_land_s", 1.5) if landing else self.p("disarm_prflt_s", 10.0)
+            if px4 and self._flown:
+                self._text(M.MAV_SEVERITY_INFO, "Landing detected")
+        # PX4: COM_DISARM_LAND once it has flown, in any mode; ArduPilot: LAND disarms on
+        # touchdown, any other mode after DISARM_DELAY.
+        by_landing = self._flown if px4 else landing
+        delay = self.p("disarm_land_s", 1.5) if by_landing else self.p("disarm_prflt_s", 10.0)
         if self.mode == Mode.TAKEOFF or self._taking_off:
             self._ground_since = now
         elif delay > 0 and now - self._ground_since >= delay:
-            self.armed = False
-            self._ground_since = None
-            self._text(M.MAV_SEVERITY_INFO, "Landed, disarmed" if landing
-                       else "Disarmed: no takeoff")
-            self.outbox.append(self.heartbeat())
+            if not px4:
+                text = "Disarming motors"
+            else:
+                text = ("Disarmed by landing" if by_landing
+                        else "Disarmed by auto preflight disarming")
+            self.disarm(text)
 
     # --- inbound (sim_vehicle.inbound) ---------------------------------------------------------
 

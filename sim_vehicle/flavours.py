@@ -109,6 +109,11 @@ def _apm_params() -> list[ParamSpec]:
         _p("BATT_LOW_PCT", 15.0, "bat_low_frac", lo=1.0, hi=90.0, scale=0.01),
         _p("BATT_CRT_PCT", 7.0, "bat_crit_frac", lo=1.0, hi=90.0, scale=0.01),
         _p("DISARM_DELAY", 10, "disarm_prflt_s", lo=0, hi=127, integer=True),
+        # A GUIDED take-off stays landed while the motors spool up and the throttle slews
+        # toward hover: MOT_SPOOL_TIME + TKOFF_SLEW_TIME x MOT_THST_HOVER (1.2 s by default).
+        _p("MOT_SPOOL_TIME", 0.5, "spool_s", lo=0.05, hi=2.0),
+        _p("TKOFF_SLEW_TIME", 2.0, "tkoff_slew_s", lo=0.25, hi=5.0),
+        _p("MOT_THST_HOVER", 0.35, "thst_hover", lo=0.125, hi=0.6875),
         _p("WPNAV_SPEED", 800.0, "xy_vel_max_m_s", lo=50.0, hi=2000.0, scale=0.01),
         _p("WPNAV_SPEED_UP", 300.0, "z_vel_up_m_s", lo=50.0, hi=1000.0, scale=0.01),
         _p("WPNAV_SPEED_DN", 150.0, "z_vel_dn_m_s", lo=50.0, hi=500.0, scale=0.01),

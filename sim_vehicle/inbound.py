@@ -111,6 +111,8 @@ def _on_command(ap: Autopilot, m: Msg, src_sys: int, src_comp: int, tgt_comp: in
         return []  # broadcast camera requests are the camera's to answer
     modes_before, armed_before = ap.mode_changes, ap.armed
     result, extra = _execute(ap, cmd, params, is_int, m)
+    if ap.mode_changes != modes_before:
+        ap.user_mode()
     replies: list[Msg] = []
     if ap.mode_changes != modes_before or ap.armed != armed_before:
         replies.append(ap.heartbeat())  # state first, so client caches are fresh
@@ -215,7 +217,8 @@ def _disarm(ap: Autopilot, *, force: bool) -> int:
     if ap.in_air and not force:
         ap._text(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
         return ap.flavour.refuse_result
-    ap.armed = False
+    ap.disarm("Disarmed by external command" if ap.flavour.name == "px4"
+              else "Disarming motors")
     return M.MAV_RESULT_ACCEPTED
 
 
@@ -246,6 +249,9 @@ def _takeoff(ap: Autopilot, p7: float) -> int:
         if ap.in_air:
             return refuse  # ArduPilot: takeoff only from the ground
         ap._taking_off = True
+        ap._ground_since = ap.clock.time_s  # spooling up: DISARM_DELAY starts again
+        ap._liftoff_s = ap.clock.time_s + ap.p("spool_s", 0.5) + (
+            ap.p("tkoff_slew_s", 2.0) * ap.p("thst_hover", 0.35))
         ap.setpoint = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], -alt), None, None, math.inf)
     return M.MAV_RESULT_ACCEPTED
 
@@ -335,5 +341,7 @@ def _on_set_mode_msg(ap: Autopilot, m: Msg, src_sys: int, src_comp: int) -> list
             mode = ap.flavour.decode_mode(cm, 0)
         result = (_request_mode(ap, mode) if mode is not None
                   else ap.flavour.refuse_result)
+    if ap.mode_changes != before:
+        ap.user_mode()
     out = [ap.heartbeat()] if ap.mode_changes != before else []
     return [*out, _ack(ap, M.MAVLINK_MSG_ID_SET_MODE, result, src_sys, src_comp)]

@@ -54,10 +54,14 @@ def accept(ap: Autopilot, pos: tuple[float, float, float] | None,
     if pos is not None and not ap.fence.inside(*pos, ap.fence_alt_m):
         reject(ap, "fence")
         return
-    if ap.flavour.name == "ardupilot" and (ap.mode != Mode.OFFBOARD or not ap.in_air):
-        # ArduPilot follows targets only in GUIDED and only once flying (takeoff first).
-        reject(ap, "unsupported")
-        return
+    if ap.flavour.name == "ardupilot":
+        if ap.mode != Mode.OFFBOARD:
+            reject(ap, "unsupported")  # ArduPilot takes targets in GUIDED only
+            return
+        if not ap.in_air and ap._taking_off:
+            # ArduCopter: the target replaces the take-off; landed, it never lifts for one.
+            ap._taking_off = False
+            ap.counters.takeoffs_overridden += 1
     if pos is not None and pos[2] > 0.0:
         pos = (pos[0], pos[1], 0.0)  # below ground means on the ground
     ap.counters.setpoints_accepted += 1

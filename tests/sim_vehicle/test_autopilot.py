@@ -289,3 +289,148 @@ def test_rtl_climbs_where_it_is_not_where_it_last_held() -> None:
     assert ap.state.pos_ned_m[0] == pytest.approx(10.0, abs=0.2) and ap.state.height_m > 5.5
     run(ap, wall, 60, until=lambda: not ap.armed)
     assert math.hypot(*ap.state.pos_ned_m[:2]) < 1.0 and not ap.armed
+
+
+# --- what the autopilot does by itself on the ground (issue 19, item 8) --------------------
+
+def _texts(ap: Autopilot) -> list[str]:
+    out = [bytes(m.text).decode(errors="replace").rstrip("\x00") if isinstance(m.text, bytes)
+           else str(m.text).rstrip("\x00") for m in ap.outbox if m.get_type() == "STATUSTEXT"]
+    ap.outbox.clear()
+    return out
+
+
+def _guided_armed(**params: float) -> tuple[Autopilot, FakeWallClock]:
+    ap, wall = make("ardupilot", **params)
+    run(ap, wall, 5.1)
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 1, 4) == M.MAV_RESULT_ACCEPTED
+    assert cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    return ap, wall
+
+
+def test_ardupilot_guided_takeoff_stays_landed_while_it_spools_up_then_climbs() -> None:
+    ap, wall = _guided_armed()
+    assert cmd(ap, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == M.MAV_RESULT_ACCEPTED
+    run(ap, wall, 1.1)  # MOT_SPOOL_TIME 0.5 + TKOFF_SLEW_TIME 2 x MOT_THST_HOVER 0.35
+    assert ap.state.on_ground and ap.armed
+    run(ap, wall, 10)
+    assert ap.state.height_m == pytest.approx(5.0, abs=0.1)
+    local_sp(ap, 3.0, 0.0, -5.0)  # once flying, a target replaces the take-off: flown
+    run(ap, wall, 10)
+    assert math.dist(ap.state.pos_ned_m, (3.0, 0.0, -5.0)) < 0.1
+    assert ap.counters.takeoffs_overridden == 0
+
+
+def test_ardupilot_position_target_during_the_spool_up_replaces_the_takeoff() -> None:
+    """ArduCopter 4.7 SITL after a LAND: NAV_TAKEOFF ACCEPTED with the agent's stream still
+    running, no climb, "Disarming motors" DISARM_DELAY later."""
+    ap, wall = _guided_armed()
+    local_sp(ap, 0.0, 0.0, -9.0)  # landed in GUIDED: taken, but it never lifts a copter
+    assert ap.counters.setpoints_accepted == 1
+    run(ap, wall, 2.0)
+    assert ap.state.on_ground
+    assert cmd(ap, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 9.0) == M.MAV_RESULT_ACCEPTED
+    for _ in range(10):  # the stream goes on at 25 Hz of sim time
+        local_sp(ap, 0.0, 0.0, -9.0)
+        run(ap, wall, 0.04)
+    assert ap.counters.takeoffs_overridden == 1 and ap.state.on_ground
+    _texts(ap)
+    run(ap, wall, 9.0, until=lambda: not ap.armed)
+    assert ap.armed and ap.state.on_ground and ap.state.height_m == 0.0
+    run(ap, wall, 1.5, until=lambda: not ap.armed)
+    assert not ap.armed and ap.mode == Mode.OFFBOARD  # GUIDED stays, disarmed
+    assert "Disarming motors" in _texts(ap)
+    # the same take-off without a target arriving in the spool-up climbs
+    assert cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert cmd(ap, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 9.0) == M.MAV_RESULT_ACCEPTED
+    run(ap, wall, 12)
+    assert ap.state.height_m == pytest.approx(9.0, abs=0.1)
+
+
+def test_ardupilot_disarm_delay_is_its_parameter_in_sim_time() -> None:
+    ap, wall = _guided_armed(DISARM_DELAY=4)
+    run(ap, wall, 3.9, wall_speed=40.0)
+    assert ap.armed
+    run(ap, wall, 0.2, wall_speed=40.0)
+    assert not ap.armed
+    ap, wall = _guided_armed(DISARM_DELAY=0)  # 0: never by itself
+    run(ap, wall, 30.0)
+    assert ap.armed
+
+
+def test_ardupilot_land_disarms_on_touchdown_and_stays_in_land() -> None:
+    ap, wall = _guided_armed()
+    cmd(ap, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
+    run(ap, wall, 10)
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 1, 9) == M.MAV_RESULT_ACCEPTED
+    _texts(ap)
+    run(ap, wall, 20, until=lambda: not ap.armed)
+    assert not ap.armed and ap.mode == Mode.LAND and ap.heartbeat().custom_mode == 9
+    assert "Disarming motors" in _texts(ap)
+
+
+def _px4_offboard_flight() -> tuple[Autopilot, FakeWallClock]:
+    ap, wall = make()
+    airborne(ap, wall)
+    local_sp(ap, 2.0, 0.0, -5.0)
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == M.MAV_RESULT_ACCEPTED
+    for _ in range(40):
+        local_sp(ap, 2.0, 0.0, -5.0)
+        run(ap, wall, 0.04)
+    return ap, wall
+
+
+def test_px4_returns_to_the_users_last_mode_after_disarmed_by_landing() -> None:
+    """PX4 SIH: "Landing detected", "Disarmed by landing", then OFFBOARD (custom_mode
+    393216) while disarmed: the mode chosen before the LAND."""
+    ap, wall = _px4_offboard_flight()
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 129, 4, 6) == M.MAV_RESULT_ACCEPTED  # AUTO.LAND
+    _texts(ap)
+    run(ap, wall, 20, until=lambda: ap.state.on_ground)
+    run(ap, wall, 1.9)
+    assert ap.armed and ap.mode == Mode.LAND  # COM_DISARM_LAND 2 s
+    run(ap, wall, 0.2)
+    assert not ap.armed and ap.mode == Mode.OFFBOARD
+    hb = [m for m in ap.outbox if m.get_type() == "HEARTBEAT"][-1]
+    assert hb.custom_mode == 393216 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert _texts(ap) == ["Landing detected", "Disarmed by landing"]
+    run(ap, wall, 5)  # no failsafe while disarmed, the mode stays
+    assert ap.mode == Mode.OFFBOARD and ap.counters.failsafes == []
+    # and it arms again from Hold, as before
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 1, 4, 3) == M.MAV_RESULT_ACCEPTED
+    assert cmd(ap, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+
+
+def test_px4_mode_after_disarm_skips_landings_returns_and_takeoffs() -> None:
+    ap, wall = make()
+    airborne(ap, wall)  # Hold (boot) -> TAKEOFF -> Hold by itself
+    assert cmd(ap, M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
+    run(ap, wall, 60, until=lambda: not ap.armed)
+    assert not ap.armed and ap.mode == Mode.HOLD  # not RTL: it prevents arming
+    # a failsafe's mode is not the user's either
+    ap, wall = _px4_offboard_flight()
+    wall.advance(5.0)  # the stream stops: offboard loss -> Hold, then RTL
+    run(ap, wall, 60, until=lambda: not ap.armed)
+    assert ap.counters.failsafes[0] == "offboard_loss" and not ap.armed
+    assert ap.mode == Mode.OFFBOARD
+
+
+def test_px4_disarms_com_disarm_land_after_touchdown_in_any_mode() -> None:
+    ap, wall = make(COM_DISARM_LAND=3.0)
+    airborne(ap, wall)
+    local_sp(ap, 0.0, 0.0, 0.5)  # below the ground: on the ground
+    assert cmd(ap, M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == M.MAV_RESULT_ACCEPTED
+    for _ in range(300):
+        local_sp(ap, 0.0, 0.0, 0.5)
+        run(ap, wall, 0.1)
+        if ap.state.on_ground:
+            break
+    assert ap.state.on_ground
+    for _ in range(28):  # 2.8 s more (the touchdown was within the last 0.1 s)
+        local_sp(ap, 0.0, 0.0, 0.5)
+        run(ap, wall, 0.1)
+    assert ap.armed
+    for _ in range(3):
+        local_sp(ap, 0.0, 0.0, 0.5)
+        run(ap, wall, 0.1)
+    assert not ap.armed and ap.mode == Mode.OFFBOARD
