@@ -174,6 +174,7 @@ def test_disarm_in_the_air_is_someone_elses_but_not_after_a_planned_landing() ->
     assert b.request_mode(F.LAND)
     b.heartbeat(mode=F.LAND, armed=True, now_s=20.0)
     b.mode_confirmed(F.LAND)
+    b.ground(on_ground=True, now_s=29.5)
     # landed: PX4 may report another mode in the same heartbeat as its disarm
     assert b.heartbeat(mode=F.HOLD, armed=False, now_s=30.0) is None
     assert b.yielded is None and b.expected is None
@@ -364,3 +365,118 @@ def test_every_authority_is_its_own_object() -> None:
     a.heartbeat(mode=F.MANUAL, armed=True, now_s=20.0)
     assert a.yielded is not None and b.yielded is None and b.may_command
     assert list(itertools.islice(iter(b.expected or ()), 1)) == [F.OFFBOARD]
+
+
+# -- what the autopilot does by itself after the agent's own landing (issue 19) -------------
+
+def _landing_to_sample(a: Authority | None = None, *, t: float = 20.0) -> Authority:
+    """The agent in OFFBOARD lands on a sample: LAND confirmed, still armed in the air."""
+    a = a or _searching()
+    a.ground(on_ground=False, now_s=t - 1.0)
+    a.doing("landing to sample", (F.LAND,))
+    assert a.request_mode(F.LAND)
+    a.heartbeat(mode=F.LAND, armed=True, now_s=t)
+    a.mode_confirmed(F.LAND)
+    a.touchdown_planned()
+    assert a.settling and a.yielded is None
+    return a
+
+
+def test_px4s_disarm_by_landing_and_return_to_offboard_end_the_agents_landing() -> None:
+    """PX4 SIH as observed: Landing detected, Disarmed by landing, OFFBOARD (the mode the
+    agent chose last) while disarmed; the agent then arms again from Hold."""
+    a = _landing_to_sample()
+    a.ground(on_ground=True, now_s=28.0)  # Landing detected
+    a.heartbeat(mode=F.LAND, armed=True, now_s=29.0)
+    assert a.heartbeat(mode=F.OFFBOARD, armed=False, now_s=30.0) is None
+    assert a.yielded is None and not a.settling and a.may_command
+    assert a.heartbeat(mode=F.OFFBOARD, armed=False, now_s=31.0) is None
+    a.doing("arming")
+    assert a.request_mode(F.HOLD)
+    a.heartbeat(mode=F.HOLD, armed=False, now_s=32.0)
+    a.mode_confirmed(F.HOLD)
+    a.heartbeat(mode=F.HOLD, armed=True, now_s=33.0)
+    a.armed_by_agent()
+    a.ground(on_ground=False, now_s=34.0)
+    y = a.heartbeat(mode=F.HOLD, armed=False, now_s=40.0)  # a disarm in flight again
+    assert y is not None and y.by == "pilot" and y.reason == "vehicle disarmed by someone else"
+
+
+def test_ardupilots_disarm_in_land_on_touchdown_ends_the_agents_landing() -> None:
+    """ArduCopter disarms as it touches down and stays in LAND; its EXTENDED_SYS_STATE may
+    say ON_GROUND only after the heartbeat: the disarm waits for it, commanding nothing."""
+    a = _landing_to_sample()
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=30.0) is None
+    assert a.disarm_unconfirmed and not a.may_command and not a.may_stream and a.settling
+    assert a.ground(on_ground=True, now_s=30.2) is None
+    assert a.yielded is None and a.may_command and not a.settling
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=31.0) is None and a.yielded is None
+
+
+@pytest.mark.parametrize("report", ["in the air", "none"])
+def test_a_disarm_in_flight_during_the_agents_landing_is_still_someone_elses(
+        report: str) -> None:
+    a = _landing_to_sample()
+    if report == "none":
+        a.on_ground = None  # an autopilot that never said where it is
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=30.0) is None
+    if report != "none":
+        assert a.ground(on_ground=False, now_s=30.5) is None
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=31.0) is None  # within 2 s: waits
+    assert not a.may_command
+    y = a.heartbeat(mode=F.LAND, armed=False, now_s=32.5)
+    where = "in the air" if report != "none" else "before the autopilot reported it on the ground"
+    assert y is not None and y.by == "pilot"
+    assert y.reason == f"vehicle disarmed {where} by someone else"
+    assert y.pending.startswith("landing to sample") and not a.request_mode(F.HOLD)
+    # the same for the end action's landing: a kill in the air is not the planned end
+    b = _searching()
+    b.ground(on_ground=False, now_s=19.0)
+    b.doing("end action land", (F.LAND,))
+    b.landing_planned()
+    assert b.request_mode(F.LAND)
+    b.heartbeat(mode=F.LAND, armed=True, now_s=20.0)
+    b.mode_confirmed(F.LAND)
+    assert b.heartbeat(mode=F.LAND, armed=False, now_s=21.0) is None and b.disarm_unconfirmed
+    y = b.ground(on_ground=False, now_s=23.5)
+    assert y is not None and y.reason == "vehicle disarmed in the air by someone else"
+
+
+def test_a_stale_ground_report_does_not_confirm_a_disarm() -> None:
+    a = _landing_to_sample()
+    a.ground(on_ground=True, now_s=21.0)  # then the reports stop
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=30.0) is None and a.disarm_unconfirmed
+
+
+@pytest.mark.parametrize("mode", [F.MANUAL, F.RTL, F.HOLD, F.OTHER])
+def test_a_mode_the_agent_did_not_choose_with_the_disarm_is_someone_elses(
+        mode: FlightMode) -> None:
+    """PX4 returns to the last mode the agent chose (OFFBOARD here), never to RTL; HOLD was
+    chosen before OFFBOARD, so it is not where PX4 goes back to either."""
+    a = _landing_to_sample()
+    a.ground(on_ground=True, now_s=28.0)
+    y = a.heartbeat(mode=mode, armed=False, now_s=30.0)
+    assert y is not None and y.by == "pilot" and f"changed to {mode.value}" in y.reason
+
+
+def test_on_the_ground_after_the_disarm_a_mode_change_is_someone_elses() -> None:
+    a = _landing_to_sample()
+    a.ground(on_ground=True, now_s=28.0)
+    assert a.heartbeat(mode=F.OFFBOARD, armed=False, now_s=30.0) is None
+    y = a.heartbeat(mode=F.MANUAL, armed=False, now_s=35.0)  # a person picks Position
+    assert y is not None and y.by == "pilot" and "landing to sample" in y.pending
+
+
+def test_while_landing_to_sample_a_foreign_mode_in_the_air_is_someone_elses() -> None:
+    a = _landing_to_sample()
+    y = a.heartbeat(mode=F.HOLD, armed=True, now_s=25.0)  # a ground station's Hold
+    assert y is not None and y.by == "pilot" and not a.settling
+
+
+def test_a_failsafe_text_with_the_disarm_in_the_air_is_the_autopilots() -> None:
+    a = _landing_to_sample()
+    a.statustext(StatusText(severity=2, text="Crash: Disarming"), now_s=30.0)
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=30.0, system_status=6) is None
+    y = a.ground(on_ground=False, now_s=32.5)
+    assert y is not None and y.by == "failsafe" and y.exit_code == 3
+    assert "MAV_STATE_EMERGENCY" in y.reason

@@ -313,14 +313,16 @@ def test_camera_lost_mid_flight_returns_home_and_exits_3(tmp_path: Path) -> None
             pytest.fail("no search steps")
         cam.kill()  # the camera dies
         cam.communicate(timeout=5)
-        code = _wait_exit(agent, 40)
+        # Watch while the agent ends: the vehicle returns and lands fast at 10x, and PX4
+        # leaves RTL for the user's last mode once disarmed.
         rtl = None
-        end = time.monotonic() + 5
-        while time.monotonic() < end and rtl is None:
+        end = time.monotonic() + 40
+        while time.monotonic() < end and (rtl is None or agent.poll() is None):
             m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if (m is not None and m.get_srcComponent() == 1
                     and m.custom_mode == (4 << 16) | (5 << 24)):
                 rtl = m
+        code = _wait_exit(agent, 5)
     finally:
         for p in (agent, cam, sitl):
             if p is not None and p.poll() is None:

@@ -170,6 +170,43 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert not pid_alive(s["sim"]["pid"])
 
 
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_each_autopilot_takes_off_again_after_what_it_does_by_itself_on_the_ground(
+        tmp_path: Path, autopilot: str) -> None:
+    """Issue 19: on both real autopilots the job ended at the first sample. ArduCopter
+    dropped the re-take-off for the agent's stream (position targets while still landed) and
+    disarmed DISARM_DELAY later ("vehicle disarmed by someone else (pending: taking off)");
+    PX4, "Disarmed by landing", went back to OFFBOARD by itself while disarmed ("flight mode
+    changed to offboard ... (pending: landing to sample)"). The simulator does both now; at
+    20x the 1.2 s spool-up of ArduCopter's take-off is 60 ms of wall, more than a period of
+    the 20 Hz stream."""
+    mission_path = _mission(tmp_path, speedup=20.0)
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--autopilot", autopilot, "--mission", str(mission_path), "--out",
+                str(out), timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = _summary(out)
+    assert s["status"] == "sampled" and s["sampling"]["sampled"] == 2
+    assert s["sim"]["final"]["counters"]["takeoffs_overridden"] == 0
+    ev = _events(out)
+    assert not any(e["event"] == "override" for e in ev)
+    landed = [i for i, e in enumerate(ev) if e["event"] == "landed_to_sample"]
+    assert len(landed) == 2
+    for i in landed:
+        after = ev[i:]
+        # the stream paused before arming again, streaming again only once airborne
+        kinds = [e["event"] for e in after]
+        assert kinds.index("stream_paused") < kinds.index("armed") < kinds.index("takeoff")
+        # what the autopilot did by itself on the ground, seen before the landing ended
+        modes = [(e["mode"], e["armed"]) for e in ev[:i] if e["event"] == "vehicle_mode"]
+        assert modes[-1] == (("offboard", False) if autopilot == "px4" else ("land", False))
+    texts = [e["text"] for e in ev if e["event"] == "statustext"]
+    if autopilot == "px4":
+        assert texts.count("Disarmed by landing") >= 2 and "Landing detected" in texts
+    else:
+        assert texts.count("Disarming motors") >= 2
+
+
 def _wait_records(out: Path, n: int, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:

@@ -78,7 +78,8 @@ def _landing_to_sample() -> Authority:
 
 def test_landing_to_sample_expects_the_disarm_but_not_a_foreign_mode() -> None:
     a = _landing_to_sample()
-    assert a.heartbeat(mode=F.LAND, armed=False, now_s=0.3) is None  # down and disarmed
+    a.ground(on_ground=True, now_s=0.25)  # the autopilot says it is down
+    assert a.heartbeat(mode=F.LAND, armed=False, now_s=0.3) is None  # and disarms
     assert a.may_command and a.step == "landing to sample"  # the flight is not over
     y = a.heartbeat(mode=F.HOLD, armed=False, now_s=0.4)  # a person, on the ground
     assert y is not None and y.by == "pilot" and not a.may_command
@@ -94,6 +95,7 @@ def test_a_foreign_mode_during_the_descent_to_sample_ends_authority() -> None:
 
 def test_after_taking_off_again_a_disarm_is_someone_elses() -> None:
     a = _landing_to_sample()
+    a.ground(on_ground=True, now_s=0.25)
     a.heartbeat(mode=F.LAND, armed=False, now_s=0.3)
     assert a.request_mode(F.HOLD)
     a.heartbeat(mode=F.HOLD, armed=False, now_s=0.4)

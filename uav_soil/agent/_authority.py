@@ -17,6 +17,14 @@ every send and moves bytes and time; the rules live here, in one place:
    "Failsafe: offboard_loss, hold", ArduCopter's "GCS Failsafe", a fence breach), or when it
    follows the agent's own setpoint stream stopping on a stall.
    Exit 3 with the autopilot's words; exit 4 stays for a person.
+3. What an autopilot does by itself after a landing the agent asked for is the end of the
+   agent's own step, not a person's: the disarm on the ground (PX4 COM_DISARM_LAND, ArduPilot's
+   LAND), and PX4's return, in the same heartbeat or the next, to the last mode the user chose
+   (here: the agent; ``UserModeIntention::onDisarm``). On the ground means the autopilot said so
+   (EXTENDED_SYS_STATE, or the shell's fallback from the position): a disarm before that waits
+   up to ``ground_window_s`` for the report, commanding nothing meanwhile, and is someone
+   else's without it. A disarm in the air, any other mode, or a mode change on the ground
+   after the disarm is still a yield.
 
 A vehicle's authority is one object: several vehicles in one process each have their own.
 """
@@ -47,6 +55,9 @@ _FAILSAFE_STATES = {MAV_STATE_CRITICAL: "CRITICAL", MAV_STATE_EMERGENCY: "EMERGE
 _SUCCESSORS = {FlightMode.TAKEOFF: frozenset({FlightMode.HOLD}),
                FlightMode.RTL: frozenset({FlightMode.LAND})}
 """Where a mode goes by itself: PX4's take-off ends in Hold, a return ends in a landing."""
+
+_NOT_RETURNED_TO = frozenset({FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF})
+"""Modes PX4 never returns to after a disarm (they cannot arm, or take off)."""
 
 
 def is_failsafe_text(text: str) -> bool:
@@ -92,10 +103,13 @@ class Yield:
 class Authority:
     """The rules of who commands one vehicle; times are the caller's monotonic seconds."""
 
-    def __init__(self, *, failsafe_window_s: float = 3.0) -> None:
+    def __init__(self, *, failsafe_window_s: float = 3.0, ground_window_s: float = 2.0) -> None:
         if not failsafe_window_s > 0:
             raise ValueError(f"failsafe_window_s must be > 0, got {failsafe_window_s}")
+        if not ground_window_s > 0:
+            raise ValueError(f"ground_window_s must be > 0, got {ground_window_s}")
         self.failsafe_window_s = failsafe_window_s
+        self.ground_window_s = ground_window_s
         self.yielded: Yield | None = None
         """Why authority ended; None while the agent may command."""
         self.expected: frozenset[FlightMode] | None = None
@@ -117,19 +131,41 @@ class Authority:
         """Why the agent's own setpoint stream stopped on a fault (a stall), if it did."""
         self.landing = False
         """The agent's end action lands (LAND, or RTL that ends in a landing)."""
+        self.touchdown = False
+        """The agent landed to sample and has not yet seen the disarm on the ground."""
+        self.returns_to: FlightMode | None = None
+        """The last mode the agent chose that PX4 returns to after a disarm."""
+        self.on_ground: bool | None = None
+        """The autopilot's last landed state (None: never reported)."""
+        self._ground_at_s = -float("inf")
+        self._disarm_at_s: float | None = None
+        """A disarm during the agent's landing not yet known to be on the ground."""
+        self._status = 4
+        """MAV_STATE of the last heartbeat."""
         self._texts: deque[tuple[float, str]] = deque(maxlen=8)
 
     # -- decisions out -------------------------------------------------------------------
 
     @property
     def may_command(self) -> bool:
-        """Whether any mode or navigation command may be sent."""
-        return self.yielded is None
+        """Whether any mode or navigation command may be sent (not while a disarm waits for
+        the ground report)."""
+        return self.yielded is None and self._disarm_at_s is None
 
     @property
     def may_stream(self) -> bool:
         """Whether a setpoint may be sent."""
-        return self.yielded is None
+        return self.may_command
+
+    @property
+    def disarm_unconfirmed(self) -> bool:
+        """A disarm during the agent's landing waits for the autopilot's ground report."""
+        return self.yielded is None and self._disarm_at_s is not None
+
+    @property
+    def settling(self) -> bool:
+        """The agent's landing to sample is not over: the disarm on the ground not yet seen."""
+        return self.yielded is None and self.touchdown
 
     @property
     def pending(self) -> str:
@@ -165,6 +201,8 @@ class Authority:
         if self.yielded is not None:
             return
         self.expected = frozenset({mode}) | _SUCCESSORS.get(mode, frozenset())
+        if mode not in _NOT_RETURNED_TO:
+            self.returns_to = mode
         if self.requested is mode:
             self.requested = None
         if self.plan and self.plan[0] is mode:
@@ -179,6 +217,8 @@ class Authority:
     def armed_by_agent(self) -> None:
         """The agent armed (or took over an armed vehicle): a disarm is someone else's."""
         self.expect_armed = True
+        self.touchdown = False
+        self._disarm_at_s = None
 
     def finish(self) -> None:
         """The agent completed its last command: what the vehicle does next is not a yield."""
@@ -189,13 +229,15 @@ class Authority:
             self.plan = []
             self.step = "finished"
             self.landing = False
+            self.touchdown = False
+            self._disarm_at_s = None
 
     def touchdown_planned(self) -> None:
         """The agent lands to take a sample and takes off again (a sampling flight): the
-        autopilot's disarm on the ground is expected, but the flight is not over, so every
-        mode the agent did not ask for still ends it."""
+        autopilot's disarm on the ground is expected (with PX4's return to :attr:`returns_to`),
+        but the flight is not over, so every other mode still ends it."""
         if self.yielded is None:
-            self.expect_armed = False
+            self.touchdown = True
 
     def landing_planned(self) -> None:
         """The agent's end action lands: the autopilot's disarm on the ground is expected, and
@@ -226,21 +268,70 @@ class Authority:
         if self.stream_stop is None:
             self.stream_stop = reason
 
+    def ground(self, *, on_ground: bool, now_s: float) -> Yield | None:
+        """The autopilot's landed state (EXTENDED_SYS_STATE, or the shell's fallback); settles
+        a disarm that waited for it, or ends authority when the wait is over."""
+        self.on_ground, self._ground_at_s = on_ground, now_s
+        if self.yielded is not None or self._disarm_at_s is None:
+            return None
+        if on_ground:
+            self._disarmed_on_ground()
+            return None
+        return self._disarm_overdue(now_s)
+
     def heartbeat(self, *, mode: FlightMode, armed: bool, now_s: float,
                   system_status: int = 4, custom_mode: int = -1) -> Yield | None:
         """A heartbeat from the autopilot; returns the Yield it causes (only once)."""
-        self.mode, self.armed = mode, armed
+        self.mode, self.armed, self._status = mode, armed, system_status
         if self.yielded is not None or self.expected is None:
             return None
-        if self.landing and not armed and self.requested is None:
-            self.finish()  # landed and disarmed as planned: nothing more to command
-            return None
+        mode_text = f"flight mode changed to {mode.value} (custom_mode {custom_mode})"
+        if armed:
+            self._disarm_at_s = None
+        elif (self.landing or self.touchdown) and self.requested is None:
+            # The agent's own landing: the autopilot's disarm, once it says it is down.
+            if not self.landing and mode not in self._after_touchdown():
+                return self._yield(mode_text, now_s, system_status)
+            if self.on_ground and now_s - self._ground_at_s <= self.ground_window_s:
+                self._disarmed_on_ground()
+                return None
+            if self._disarm_at_s is None:
+                self._disarm_at_s = now_s
+            return self._disarm_overdue(now_s)
         if mode not in self.expected:
-            what = f"flight mode changed to {mode.value} (custom_mode {custom_mode})"
+            what = mode_text
         elif self.expect_armed and not armed:
             what = "vehicle disarmed"
         else:
             return None
+        return self._yield(what, now_s, system_status)
+
+    def _after_touchdown(self) -> frozenset[FlightMode]:
+        """Modes a landed autopilot may report with its disarm: what the agent expected,
+        and the mode PX4 returns to."""
+        assert self.expected is not None
+        back = frozenset({self.returns_to}) if self.returns_to is not None else frozenset()
+        return self.expected | back
+
+    def _disarmed_on_ground(self) -> None:
+        self._disarm_at_s = None
+        if self.landing:
+            self.finish()  # landed and disarmed as planned: nothing more to command
+            return
+        self.expected = self._after_touchdown()
+        self.touchdown = False
+        self.expect_armed = False
+
+    def _disarm_overdue(self, now_s: float) -> Yield | None:
+        assert self._disarm_at_s is not None
+        if now_s - self._disarm_at_s <= self.ground_window_s:
+            return None
+        where = ("in the air" if self.on_ground is False
+                 else "before the autopilot reported it on the ground")
+        self._disarm_at_s = None
+        return self._yield(f"vehicle disarmed {where}", now_s, self._status)
+
+    def _yield(self, what: str, now_s: float, system_status: int) -> Yield:
         said = tuple(t for t0, t in self._texts if now_s - t0 <= self.failsafe_window_s)
         critical = system_status in _FAILSAFE_STATES
         if said or critical or self.stream_stop is not None:

@@ -226,11 +226,10 @@ async def _land_and_take_off(flight: _Flight, height_m: float) -> None:
     flight.phase = "landing"
     await v.land_to_sample(timeout_s)
     flight.phase = "takeoff"
-    # The stream still holds the found point's height; an autopilot that follows targets as
-    # soon as it flies (ArduPilot GUIDED) would stop the climb there: aim it at the take-off.
+    # As the first take-off: no target streams until airborne (arm_and_takeoff pauses the
+    # stream; ArduCopter drops a GUIDED take-off for a target that arrives on the ground).
     here = flight.pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m,
                                     flight.m.search.yaw_deg))[0]
-    v.set_target(here)
     await v.arm_and_takeoff(height_m, timeout_s)
     await v.start_setpoints(here)
 

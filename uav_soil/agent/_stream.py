@@ -6,6 +6,8 @@ runs first after a freeze: a tick that finds the last kick too old stops the str
 a kick that finds the previous kick too old (the decision loop was silent that long even if it
 is back now). A stall, :meth:`SetpointStreamer.stop` or a non-finite target ends streaming for
 good: the autopilot's offboard-loss failsafe decides then (MAVSDK-Python #374).
+:meth:`SetpointStreamer.pause` is not a fault: nothing goes out until the next
+:meth:`SetpointStreamer.start` (a take-off wants no target streaming).
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ class SetpointStreamer:
         self.set_target(target)
         self.last_kick = self._clock()
         self.active = True
+
+    def pause(self) -> bool:
+        """Stop sending until :meth:`start` (not a stop for good); True if it was streaming."""
+        was, self.active = self.active, False
+        return was
 
     def set_target(self, target: Setpoint) -> None:
         if not target.is_finite():

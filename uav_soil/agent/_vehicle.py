@@ -44,6 +44,7 @@ _ARDUPILOT_STREAMS = (
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,  # the landed state, for the authority
 )
 
 _END_MODES = {"hover": FlightMode.HOLD, "land": FlightMode.LAND, "rtl": FlightMode.RTL}
@@ -163,6 +164,12 @@ class Vehicle(VehicleLink):
         # A mode that arms without RC first: PX4 Hold (a manual mode without RC is refused),
         # ArduPilot GUIDED.
         await self.set_mode(FlightMode.HOLD if self.autopilot == "px4" else FlightMode.OFFBOARD)
+        # No target streams during the take-off (a take-off after a landing to sample finds
+        # the stream running): ArduCopter replaces a GUIDED take-off by a position target
+        # that arrives before it leaves the ground, and then never lifts (issue 19).
+        # :meth:`start_setpoints` streams again once airborne.
+        if self.streamer.pause():
+            self.events.emit("stream_paused", reason="take-off")
         await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         end = time.monotonic() + 3.0
         while not self.tel.armed:
@@ -246,8 +253,10 @@ class Vehicle(VehicleLink):
         while time.monotonic() < end:
             self.check_authority()
             h = self.tel.height_m
-            if not self.tel.armed or (math.isfinite(h) and h < 0.15
-                                      and abs(self.tel.vd_m_s) < 0.1):
+            if self.authority.disarm_unconfirmed:
+                pass  # down, or killed in the air: the autopilot's ground report decides
+            elif not self.tel.armed or (math.isfinite(h) and h < 0.15
+                                        and abs(self.tel.vd_m_s) < 0.1):
                 self.events.emit("landed", height_m=h, armed=self.tel.armed)
                 return True
             await asyncio.sleep(0.05)
@@ -265,7 +274,9 @@ class Vehicle(VehicleLink):
         await self.set_mode(FlightMode.LAND)
         self.authority.touchdown_planned()
         end = time.monotonic() + timeout_s
-        while self.tel.armed:
+        # Until the authority has seen the disarm on the ground (and PX4's return to the
+        # agent's last mode): a disarm in the air, or any other mode, raises in the guard.
+        while self.tel.armed or self.authority.settling:
             if time.monotonic() > end:
                 h = self.tel.height_m
                 raise VehicleError(f"landing to sample: not down and disarmed within "

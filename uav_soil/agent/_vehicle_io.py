@@ -10,6 +10,9 @@ The shell only moves bytes and time; the rules are the core's:
   failsafe is VehicleFailsafeError, exit 3).
 * :class:`~._stream.SetpointStreamer` streams only while the decision loop checks in; a stall
   stops it for good and the decision loop is told (StallError at its next check).
+* The autopilot's landed state (EXTENDED_SYS_STATE; from the position when it never sends
+  one: within 1 m of home's height and still) goes to the authority, which judges a disarm
+  during the agent's own landing by it.
 * Silence from the autopilot longer than ``heartbeat_timeout_s`` is a link loss; the agent
   waits ``link_loss_wait_s`` for it to come back, then raises LinkLostError (exit 3).
 
@@ -69,6 +72,10 @@ _TYPE_MASK_POS_YAW = 0x9F8
 _STREAM_FAULTS = ("stall", "send failed")
 """Stream stops that are the agent's own fault: the decision loop is told."""
 
+_FALLBACK_GROUND_M = 1.0
+_FALLBACK_STILL_M_S = 0.3
+"""Without EXTENDED_SYS_STATE: on the ground within this height of home, this still."""
+
 
 def yield_error(y: Yield) -> VehicleError | PilotOverrideError:
     """The exception a Yield raises in the decision loop."""
@@ -123,6 +130,7 @@ class VehicleLink:
         """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self.override_event = asyncio.Event()
         self._ending = False
+        self._landed_state_heard = False
         link.add_listener(self._on_msg)
 
     @property
@@ -206,6 +214,23 @@ class VehicleLink:
         elif self.decoder.feed(m, now) and self.home is not None:
             h = self.home.home
             self.events.emit("home", lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_m)
+        elif t == "EXTENDED_SYS_STATE" and src_c == 1:
+            state = int(m.landed_state)
+            if state != mavlink.MAV_LANDED_STATE_UNDEFINED:
+                self._landed_state_heard = True
+                self._on_ground(state == mavlink.MAV_LANDED_STATE_ON_GROUND, now)
+        elif (t in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT") and not self._landed_state_heard
+              and self.tel.position_known):
+            tel = self.tel
+            self._on_ground(abs(tel.height_m) < _FALLBACK_GROUND_M
+                            and abs(tel.vd_m_s) < _FALLBACK_STILL_M_S, now)
+
+    def _on_ground(self, on_ground: bool, now: float) -> None:
+        if on_ground != self.authority.on_ground:
+            self.events.emit("landed_state", on_ground=on_ground)
+        y = self.authority.ground(on_ground=on_ground, now_s=now)
+        if y is not None:
+            self._yielded(y)
 
     def _on_statustext(self, m: Msg, now: float) -> None:
         for st in self._joiner.feed(source=(m.get_srcSystem(), m.get_srcComponent()),
@@ -235,12 +260,15 @@ class VehicleLink:
                                      system_status=int(m.system_status),
                                      custom_mode=int(m.custom_mode))
         if y is not None:
-            # Synchronously, before anything else can send: the stream stops here.
-            self.streamer.stop(f"override: {y.reason}")
-            self._set_state(VehicleState.OVERRIDDEN)
-            self.events.emit("override", by=y.by, reason=y.reason, pending=y.pending,
-                             autopilot_said=list(y.autopilot_said))
-            self.override_event.set()
+            self._yielded(y)
+
+    def _yielded(self, y: Yield) -> None:
+        # Synchronously, before anything else can send: the stream stops here.
+        self.streamer.stop(f"override: {y.reason}")
+        self._set_state(VehicleState.OVERRIDDEN)
+        self.events.emit("override", by=y.by, reason=y.reason, pending=y.pending,
+                         autopilot_said=list(y.autopilot_said))
+        self.override_event.set()
 
     # -- background loops ------------------------------------------------------------------
 
