@@ -81,10 +81,12 @@ fidelity: $(RUN_STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Real PX4 SIH in the loop (not part of `test`): PX4_SIH_BUILD=/path/to/build/px4_sitl_default
-# (docs/flying.md, "Real PX4 SITL"). Needs UDP 14540/14550 free; PX4 runs in real time.
+# Real autopilots in the loop (not part of `test`): PX4_SIH_BUILD=/path/to/build/px4_sitl_default
+# and/or ARDUCOPTER_SITL=/path/to/ardupilot/build/sitl/bin/arducopter (docs/flying.md, "Real
+# PX4 SITL", "ArduPilot SITL"). Needs UDP 14540/14550 free; both run in real time.
 sitl-test: $(STAMP)
-	@test -n "$$PX4_SIH_BUILD" || echo "PX4_SIH_BUILD is not set: the SITL tests will be skipped"
+	@test -n "$$PX4_SIH_BUILD" || echo "PX4_SIH_BUILD is not set: the PX4 SITL tests will be skipped"
+	@test -n "$$ARDUCOPTER_SITL" || echo "ARDUCOPTER_SITL is not set: the ArduCopter SITL tests will be skipped"
 	$(VENV)/bin/pytest -q -m sitl tests/sitl
 
 clean:
