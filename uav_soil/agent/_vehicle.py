@@ -265,11 +265,11 @@ class Vehicle(VehicleLink):
 
     async def land_to_sample(self, timeout_s: float) -> None:
         """A sampling flight's ``on_found = "land"``: land here and wait (bounded) until the
-        autopilot has disarmed on the ground; :meth:`arm_and_takeoff` and
+        autopilot has disarmed on the ground, by its own report; :meth:`arm_and_takeoff` and
         :meth:`start_setpoints` take off again. Unlike :meth:`end` nothing ends: the stream
         keeps holding its target (LAND does not fly it) and the watchdog is kicked, the
-        disarm on the ground is expected, and any mode the agent did not ask for (on the
-        ground too) still ends everything."""
+        disarm on the ground (and PX4's return to the agent's last mode) is expected, and
+        any other mode, or a disarm in the air, still ends everything."""
         self.authority.doing("landing to sample", (FlightMode.LAND,))
         await self.set_mode(FlightMode.LAND)
         self.authority.touchdown_planned()
