@@ -81,12 +81,16 @@ def test_warm_up_stops_when_a_trial_caches_nothing_more(monkeypatch: pytest.Monk
 
 def test_a_compiled_callers_cache_goes_stale_with_its_callees_files() -> None:
     """numba checks a cached function against its own file only; the episode loop and
-    seek's call compiled code in other modules, so their stamps carry those files' hashes
-    too (an edit there would otherwise leave the cached loop running the old code)."""
+    seek's call compiled code in other modules (the rules' step functions among them), so
+    their stamps carry those files' hashes too (an edit there would otherwise leave the
+    cached loop running the old code). The modules are found from the imports, so a rule
+    the loop calls is stamped without a list to keep."""
     import hashlib
     from pathlib import Path
 
     from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_seek, _fast_view, seek
+    from uav_soil.search._jit import compiled_callees
+    from uav_soil.search.rules import _common, heuristic, naive, ours
 
     def digests(*modules: object) -> tuple[bytes, ...]:
         return tuple(hashlib.sha256(Path(m.__file__).read_bytes()).digest()  # type: ignore[attr-defined]
@@ -94,10 +98,14 @@ def test_a_compiled_callers_cache_goes_stale_with_its_callees_files() -> None:
 
     assert _fast.DEPENDENCIES_STAMPED and _fast_seek.DEPENDENCIES_STAMPED, \
         "numba's cache internals changed: see uav_soil/search/_jit.py"
-    for name in ("_episode", "_seek_observe", "_observe_decide"):
+    loop = compiled_callees(vars(_fast))
+    assert set(loop) == {_fast_blob, _fast_view, _fast_draws, _common, naive, heuristic, ours}
+    for name in ("_episode", "_seek_observe", "_observe_decide", "_decide", "redecide"):
         stamp = getattr(_fast, name)._cache._cache_file._source_stamp
-        assert stamp[1:] == digests(_fast_blob, _fast_view, _fast_draws), name
+        assert stamp[1:] == digests(*loop), name
+    seeks = compiled_callees(vars(_fast_seek))
+    assert {_fast, seek, *loop} == set(seeks)
     stamp = _fast_seek.seek_episode._cache._cache_file._source_stamp
-    assert stamp[1:] == digests(_fast, _fast_blob, _fast_view, _fast_draws, seek)
+    assert stamp[1:] == digests(*seeks)
     # a module without compiled callees elsewhere keeps numba's own stamp
     assert not isinstance(_fast_view._cached_view._cache._cache_file._source_stamp, tuple)

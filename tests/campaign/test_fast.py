@@ -103,16 +103,28 @@ def test_area_resize_is_opencvs_inter_area(dst: int) -> None:
 
 
 def test_hypot_is_pythons() -> None:
-    """The compiled loop's waypoint distance is math.hypot's, to the last bit."""
+    """The rules' waypoint distance, compiled, is math.hypot's to the last bit."""
     import math
+
+    import numba
+
+    from uav_soil.search.rules._common import exact_hypot
+
+    @numba.njit
+    def compiled(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        out = np.empty(xs.size)
+        for i in range(xs.size):
+            out[i] = exact_hypot(xs[i], ys[i])
+        return out
 
     rng = np.random.default_rng(11)
     for scale in (1e-3, 1.0, 40.0, 1e3):
         xs = rng.normal(0.0, scale, 50_000)
         ys = rng.normal(0.0, scale, 50_000) * rng.choice([1.0, 1e-4, 0.0], 50_000)
-        for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
-            assert _fast._hypot(x, y) == math.hypot(x, y), (x, y)
-    assert _fast._hypot(0.0, 0.0) == 0.0 and _fast._hypot(-3.0, 4.0) == 5.0
+        got = compiled(xs, ys).tolist()
+        for x, y, h in zip(xs.tolist(), ys.tolist(), got, strict=True):
+            assert h == math.hypot(x, y), (x, y)
+    assert compiled(np.array([0.0, -3.0]), np.array([0.0, 4.0])).tolist() == [0.0, 5.0]
 
 
 def test_a_full_view_cache_changes_nothing() -> None:

@@ -12,22 +12,34 @@ import numpy as np
 
 from uav_soil.search._fast import (
     _DONE,
-    _N_FIXED,
-    _N_FS,
-    _N_IST,
-    _N_LV,
     _REFILL,
     _STATUS_NAMES,
     AVAILABLE,
+    EPISODE,
+    EPISODE_CONSTANTS,
+    K_HEURISTIC,
+    K_NAIVE,
+    K_OURS,
     _episode,
-    _toward,
+    redecide,
 )
 from uav_soil.search._fast_draws import RAW_DRAWS
 from uav_soil.search.heuristic import largest_blob
-from uav_soil.search.policy import _deepest_point
+from uav_soil.search.rules._blobrun import deepest_point
+from uav_soil.search.rules._common import (
+    BLOB_CONSTANTS,
+    BLOB_STATE,
+    STEP,
+    blob_constants,
+)
 from uav_soil.world.camera import LEVELS
 
-__all__ = ["ObservationDraws", "ViewCache", "area_table", "run_fast"]
+__all__ = ["COMPILED", "ObservationDraws", "ViewCache", "area_table", "run_fast"]
+
+COMPILED: dict[str, int | None] = {"naive": K_NAIVE, "heuristic": K_HEURISTIC, "ours": K_OURS,
+                                   "seek": None}
+"""The kinds the compiled loop runs: a rule over the largest blob by its ``_fast._decide``
+code, seek (None) by its own loop. Any other kind takes the plain path."""
 
 
 def area_table(src_px: int, dst_px: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
@@ -154,33 +166,25 @@ class ObservationDraws:
 
 
 @functools.lru_cache(maxsize=32)
-def _template(config: Any, heuristic: Any, kind: int, width: int, height: int
-              ) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
-    """The packed float state with every per-level constant (from the same Python functions
-    the plain path calls), the per-level noise weight and the crop sides."""
+def _template(config: Any, heuristic: Any, width: int, height: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
+    """The episode's constants, the rules' constants (from the same Python functions the
+    plain path calls), the per-level noise weight and the crop sides (all read-only)."""
     from uav_soil.search.episode import _found_count
-    from uav_soil.world.visibility import sigmoid
 
     fp, vis = config.footprint, config.visibility
     n_img = fp.image_px
-    levels = range(_N_LV)
-    prm = [vis.threshold, vis.noise_fraction,
-           _found_count(config.found_soil_fraction, n_img * n_img),
-           config.found_max_level, config.max_steps, kind, width - 1, height - 1,
-           (n_img - 1) / 2.0, 1 if heuristic.on_sighting == "descend" else 0,
-           1 if heuristic.f_means == "dive" else 0, vis.nu_sd, heuristic.stall_steps,
-           heuristic.stall_radius ** 2, heuristic.exhausted_radius ** 2]
-    fl = np.concatenate((np.zeros(_N_FS), np.array(prm, np.float64),
-                         [fp.side_px(lv) for lv in levels], [fp.gamma(lv) for lv in levels],
-                         [sigmoid(lv / LEVELS / heuristic.theta) for lv in levels],
-                         [vis.base_alpha(lv) for lv in levels], np.zeros(3),
-                         # ours: the last positions and the exhausted blobs
-                         np.zeros(2 * heuristic.stall_steps + 2 * (config.max_steps + 1))))
-    assert fl.size == _N_FIXED + 2 * heuristic.stall_steps + 2 * (config.max_steps + 1)
+    levels = range(LEVELS + 1)
+    constants = EPISODE_CONSTANTS.array(
+        threshold=vis.threshold, noise_fraction=vis.noise_fraction,
+        found_count=_found_count(config.found_soil_fraction, n_img * n_img),
+        found_max_level=config.found_max_level, max_steps=config.max_steps,
+        x_max=width - 1, y_max=height - 1, side=[fp.side_px(lv) for lv in levels])
+    rule = BLOB_CONSTANTS.array(**blob_constants(heuristic, fp))
     alpha = np.array([vis.base_alpha(lv) for lv in levels], np.float64)
-    fl.flags.writeable = False
-    alpha.flags.writeable = False
-    return fl, alpha, tuple(fp.crop_px(lv) for lv in levels)
+    for a in (constants, rule, alpha):
+        a.flags.writeable = False
+    return constants, rule, alpha, tuple(fp.crop_px(lv) for lv in levels)
 
 
 def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.ndarray,
@@ -190,7 +194,8 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
              pattern_reads: list[int] | None = None,
              ) -> tuple[str, int, float, float, float, int] | None:
     """(status, steps, distance, x, y, level) of one episode, or None when this path does not
-    cover the case (numba missing; an observation stream other than PCG64).
+    cover the case (numba missing; a kind not in :data:`COMPILED`; an observation stream
+    other than PCG64).
 
     ``views`` caches resized views between the episodes of one map; pass a fresh
     :class:`ViewCache` per map (or None).
@@ -201,22 +206,18 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
     ``pattern_reads``: gets appended how many waypoints the episode asked of its pattern
     (naive, heuristic and ours; nothing for seek). An episode that asked none would have
     gone the same with any pattern."""
-    if not AVAILABLE:
+    if not AVAILABLE or spec.kind not in COMPILED:
         return None
-    kind = {"naive": 0, "heuristic": 1, "ours": 2, "seek": 3}[spec.kind]
-    template, base_alpha, crop = _template(config, heuristic, kind, world.width_px,
-                                           world.height_px)
+    kind = COMPILED[spec.kind]
+    constants, rule_constants, base_alpha, crop = _template(config, heuristic, world.width_px,
+                                                            world.height_px)
     n_img = config.footprint.image_px
     if min(crop) < n_img:
         return None  # a crop smaller than the image: the plain path's resize enlarges it
     side = n_img + 2
-    fl = template.copy()
-    fl[0], fl[1] = world.center_px
-    it = np.zeros(_N_IST + 2 * side * side, np.int64)  # state, then two queues
-    it[0] = config.start_level
+    x, y = world.center_px
+    episode = EPISODE.array(x=x, y=y, level=config.start_level)
     work = np.zeros((3, side, side), np.uint8)  # thresholded image, exterior, labels
-    # At most one decision draw per step; random(n) yields what n random() calls would.
-    pol = policy_rng.random(config.max_steps + 1) if kind in (1, 2) else _NO_DRAWS
     mask = world.mask
     if views is None:
         views = ViewCache(image_px=n_img, capacity=config.max_steps + 1, crop_px=max(crop))
@@ -231,55 +232,70 @@ def run_fast(world: Any, spec: Any, config: Any, heuristic: Any, waypoints: np.n
         draws = ObservationDraws(image_px=n_img).start(obs_rng)
     assert draws is not None and draws.uni.shape == (n_img, n_img), \
         "ObservationDraws made for another camera size"
-    if kind == 3:
+    if kind is None:
         from uav_soil.search._fast_seek import SeekRun
 
-        used = _seek_loop(mask, fl, it, work, draws, config, crop, base_alpha, views,
-                          SeekRun(config, heuristic, seek, world, waypoints))
+        used = _seek_loop(mask, episode, constants, work, draws, config, crop, base_alpha,
+                          views, SeekRun(config, heuristic, seek, world, waypoints))
     else:
-        used, reads = _compiled_loop(mask, fl, it, work, waypoints, pol, draws, config,
-                                     crop, base_alpha, views)
+        # At most one decision draw per step; random(n) yields what n random() calls would.
+        pol = policy_rng.random(config.max_steps + 1) if kind != K_NAIVE else _NO_DRAWS
+        used, reads = _compiled_loop(mask, kind, episode, constants, rule_constants, work,
+                                     waypoints, pol, draws, config, crop, base_alpha, views,
+                                     heuristic.stall_steps)
         if pattern_reads is not None:
-            pattern_reads.append(reads if kind else int(it[2]))  # naive: one a step
+            pattern_reads.append(reads)
     if own:
         pcg = obs_rng.bit_generator
         assert isinstance(pcg, np.random.PCG64)
         pcg.advance(used)  # as if the episode had drawn from it
-    return (_STATUS_NAMES[int(it[3])], int(it[2]), float(fl[2]), float(fl[0]), float(fl[1]),
-            int(it[0]))
+    ep = episode[0]
+    return (_STATUS_NAMES[int(ep["status"])], int(ep["steps"]), float(ep["distance"]),
+            float(ep["x"]), float(ep["y"]), int(ep["level"]))
 
 
-def _compiled_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-                   waypoints: np.ndarray, pol: np.ndarray, draws: ObservationDraws,
-                   config: Any, crop: tuple[int, ...], base_alpha: np.ndarray,
-                   views: ViewCache) -> tuple[int, int]:
+def _compiled_loop(mask: np.ndarray, kind: int, episode: np.ndarray, constants: np.ndarray,
+                   rule_constants: np.ndarray, work: np.ndarray, waypoints: np.ndarray,
+                   pol: np.ndarray, draws: ObservationDraws, config: Any,
+                   crop: tuple[int, ...], base_alpha: np.ndarray, views: ViewCache,
+                   stall_steps: int) -> tuple[int, int]:
     """naive, heuristic and ours: the whole loop compiled; Python only for the rare
-    deepest-pixel step of a C-shaped blob (the policy's own OpenCV code) and to draw more
+    deepest-pixel request of a C-shaped blob (the policy's own OpenCV code) and to draw more
     observation noise. Returns how many of the stream's outputs the episode used, and how
-    many waypoints a heuristic or ours asked of the pattern."""
+    many waypoints the rule asked of the pattern."""
     crop_k, modes, tab_i, tab_a, tab_lo = _view_tables(crop, config.footprint.image_px)
     scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
-    cur = np.zeros(3, np.int64)  # the next output to read; observations; pattern reads
+    n = work.shape[1] * work.shape[2]
+    queues = np.zeros((2, n), np.int64)  # the blob analysis' flood-fill queues
+    blob = np.zeros(3)  # its area and centroid
+    step = STEP.array(cos_yaw=1.0, sin_yaw=0.0)  # the campaign's camera: yaw 0
+    state = BLOB_STATE.array()
+    recent = np.zeros((stall_steps, 2))
+    exhausted = np.zeros((config.max_steps + 1, 2))  # at most one a step
+    wps = np.ascontiguousarray(waypoints, np.float64)
+    cur = np.zeros(2, np.int64)  # the next output to read; observations made
     while True:
-        code = _episode(mask, fl, it, work, waypoints, pol, draws.raw, cur, draws.uni, nu_sd,
-                        base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
+        code = _episode(mask, kind, episode, constants, step, rule_constants, state, work,
+                        queues, blob, wps, pol, recent, exhausted, draws.raw, cur, draws.uni,
+                        nu_sd, base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
                         views.slots, views.store, views.fill, scratch, buf, acc)
         if code == _DONE:
-            return int(cur[0]), int(cur[2])
+            return int(cur[0]), int(state["reads"][0])
         if code == _REFILL:
             draws.extend()
             continue
         binary = work[0, 1:-1, 1:-1] != 0  # _DEEPEST
         sighting = largest_blob(binary)
         assert sighting is not None, "the compiled loop asked for the deepest pixel of nothing"
-        u, v = _deepest_point(binary, sighting.contour)
-        if _toward(u, v, fl, it) == _DONE:
-            return int(cur[0]), int(cur[2])
+        step[0]["deep_u"], step[0]["deep_v"] = deepest_point(binary, sighting.contour)
+        if redecide(kind, episode, constants, step, rule_constants, state, work, wps, recent,
+                    exhausted) == _DONE:
+            return int(cur[0]), int(state["reads"][0])
 
 
-def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-               draws: ObservationDraws, config: Any, crop: tuple[int, ...],
+def _seek_loop(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
+               work: np.ndarray, draws: ObservationDraws, config: Any, crop: tuple[int, ...],
                base_alpha: np.ndarray, views: ViewCache, run: Any) -> int:
     """seek: the whole loop compiled (``_fast_seek.seek_episode``); Python only to draw
     more observation noise. Returns how many of the stream's outputs the episode used."""
@@ -290,10 +306,10 @@ def _seek_loop(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarra
     nu_sd = float(config.visibility.nu_sd)
     cur = np.zeros(2, np.int64)  # the next output to read; observations made
     while True:
-        code = seek_episode(mask, fl, it, work, draws.raw, cur, draws.uni, nu_sd, base_alpha,
-                            crop_k, modes, tab_i, tab_a, tab_lo, views.keys, views.slots,
-                            views.store, views.fill, scratch, buf, acc, run.act, run.prm,
-                            run.wps, run.ist, run.exx, run.exy, run.seen, run.soil)
+        code = seek_episode(mask, episode, constants, work, draws.raw, cur, draws.uni, nu_sd,
+                            base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
+                            views.slots, views.store, views.fill, scratch, buf, acc, run.prm,
+                            run.wps, run.ist, run.exx, run.exy, run.seen, run.soil, run.out)
         if code != _REFILL:
             return int(cur[0])
         draws.extend()

@@ -2,8 +2,8 @@
 
 The decision is :func:`uav_soil.search.seek.seek_step` compiled from the same source the
 plain path interprets. :func:`seek_episode` runs an episode's steps in one compiled call:
-``_fast._seek_observe`` (the previous decision's move, then the observation and its
-tests), then the decision, until the episode ends or needs more draws.
+``_fast._seek_observe`` (the observation and its tests), the decision, the move
+(``_fast._apply``), until the episode ends or needs more draws.
 
 numba checks a cached function only against its own file: ``seek_episode``'s cache is
 stamped with the files of the compiled code it calls as well (``_jit.stamp_with_callees``;
@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_view, seek
-from uav_soil.search._fast import _RUNNING, _seek_observe
+from uav_soil.search._fast import _DONE, _RUNNING, _apply, _seek_observe
 from uav_soil.search._jit import AVAILABLE, njit, stamp_with_callees
 from uav_soil.search.seek import (
     SEEK_CAPACITY,
@@ -41,8 +40,7 @@ def _tables(seek: SeekConfig, theta: float, footprint: Any, width: int, height: 
 
 
 class SeekRun:
-    """A fresh seek episode's decision state: the tables, its memory, and ``act`` (the
-    pending flag, then dx, dy, dlevel of the last decision)."""
+    """A fresh seek episode's decision state: the tables and its memory."""
 
     def __init__(self, config: Any, heuristic: Any, seek_cfg: SeekConfig | None, world: Any,
                  waypoints: np.ndarray) -> None:
@@ -52,32 +50,34 @@ class SeekRun:
         self.wps = np.ascontiguousarray(waypoints, np.float64)
         self.ist, self.seen, self.soil = st.ist, st.seen, st.soil
         self.exx, self.exy = st.exx, st.exy
-        self.act = np.zeros(4)
+        self.out = st.out
 
 
-def _seek_episode(mask: np.ndarray, fl: np.ndarray, it: np.ndarray, work: np.ndarray,
-                  raw: np.ndarray, cur: np.ndarray, uni: np.ndarray, nu_sd: float,
-                  base_alpha: np.ndarray, crop_k: np.ndarray, modes: np.ndarray,
-                  tab_i: np.ndarray, tab_a: np.ndarray, tab_lo: np.ndarray,
-                  cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
-                  fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray,
-                  act: np.ndarray, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
-                  exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray
-                  ) -> int:
+def _seek_episode(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
+                  work: np.ndarray, raw: np.ndarray, cur: np.ndarray, uni: np.ndarray,
+                  nu_sd: float, base_alpha: np.ndarray, crop_k: np.ndarray,
+                  modes: np.ndarray, tab_i: np.ndarray, tab_a: np.ndarray,
+                  tab_lo: np.ndarray, cache_keys: np.ndarray, cache_slot: np.ndarray,
+                  store: np.ndarray, fill: np.ndarray, crop: np.ndarray, buf: np.ndarray,
+                  acc: np.ndarray, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
+                  exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray,
+                  out: np.ndarray) -> int:
     """Steps until the episode ends (_DONE) or needs more draws (_REFILL: extend ``raw``
-    and call again)."""
+    and call again; the observation is redone, the move before it is not)."""
+    ep, ec = episode[0], constants[0]
     image = work[0, 1:-1, 1:-1]
-    out = act[1:]
     while True:
-        code = _seek_observe(mask, fl, it, work, raw, cur, uni, nu_sd, base_alpha, crop_k,
+        code = _seek_observe(mask, ep, ec, work, raw, cur, uni, nu_sd, base_alpha, crop_k,
                              modes, tab_i, tab_a, tab_lo, cache_keys, cache_slot, store, fill,
-                             crop, buf, acc, act)
+                             crop, buf, acc)
         if code != _RUNNING:
             return code
         # yaw 0, as SearchPolicy computes it: cos(radians(0)) = 1.0, sin = 0.0
-        seek_step_compiled(image, fl[0], fl[1], it[0], 1.0, 0.0, prm, wps, ist, exx, exy,
+        seek_step_compiled(image, ep.x, ep.y, ep.level, 1.0, 0.0, prm, wps, ist, exx, exy,
                            seen, soil, out)
-        act[0] = 1.0
+        dx, dy, dlevel = out[0], out[1], out[2]  # SeekState.out
+        if _apply(ep, ec, dx, dy, int(dlevel)) == _DONE:
+            return _DONE
 
 
 seek_episode: Any = None
@@ -86,5 +86,4 @@ DEPENDENCIES_STAMPED = False
 """Whether ``seek_episode``'s cache is stamped with its callees' files too."""
 if AVAILABLE:
     seek_episode = njit(_seek_episode)
-    DEPENDENCIES_STAMPED = stamp_with_callees(globals(), _fast, _fast_blob, _fast_view,
-                                              _fast_draws, seek)
+    DEPENDENCIES_STAMPED = stamp_with_callees(globals())
