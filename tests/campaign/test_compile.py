@@ -100,7 +100,7 @@ def test_a_compiled_callers_cache_goes_stale_with_its_callees_files() -> None:
         "numba's cache internals changed: see uav_soil/search/_jit.py"
     loop = compiled_callees(vars(_fast))
     assert set(loop) == {_fast_blob, _fast_view, _fast_draws, _common, naive, heuristic, ours}
-    for name in ("_episode", "_seek_observe", "_observe_decide", "_decide", "redecide"):
+    for name in ("_episode", "_seek_observe", "_observe_decide", "_decide"):
         stamp = getattr(_fast, name)._cache._cache_file._source_stamp
         assert stamp[1:] == digests(*loop), name
     seeks = compiled_callees(vars(_fast_seek))

@@ -66,7 +66,7 @@ def test_above_the_trusted_height_it_descends_along_the_pattern() -> None:
     wp = pol.waypoints[0] - 500.0  # toward the first waypoint, one stride at most
     assert math.hypot(a.dx, a.dy) > 0 and a.dx * wp[0] + a.dy * wp[1] > 0
     assert max(abs(a.dx), abs(a.dy)) <= 88.0
-    assert not pol._rule.state.seen.any()  # type: ignore[attr-defined]  # nothing seen up there
+    assert not pol._rule.seen.any()  # type: ignore[attr-defined]  # nothing seen up there
     still = _policy(theta=0.2, move_blind=False).act(_obs(5, full), RNG)
     assert (still.dx, still.dy, still.dlevel, still.reason) == (0.0, 0.0, -1, "dive")
     # at theta 0.7 level 5 is trusted: it aims (and stays over the full view)

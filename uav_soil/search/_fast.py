@@ -132,20 +132,11 @@ def _decide(kind: int, io: Any, cfg: Any, st: Any, image: np.ndarray, wps: np.nd
 def _decide_apply(kind: int, ep: Any, ec: Any, io: Any, cfg: Any, st: Any, pad: np.ndarray,
                   wps: np.ndarray, recent: np.ndarray, exhausted: np.ndarray) -> int:
     """Decide on the image in ``pad`` and make the move: _RUNNING, _DONE, or _DEEPEST (the
-    caller finds the blob's deepest pixel, sets ``io.deep_u, deep_v`` and calls again)."""
+    caller finds the blob's deepest pixel, sets ``io.deep_u, deep_v`` and resumes)."""
     code = _decide(kind, io, cfg, st, pad[1:-1, 1:-1], wps, recent, exhausted)
     if code == R_NEED_DEEPEST:
         return _DEEPEST
     return _apply(ep, ec, io.dx, io.dy, io.dlevel)
-
-
-@_njit
-def redecide(kind: int, episode: np.ndarray, constants: np.ndarray, step: np.ndarray,
-             rule_cfg: np.ndarray, rule_st: np.ndarray, work: np.ndarray,
-             wps: np.ndarray, recent: np.ndarray, exhausted: np.ndarray) -> int:
-    """:func:`_decide_apply` called from Python (on the records' arrays)."""
-    return _decide_apply(kind, episode[0], constants[0], step[0], rule_cfg[0],
-                         rule_st[0], work[0], wps, recent, exhausted)
 
 
 @_njit
@@ -171,7 +162,8 @@ def _observe_decide(view: np.ndarray, alpha: float, uni: np.ndarray, first: bool
 
 
 @_njit
-def _episode(mask: np.ndarray, kind: int, episode: np.ndarray, constants: np.ndarray,
+def _episode(mask: np.ndarray, kind: int, resume: bool, episode: np.ndarray,
+             constants: np.ndarray,
              step: np.ndarray, rule_cfg: np.ndarray, rule_st: np.ndarray,
              work: np.ndarray, queues: np.ndarray, blob: np.ndarray, wps: np.ndarray,
              pol: np.ndarray, recent: np.ndarray, exhausted: np.ndarray, raw: np.ndarray,
@@ -181,9 +173,10 @@ def _episode(mask: np.ndarray, kind: int, episode: np.ndarray, constants: np.nda
              cache_keys: np.ndarray, cache_slot: np.ndarray, store: np.ndarray,
              fill: np.ndarray, crop: np.ndarray, buf: np.ndarray, acc: np.ndarray) -> int:
     """The whole episode loop of a rule over the largest blob (``kind``) until it ends
-    (_DONE), needs the deepest pixel of a C-shaped blob (_DEEPEST: the caller answers with
-    :func:`redecide` and calls again) or more draws (_REFILL: the caller extends ``raw``
-    and calls again; the step is redone).
+    (_DONE), needs the deepest pixel of a C-shaped blob (_DEEPEST: the caller sets it in
+    ``step`` and calls again with ``resume``, which first decides again on the same image)
+    or more draws (_REFILL: the caller extends ``raw`` and calls again; the step is
+    redone).
 
     Per step, as run_episode: the view, then the observation's draws from the observation
     stream's raw 64-bit outputs ``raw`` at ``cur[0]`` (what its Generator would give:
@@ -192,6 +185,10 @@ def _episode(mask: np.ndarray, kind: int, episode: np.ndarray, constants: np.nda
     """
     ep, ec, io = episode[0], constants[0], step[0]
     cfg, st = rule_cfg[0], rule_st[0]
+    if resume:
+        code = _decide_apply(kind, ep, ec, io, cfg, st, work[0], wps, recent, exhausted)
+        if code != _RUNNING:
+            return code
     while True:
         level = ep.level
         view = _cached_view(mask, ep.x, ep.y, level, crop_k, modes, tab_i, tab_a, tab_lo,

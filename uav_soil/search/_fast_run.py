@@ -21,7 +21,6 @@ from uav_soil.search._fast import (
     K_NAIVE,
     K_OURS,
     _episode,
-    redecide,
 )
 from uav_soil.search._fast_draws import RAW_DRAWS
 from uav_soil.search.heuristic import largest_blob
@@ -275,11 +274,13 @@ def _compiled_loop(mask: np.ndarray, kind: int, episode: np.ndarray, constants: 
     exhausted = np.zeros((config.max_steps + 1, 2))  # at most one a step
     wps = np.ascontiguousarray(waypoints, np.float64)
     cur = np.zeros(2, np.int64)  # the next output to read; observations made
+    resume = False
     while True:
-        code = _episode(mask, kind, episode, constants, step, rule_constants, state, work,
-                        queues, blob, wps, pol, recent, exhausted, draws.raw, cur, draws.uni,
-                        nu_sd, base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
-                        views.slots, views.store, views.fill, scratch, buf, acc)
+        code = _episode(mask, kind, resume, episode, constants, step, rule_constants, state,
+                        work, queues, blob, wps, pol, recent, exhausted, draws.raw, cur,
+                        draws.uni, nu_sd, base_alpha, crop_k, modes, tab_i, tab_a, tab_lo,
+                        views.keys, views.slots, views.store, views.fill, scratch, buf, acc)
+        resume = False
         if code == _DONE:
             return int(cur[0]), int(state["reads"][0])
         if code == _REFILL:
@@ -288,10 +289,8 @@ def _compiled_loop(mask: np.ndarray, kind: int, episode: np.ndarray, constants: 
         binary = work[0, 1:-1, 1:-1] != 0  # _DEEPEST
         sighting = largest_blob(binary)
         assert sighting is not None, "the compiled loop asked for the deepest pixel of nothing"
-        step[0]["deep_u"], step[0]["deep_v"] = deepest_point(binary, sighting.contour)
-        if redecide(kind, episode, constants, step, rule_constants, state, work, wps, recent,
-                    exhausted) == _DONE:
-            return int(cur[0]), int(state["reads"][0])
+        step["deep_u"][0], step["deep_v"][0] = deepest_point(binary, sighting.contour)
+        resume = True
 
 
 def _seek_loop(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
@@ -305,11 +304,13 @@ def _seek_loop(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
     scratch, buf, acc = views.scratch, views.buf, views.acc
     nu_sd = float(config.visibility.nu_sd)
     cur = np.zeros(2, np.int64)  # the next output to read; observations made
+    step = STEP.array(cos_yaw=1.0, sin_yaw=0.0)  # the campaign's camera: yaw 0
     while True:
-        code = seek_episode(mask, episode, constants, work, draws.raw, cur, draws.uni, nu_sd,
-                            base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
-                            views.slots, views.store, views.fill, scratch, buf, acc, run.prm,
-                            run.wps, run.ist, run.exx, run.exy, run.seen, run.soil, run.out)
+        code = seek_episode(mask, episode, constants, step, work, draws.raw, cur, draws.uni,
+                            nu_sd, base_alpha, crop_k, modes, tab_i, tab_a, tab_lo, views.keys,
+                            views.slots, views.store, views.fill, scratch, buf, acc,
+                            run.constants, run.state, run.wps, run.exhausted, run.seen,
+                            run.soil)
         if code != _REFILL:
             return int(cur[0])
         draws.extend()

@@ -21,8 +21,10 @@ from uav_soil.search._fast import _DONE, _RUNNING, _apply, _seek_observe
 from uav_soil.search._jit import AVAILABLE, njit, stamp_with_callees
 from uav_soil.search.seek import (
     SEEK_CAPACITY,
+    SEEK_CONSTANTS,
+    SEEK_STATE,
     SeekConfig,
-    SeekState,
+    seek_grid,
     seek_step_compiled,
     seek_tables,
 )
@@ -33,38 +35,45 @@ __all__ = ["DEPENDENCIES_STAMPED", "SeekRun", "seek_episode"]
 
 @functools.lru_cache(maxsize=32)
 def _tables(seek: SeekConfig, theta: float, footprint: Any, width: int, height: int
-            ) -> np.ndarray:
+            ) -> tuple[np.ndarray, tuple[int, ...], int]:
+    """seek's constants (read-only), its coverage grid's shape and its first operating
+    level."""
     bounds = (0.0, 0.0, float(width - 1), float(height - 1))
-    return seek_tables(seek, theta=theta, footprint=footprint, bounds=bounds,
-                       max_step_px=float(footprint.crop_px(LEVELS)))
+    tables = seek_tables(seek, theta=theta, footprint=footprint, bounds=bounds,
+                         max_step_px=float(footprint.crop_px(LEVELS)))
+    constants = SEEK_CONSTANTS.array(**tables)
+    constants.flags.writeable = False
+    return constants, seek_grid(tables).shape, int(tables["op0"])
 
 
 class SeekRun:
-    """A fresh seek episode's decision state: the tables and its memory."""
+    """A fresh seek episode's decision state: the constants and its memory."""
 
     def __init__(self, config: Any, heuristic: Any, seek_cfg: SeekConfig | None, world: Any,
                  waypoints: np.ndarray) -> None:
-        self.prm = _tables(seek_cfg or SeekConfig(), heuristic.theta, config.footprint,
-                           world.width_px, world.height_px)
-        st = SeekState.new(self.prm, config.footprint.image_px, SEEK_CAPACITY)
+        self.constants, grid, op0 = _tables(seek_cfg or SeekConfig(), heuristic.theta,
+                                            config.footprint, world.width_px, world.height_px)
+        self.state = SEEK_STATE.array(op=op0)
         self.wps = np.ascontiguousarray(waypoints, np.float64)
-        self.ist, self.seen, self.soil = st.ist, st.seen, st.soil
-        self.exx, self.exy = st.exx, st.exy
-        self.out = st.out
+        self.exhausted = np.zeros((SEEK_CAPACITY, 2))
+        self.seen = np.zeros(grid, np.uint8)
+        n = config.footprint.image_px + 1
+        self.soil = np.zeros((n, n), np.int64)
 
 
 def _seek_episode(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
-                  work: np.ndarray, raw: np.ndarray, cur: np.ndarray, uni: np.ndarray,
-                  nu_sd: float, base_alpha: np.ndarray, crop_k: np.ndarray,
+                  step: np.ndarray, work: np.ndarray, raw: np.ndarray, cur: np.ndarray,
+                  uni: np.ndarray, nu_sd: float, base_alpha: np.ndarray, crop_k: np.ndarray,
                   modes: np.ndarray, tab_i: np.ndarray, tab_a: np.ndarray,
                   tab_lo: np.ndarray, cache_keys: np.ndarray, cache_slot: np.ndarray,
                   store: np.ndarray, fill: np.ndarray, crop: np.ndarray, buf: np.ndarray,
-                  acc: np.ndarray, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
-                  exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray,
-                  out: np.ndarray) -> int:
+                  acc: np.ndarray, seek_cfg: np.ndarray, seek_st: np.ndarray,
+                  wps: np.ndarray, exhausted: np.ndarray, seen: np.ndarray, soil: np.ndarray
+                  ) -> int:
     """Steps until the episode ends (_DONE) or needs more draws (_REFILL: extend ``raw``
     and call again; the observation is redone, the move before it is not)."""
-    ep, ec = episode[0], constants[0]
+    ep, ec, io = episode[0], constants[0], step[0]
+    cfg, st = seek_cfg[0], seek_st[0]
     image = work[0, 1:-1, 1:-1]
     while True:
         code = _seek_observe(mask, ep, ec, work, raw, cur, uni, nu_sd, base_alpha, crop_k,
@@ -72,11 +81,11 @@ def _seek_episode(mask: np.ndarray, episode: np.ndarray, constants: np.ndarray,
                              crop, buf, acc)
         if code != _RUNNING:
             return code
-        # yaw 0, as SearchPolicy computes it: cos(radians(0)) = 1.0, sin = 0.0
-        seek_step_compiled(image, ep.x, ep.y, ep.level, 1.0, 0.0, prm, wps, ist, exx, exy,
-                           seen, soil, out)
-        dx, dy, dlevel = out[0], out[1], out[2]  # SeekState.out
-        if _apply(ep, ec, dx, dy, int(dlevel)) == _DONE:
+        io.x = ep.x
+        io.y = ep.y
+        io.level = ep.level
+        seek_step_compiled(io, cfg, st, image, wps, exhausted, seen, soil)
+        if _apply(ep, ec, io.dx, io.dy, io.dlevel) == _DONE:
             return _DONE
 
 

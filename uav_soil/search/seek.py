@@ -45,10 +45,11 @@ from typing import Any, Literal
 import numpy as np
 
 from uav_soil.errors import ConfigError
+from uav_soil.search.rules._record import Record
 from uav_soil.world.camera import LEVELS, Footprint
 
-__all__ = ["SEEK_CAPACITY", "SEEK_REASONS", "SeekConfig", "SeekState", "seek_step",
-           "seek_tables"]
+__all__ = ["SEEK_CAPACITY", "SEEK_CONSTANTS", "SEEK_REASONS", "SEEK_STATE", "SeekConfig",
+           "seek_grid", "seek_step", "seek_tables"]
 
 # reason codes, and the Action.reason of each
 R_EXPLORE, R_AIM, R_DESCEND, R_EXHAUSTED = 0, 1, 2, 3
@@ -58,20 +59,26 @@ SEEK_REASONS: tuple[Literal["explore", "centroid", "dive", "exhausted"], ...] = 
 SEEK_CAPACITY = 512
 """Exhausted spots remembered (further ones are not recorded)."""
 
-# prm layout: per-level tables, then scalars
 _NL = LEVELS + 1
-P_GAMMA, P_SIDE, P_WIN = 0, _NL, 2 * _NL
-_S = 3 * _NL
-P_SEE, P_OP0, P_GO, P_EXH_R2, P_SETTLE, P_BLIND = _S, _S + 1, _S + 2, _S + 3, _S + 4, _S + 5
-P_CELL, P_XMIN, P_YMIN, P_XMAX, P_YMAX, P_MAXSTEP = (_S + 6, _S + 7, _S + 8, _S + 9, _S + 10,
-                                                      _S + 11)
-P_MIN = _S + 12
-P_STRIDE = _S + 13
-P_MOVE_BLIND = _S + 14
-N_PRM = _S + 15
-# ist layout
-I_WP, I_OP, I_EMPTY, I_STAY, I_NEXH = 0, 1, 2, 3, 4
-N_IST = 5
+SEEK_CONSTANTS = Record("SeekConstants", [
+    ("gamma", np.float64, _NL), ("side", np.float64, _NL),  # per level, as BLOB_CONSTANTS
+    ("win", np.int64, _NL),  # per level: the found window's side, image px
+    ("see", np.int64), ("op0", np.int64),  # the highest trusted level; the first operating one
+    ("go_fill", np.float64), ("min_fill", np.float64), ("exhausted_r2", np.float64),
+    ("settle_steps", np.int64), ("blind_views", np.int64), ("cell", np.float64),
+    ("stride", np.float64), ("move_blind", np.bool_),  # SeekConfig's (cell = cell_px)
+    ("x_min", np.float64), ("y_min", np.float64), ("x_max", np.float64),
+    ("y_max", np.float64), ("max_step", np.float64),  # the area and the action box, world px
+])
+"""seek's constants."""
+SEEK_STATE = Record("SeekState", [
+    ("wp", np.int64),  # the next waypoint of the pattern
+    ("op", np.int64),  # the operating level
+    ("empty", np.int64),  # trusted views in a row without soil
+    ("stay", np.int64),  # aiming steps in a row (at level 0, or at a blob cut by the frame)
+    ("n_exhausted", np.int64),  # spots in ``exhausted``
+])
+"""seek's counters (its spots, coverage grid and scratch are arrays beside it)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,10 +147,10 @@ def _sigmoid(v: float) -> float:
 
 def seek_tables(cfg: SeekConfig, *, theta: float, footprint: Footprint,
                 bounds: tuple[float, float, float, float], max_step_px: float
-                ) -> np.ndarray:
-    """The kernel's constants (float64, read-only): per-level gamma, footprint side and
-    found-window size in image px, the trusted and operating levels, the rest of the
-    config and the area."""
+                ) -> dict[str, Any]:
+    """The values of :data:`SEEK_CONSTANTS`: per-level gamma, footprint side and found-window
+    size in image px, the trusted and operating levels, the rest of the config and the
+    area."""
     fp = footprint
     see = max((lv for lv in range(_NL) if _sigmoid(lv / LEVELS / theta) <= cfg.max_noise_weight),
               default=0)
@@ -151,66 +158,53 @@ def seek_tables(cfg: SeekConfig, *, theta: float, footprint: Footprint,
     wins = [min(fp.image_px, max(1, int(math.floor(win0 / fp.gamma(lv) + 0.5))))
             for lv in range(_NL)]
     x_min, y_min, x_max, y_max = bounds
-    prm = np.array([*(fp.gamma(lv) for lv in range(_NL)), *(fp.side_px(lv) for lv in range(_NL)),
-                    *wins, see, min(see, cfg.max_explore_level), cfg.go_fill,
-                    cfg.exhausted_radius ** 2, cfg.settle_steps, cfg.blind_views, cfg.cell_px,
-                    x_min, y_min, x_max, y_max, max_step_px, cfg.min_fill, cfg.stride,
-                    1.0 if cfg.move_blind else 0.0], np.float64)
-    assert prm.size == N_PRM
-    prm.flags.writeable = False
-    return prm
+    return {"gamma": [fp.gamma(lv) for lv in range(_NL)],
+            "side": [fp.side_px(lv) for lv in range(_NL)], "win": wins, "see": see,
+            "op0": min(see, cfg.max_explore_level), "go_fill": cfg.go_fill,
+            "min_fill": cfg.min_fill, "exhausted_r2": cfg.exhausted_radius ** 2,
+            "settle_steps": cfg.settle_steps, "blind_views": cfg.blind_views,
+            "cell": cfg.cell_px, "stride": cfg.stride, "move_blind": cfg.move_blind,
+            "x_min": x_min, "y_min": y_min, "x_max": x_max, "y_max": y_max,
+            "max_step": max_step_px}
 
 
-@dataclass(eq=False)
-class SeekState:
-    """The method's history: counters, exhausted spots and the coverage grid."""
-
-    ist: np.ndarray
-    """int64 counters: waypoint index, operating level, empty views, level-0 steps,
-    exhausted spots."""
-    exx: np.ndarray
-    """x of the exhausted spots (world px)."""
-    exy: np.ndarray
-    """y of the exhausted spots."""
-    seen: np.ndarray
-    """uint8 coverage grid (rows = y cells), 1 = seen from a trusted level."""
-    soil: np.ndarray
-    """int64 scratch: the integral image of the usable soil."""
-    out: np.ndarray
-    """float64 (dx, dy, dlevel) of the last decision."""
-
-    @classmethod
-    def new(cls, prm: np.ndarray, image_px: int, capacity: int) -> SeekState:
-        nx = int(math.ceil((prm[P_XMAX] - prm[P_XMIN]) / prm[P_CELL])) + 1
-        ny = int(math.ceil((prm[P_YMAX] - prm[P_YMIN]) / prm[P_CELL])) + 1
-        ist = np.zeros(N_IST, np.int64)
-        ist[I_OP] = int(prm[P_OP0])
-        return cls(ist, np.zeros(capacity), np.zeros(capacity), np.zeros((ny, nx), np.uint8),
-                   np.zeros((image_px + 1, image_px + 1), np.int64), np.zeros(3))
+def seek_grid(tables: dict[str, Any]) -> np.ndarray:
+    """A fresh coverage grid for the area of :func:`seek_tables`' values (rows = y cells;
+    1 = seen)."""
+    cell = tables["cell"]
+    nx = int(math.ceil((tables["x_max"] - tables["x_min"]) / cell)) + 1
+    ny = int(math.ceil((tables["y_max"] - tables["y_min"]) / cell)) + 1
+    return np.zeros((ny, nx), np.uint8)
 
 
-def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
-              sin_p: float, prm: np.ndarray, wps: np.ndarray, ist: np.ndarray,
-              exx: np.ndarray, exy: np.ndarray, seen: np.ndarray, soil: np.ndarray,
-              out: np.ndarray) -> int:
-    """One decision (module docstring): writes (dx, dy, dlevel) to ``out`` and returns the
-    reason code. ``binary`` is the image (nonzero = soil), ``cos_p, sin_p`` the camera yaw.
+def seek_step(io: Any, cfg: Any, st: Any, binary: np.ndarray, wps: np.ndarray,
+              exhausted: np.ndarray, seen: np.ndarray, soil: np.ndarray) -> int:
+    """One decision (module docstring) on the image ``binary`` (nonzero = soil) taken at
+    ``io``'s position and camera yaw: writes ``io.dx, dy, dlevel`` and returns the reason
+    code. ``exhausted`` holds the spots given up (``st.n_exhausted`` rows, at most its
+    length), ``seen`` the coverage grid (:func:`seek_grid`), ``soil`` is scratch (int64,
+    image side + 1 square).
 
     One function without helpers, so that numba can compile this very source
     (:data:`seek_step_compiled`) while the plain path interprets it."""
+    x = io.x
+    y = io.y
+    level = io.level
+    cos_p = io.cos_yaw
+    sin_p = io.sin_yaw
     n = binary.shape[0]
     c = (n - 1) / 2.0
-    g = prm[P_GAMMA + level]
-    cell = prm[P_CELL]
+    g = cfg.gamma[level]
+    cell = cfg.cell
     ny, nx = seen.shape
     explore = False
     code = R_EXPLORE
     dx = 0.0
     dy = 0.0
     dlevel = 0
-    if level > prm[P_SEE]:  # blind: descend, moving on along the pattern (or on the spot)
-        ist[I_STAY] = 0
-        if prm[P_MOVE_BLIND] != 0.0:
+    if level > cfg.see:  # blind: descend, moving on along the pattern (or on the spot)
+        st.stay = 0
+        if cfg.move_blind:
             explore = True
         else:
             dlevel = -1
@@ -236,9 +230,9 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
                 soil[v + 1, u + 1] = soil[v, u + 1] + run
         # The fullest found window: soil over the part of it in view (at least half of it),
         # not centred near an exhausted spot; ties go to the one nearest the image centre.
-        n_exh = ist[I_NEXH]
-        r2 = prm[P_EXH_R2]
-        w = int(prm[P_WIN + level])
+        n_exh = st.n_exhausted
+        r2 = cfg.exhausted_r2
+        w = cfg.win[level]
         h = w // 2
         fill = -1.0
         best_d = 0
@@ -265,8 +259,8 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
                     my = y + (du * sin_p + dv * cos_p)
                     near = False
                     for k in range(n_exh):
-                        ax = mx - exx[k]
-                        ay = my - exy[k]
+                        ax = mx - exhausted[k, 0]
+                        ay = my - exhausted[k, 1]
                         if ax * ax + ay * ay <= r2:
                             near = True
                             break
@@ -280,24 +274,24 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
         dv = g * (bv - c)
         tx = du * cos_p - dv * sin_p
         ty = du * sin_p + dv * cos_p
-        some = fill >= prm[P_MIN]
+        some = fill >= cfg.min_fill
         inside = bu - h >= 0 and bv - h >= 0 and bu - h + w <= n and bv - h + w <= n
         exhaust = False
         ex_x = x + tx
         ex_y = y + ty
         if level > 0:
             # coverage: the cells wholly inside this view
-            half = 0.5 * prm[P_SIDE + level] / (abs(cos_p) + abs(sin_p))
-            c0 = int(math.ceil((x - half - prm[P_XMIN]) / cell))
-            c1 = int(math.floor((x + half - prm[P_XMIN]) / cell)) - 1
-            r0 = int(math.ceil((y - half - prm[P_YMIN]) / cell))
-            r1 = int(math.floor((y + half - prm[P_YMIN]) / cell)) - 1
+            half = 0.5 * cfg.side[level] / (abs(cos_p) + abs(sin_p))
+            c0 = int(math.ceil((x - half - cfg.x_min) / cell))
+            c1 = int(math.floor((x + half - cfg.x_min) / cell)) - 1
+            r0 = int(math.ceil((y - half - cfg.y_min) / cell))
+            r1 = int(math.floor((y + half - cfg.y_min) / cell)) - 1
             for r in range(max(r0, 0), min(r1, ny - 1) + 1):
                 for cc in range(max(c0, 0), min(c1, nx - 1) + 1):
                     seen[r, cc] = 1
-        if level > 0 and inside and fill >= prm[P_GO]:  # a find is there: go and descend
-            ist[I_EMPTY] = 0
-            ist[I_STAY] = 0
+        if level > 0 and inside and fill >= cfg.go_fill:  # a find is there: go and descend
+            st.empty = 0
+            st.stay = 0
             dx = tx
             dy = ty
             dlevel = -1
@@ -305,13 +299,13 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
         elif some and (level == 0 or not inside):
             # at level 0: settle on the fullest window; above: a blob cut by the frame, look
             # at the rest of it. Both at most settle_steps times in a row.
-            ist[I_EMPTY] = 0
-            ist[I_STAY] += 1
-            if ist[I_STAY] <= prm[P_SETTLE]:
+            st.empty = 0
+            st.stay += 1
+            if st.stay <= cfg.settle_steps:
                 dx = tx
                 dy = ty
                 code = R_AIM
-                if level > 0 and fill >= prm[P_GO]:
+                if level > 0 and fill >= cfg.go_fill:
                     dlevel = -1
             else:
                 exhaust = True
@@ -319,75 +313,75 @@ def seek_step(binary: np.ndarray, x: float, y: float, level: int, cos_p: float,
                     ex_x = x
                     ex_y = y
         elif some:  # a blob too small or thin for a find
-            ist[I_EMPTY] = 0
+            st.empty = 0
             exhaust = True
         else:
-            ist[I_EMPTY] += 1
-            if level > 0 and ist[I_EMPTY] >= prm[P_BLIND] and ist[I_OP] > 1:
-                ist[I_OP] -= 1  # doubt the belief
-                ist[I_EMPTY] = 0
+            st.empty += 1
+            if level > 0 and st.empty >= cfg.blind_views and st.op > 1:
+                st.op -= 1  # doubt the belief
+                st.empty = 0
                 seen[:, :] = 0
         if code != R_AIM:
-            ist[I_STAY] = 0
+            st.stay = 0
             explore = True
         if exhaust:
-            e = ist[I_NEXH]
-            if e < exx.shape[0]:
-                exx[e] = ex_x
-                exy[e] = ex_y
-                ist[I_NEXH] = e + 1
+            e = st.n_exhausted
+            if e < exhausted.shape[0]:
+                exhausted[e, 0] = ex_x
+                exhausted[e, 1] = ex_y
+                st.n_exhausted = e + 1
             code = R_EXHAUSTED
     if explore:
         # toward the next unseen waypoint at the operating level, at most one footprint
-        op = ist[I_OP]
+        op = st.op
         dlevel = 1 if level < op else (-1 if level > op else 0)
         n_wp = wps.shape[0]
         skipped = 0
         while skipped < n_wp:
-            i = ist[I_WP] % n_wp
-            ci = int(math.floor((wps[i, 0] - prm[P_XMIN]) / cell))
-            ri = int(math.floor((wps[i, 1] - prm[P_YMIN]) / cell))
+            i = st.wp % n_wp
+            ci = int(math.floor((wps[i, 0] - cfg.x_min) / cell))
+            ri = int(math.floor((wps[i, 1] - cfg.y_min) / cell))
             if 0 <= ri < ny and 0 <= ci < nx and seen[ri, ci] == 0:
                 break
-            ist[I_WP] += 1
+            st.wp += 1
             skipped += 1
         if skipped == n_wp:  # everything seen: look again
             seen[:, :] = 0
         # as far along the pattern as one footprint reaches
-        reach = prm[P_STRIDE] * min(prm[P_SIDE + level], prm[P_SIDE + level + dlevel])
-        i = ist[I_WP] % n_wp
+        reach = cfg.stride * min(cfg.side[level], cfg.side[level + dlevel])
+        i = st.wp % n_wp
         dx = wps[i, 0] - x
         dy = wps[i, 1] - y
         dist = math.sqrt(dx * dx + dy * dy)
         if dist <= reach:
             for _ in range(n_wp):
-                j = (ist[I_WP] + 1) % n_wp
+                j = (st.wp + 1) % n_wp
                 ex = wps[j, 0] - x
                 ey = wps[j, 1] - y
                 if math.sqrt(ex * ex + ey * ey) > reach:
                     break
-                ist[I_WP] += 1
+                st.wp += 1
                 dx = ex
                 dy = ey
-            ist[I_WP] += 1
+            st.wp += 1
         else:
             dx = dx * reach / dist
             dy = dy * reach / dist
     # stay in the action box and in the area
-    lim = prm[P_MAXSTEP]
+    lim = cfg.max_step
     dx = min(lim, max(-lim, dx))
     dy = min(lim, max(-lim, dy))
-    if x + dx < prm[P_XMIN]:
-        dx = prm[P_XMIN] - x
-    elif x + dx > prm[P_XMAX]:
-        dx = prm[P_XMAX] - x
-    if y + dy < prm[P_YMIN]:
-        dy = prm[P_YMIN] - y
-    elif y + dy > prm[P_YMAX]:
-        dy = prm[P_YMAX] - y
-    out[0] = dx
-    out[1] = dy
-    out[2] = dlevel
+    if x + dx < cfg.x_min:
+        dx = cfg.x_min - x
+    elif x + dx > cfg.x_max:
+        dx = cfg.x_max - x
+    if y + dy < cfg.y_min:
+        dy = cfg.y_min - y
+    elif y + dy > cfg.y_max:
+        dy = cfg.y_max - y
+    io.dx = dx
+    io.dy = dy
+    io.dlevel = dlevel
     return code
 
 

@@ -9,11 +9,13 @@ from typing import Any
 import numpy as np
 
 from uav_soil.search.rules import RuleContext, register
+from uav_soil.search.rules._common import STEP
 from uav_soil.search.seek import (
-    I_WP,
     SEEK_CAPACITY,
+    SEEK_CONSTANTS,
     SEEK_REASONS,
-    SeekState,
+    SEEK_STATE,
+    seek_grid,
     seek_step,
     seek_tables,
 )
@@ -22,23 +24,28 @@ __all__ = ["SeekDecider"]
 
 
 class SeekDecider:
-    """seek's tables and memory for one policy."""
+    """seek's records and memory for one policy."""
 
     def __init__(self, ctx: RuleContext) -> None:
-        self.image_px = ctx.footprint.image_px
-        self.prm = seek_tables(ctx.seek, theta=ctx.heuristic.theta, footprint=ctx.footprint,
-                               bounds=ctx.bounds, max_step_px=ctx.max_step_px)
+        self.tables = seek_tables(ctx.seek, theta=ctx.heuristic.theta,
+                                  footprint=ctx.footprint, bounds=ctx.bounds,
+                                  max_step_px=ctx.max_step_px)
+        self.cfg = SEEK_CONSTANTS.plain(**self.tables)
         self.wps = np.ascontiguousarray(ctx.waypoints, np.float64)
+        self.io = STEP.plain()
+        n = ctx.footprint.image_px + 1
+        self.soil = np.zeros((n, n), np.int64)  # scratch
         self.reset()
 
-        self.remembered: list[tuple[float, float]] = []
-
     def reset(self) -> None:
-        self.state = SeekState.new(self.prm, self.image_px, SEEK_CAPACITY)
+        self.st = SEEK_STATE.plain(op=self.cfg.op0)
+        self.exhausted = np.zeros((SEEK_CAPACITY, 2))
+        self.seen = seek_grid(self.tables)
+        self.remembered: list[tuple[float, float]] = []
 
     @property
     def waypoint_index(self) -> int:
-        return int(self.state.ist[I_WP])
+        return int(self.st.wp)
 
     @property
     def exhausted_blobs(self) -> list[tuple[float, float]]:
@@ -50,12 +57,13 @@ class SeekDecider:
         self.remembered.extend((float(x), float(y)) for x, y in points)
 
     def act(self, obs: Any, rng: np.random.Generator) -> tuple[float, float, int, str]:
-        st = self.state
+        io = self.io
+        io.x, io.y, io.level = float(obs.x), float(obs.y), int(obs.level)
         psi = math.radians(obs.yaw_deg)
-        code = seek_step(np.asarray(obs.binary), float(obs.x), float(obs.y), int(obs.level),
-                         math.cos(psi), math.sin(psi), self.prm, self.wps, st.ist, st.exx,
-                         st.exy, st.seen, st.soil, st.out)
-        return float(st.out[0]), float(st.out[1]), int(st.out[2]), SEEK_REASONS[code]
+        io.cos_yaw, io.sin_yaw = math.cos(psi), math.sin(psi)
+        code = seek_step(io, self.cfg, self.st, np.asarray(obs.binary), self.wps,
+                         self.exhausted, self.seen, self.soil)
+        return float(io.dx), float(io.dy), int(io.dlevel), SEEK_REASONS[code]
 
 
 register("seek", SeekDecider)
