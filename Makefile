@@ -26,8 +26,9 @@ $(STAMP): $(RUN_STAMP)
 	$(PY) -c "import cv2, mavsdk, pymavlink, gymnasium, aiomqtt"
 	touch $(STAMP)
 
-# mosquitto for the MQTT tests: installed where we are root; elsewhere the tests fall back to
-# an in-process amqtt broker.
+# mosquitto for the MQTT tests: installed where we are root; elsewhere (or if apt fails) the
+# tests run against an in-process amqtt broker instead (a real broker: they do not skip), so a
+# failure here is said, not fatal.
 broker:
 	@if ! command -v mosquitto >/dev/null && [ ! -x /usr/sbin/mosquitto ]; then \
 	  if [ "$$(id -u)" = 0 ]; then \
@@ -37,13 +38,21 @@ broker:
 	fi
 
 # Debian's chromium for the mission view's browser tests (Playwright drives /usr/bin/chromium;
-# no browser download): installed where we are root; elsewhere those tests skip.
+# no browser download). Installed where we are root, and an install that fails fails here:
+# the browser tests would skip, and under CI (tests/conftest.py) a skip fails the run anyway,
+# only later and with less said. Not root and not CI: say that those tests will skip.
+# (CHROMIUM_CMD and CHROMIUM_PATH: what counts as installed; tests/test_suite_rules.py points
+# them at nothing to see the target fail)
+CHROMIUM_CMD ?= chromium
+CHROMIUM_PATH ?= /usr/bin/chromium
 chromium:
-	@if ! command -v chromium >/dev/null && [ ! -x /usr/bin/chromium ]; then \
+	@if ! command -v $(CHROMIUM_CMD) >/dev/null && [ ! -x $(CHROMIUM_PATH) ]; then \
 	  if [ "$$(id -u)" = 0 ]; then \
 	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
-	      || echo "chromium could not be installed: the browser tests skip"; \
-	  else echo "not root: the browser tests skip unless chromium is installed"; fi; \
+	      || { echo "make chromium: apt-get could not install chromium: the browser tests cannot run" >&2; exit 1; }; \
+	  elif [ -n "$$CI" ] && [ "$$CI" != false ] && [ "$$CI" != 0 ]; then \
+	    echo "make chromium: CI without root and no chromium: the browser tests cannot run" >&2; exit 1; \
+	  else echo "not root: no chromium, so the browser tests (tests/web/test_browser.py) will skip (as root, make chromium installs Debian's; or set UAV_SOIL_CHROMIUM)"; fi; \
 	fi
 
 lint: $(STAMP)
