@@ -134,3 +134,13 @@ def test_make_chromium_fails_when_it_cannot_install_as_root_or_under_ci(tmp_path
         assert local.returncode != 0 and "apt-get could not install" in local.stderr
     else:  # elsewhere it says why the browser tests will skip
         assert local.returncode == 0 and "will skip" in local.stdout
+
+
+def test_every_slow_entry_names_a_test_that_exists() -> None:
+    """A renamed test would silently leave the quick loop's list (tests/conftest.py SLOW)."""
+    from tests.conftest import SLOW
+
+    for entry in SLOW:
+        path, _, name = entry.partition("::")
+        source = (REPO / path).read_text()
+        assert not name or f"def {name}" in source, entry

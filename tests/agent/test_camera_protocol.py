@@ -35,6 +35,10 @@ PNG = bytes(cv2.imencode(".png", np.full((25, 25), 255, np.uint8))[1])
 class _Images(http.server.BaseHTTPRequestHandler):
     body = PNG
     slow_s = 0.0
+    dripped = 0
+    """Bytes of a slow body sent so far."""
+    stop: threading.Event
+    """Ends a slow body where it is (the connection closes short of its length)."""
 
     def do_GET(self) -> None:
         if self.path.startswith("/redirect"):
@@ -47,10 +51,14 @@ class _Images(http.server.BaseHTTPRequestHandler):
         if not self.path.startswith("/nolength"):
             self.send_header("Content-Length", str(len(self.body)))
         self.end_headers()
-        if self.slow_s:
-            for b in self.body[:40]:
+        if self.slow_s:  # the whole body, a byte at a time, until told to stop
+            cls = type(self)
+            for b in self.body:
+                if cls.stop.is_set():
+                    return
                 self.wfile.write(bytes([b]))
                 self.wfile.flush()
+                cls.dripped += 1
                 time.sleep(self.slow_s)
             return
         self.wfile.write(self.body)
@@ -61,13 +69,14 @@ class _Images(http.server.BaseHTTPRequestHandler):
 
 @pytest.fixture
 def image_server() -> Iterator[tuple[str, type[_Images]]]:
-    handler = type("H", (_Images,), {})
+    handler = type("H", (_Images,), {"stop": threading.Event()})
     srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     t = threading.Thread(target=srv.serve_forever, daemon=True)
     t.start()
     try:
         yield f"http://127.0.0.1:{srv.server_address[1]}/", handler
     finally:
+        handler.stop.set()
         srv.shutdown()
         srv.server_close()
 
@@ -202,11 +211,19 @@ def test_fetch_is_bounded_in_size_and_time_and_follows_no_redirect(
         asyncio.run(fetch_image(base_url + "big.png", "127.0.0.1"))
     with pytest.raises(VehicleError, match="exceeds"):
         asyncio.run(fetch_image(base_url + "nolength/big.png", "127.0.0.1"))
-    handler.body, handler.slow_s = PNG, 0.1  # a byte every 0.1 s: each read is in time
-    t0 = time.monotonic()
-    with pytest.raises(VehicleError, match="cannot fetch"):
-        asyncio.run(fetch_image(base_url + "slow.png", "127.0.0.1", timeout_s=1.0))
-    assert time.monotonic() - t0 < 30.0  # bounded (generous: the machine is shared)
+    # A byte every 0.1 s: each read is in time, the whole 115-byte transfer (11.5 s) is not.
+    # A deadline on each read only would wait for all of it and decode the image; with the
+    # deadline on the transfer the caller is told while the body is still coming.
+    handler.body, handler.slow_s = PNG, 0.1
+
+    async def told_after() -> int:
+        with pytest.raises(VehicleError, match="cannot fetch"):
+            await fetch_image(base_url + "slow.png", "127.0.0.1", timeout_s=1.0)
+        sent = handler.dripped
+        handler.stop.set()  # (else asyncio.run waits for the fetch thread's whole read)
+        return sent
+
+    assert asyncio.run(told_after()) < len(PNG)
 
 
 def test_opencv_camera_refuses_an_unknown_pose(tmp_path: Path) -> None:

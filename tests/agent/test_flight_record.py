@@ -7,7 +7,6 @@ vehicle although the policy asked for a move is a fault, not progress."""
 from __future__ import annotations
 
 import csv
-import itertools
 import json
 import math
 from pathlib import Path
@@ -92,31 +91,18 @@ def test_track_is_every_position_message_from_the_ground_to_the_found_point(
     t = [float(r["t_vehicle_s"]) for r in rows]
     assert t == sorted(t) and t[0] == 0.0
     armed = [r for r in rows if r["armed"] == "1"]
-    heights = [float(r["height_m"]) for r in armed]
     before = rows[:rows.index(armed[0]) + 1]
     assert min(float(r["height_m"]) for r in before) < 0.3  # on the ground before take-off
-    if speedup == 40:
-        # At 200x the simulator's 100 Hz (wall) telemetry cap leaves one position message per
-        # 2 vehicle seconds, so the climb may fall between two of them; every message that was
-        # sent is still recorded (below). At 40x the climb itself is in the record.
-        # take-off from the ground is in the record: the first armed message follows the
-        # last one on the ground directly (the cap leaves one per 0.4 vehicle-s at 40x, so
-        # it may already be a few decimetres up: 0.336 m was seen on a busy machine)...
-        first = rows.index(armed[0])
-        assert first > 0
-        gap_s = float(armed[0]["t_vehicle_s"]) - float(rows[first - 1]["t_vehicle_s"])
-        assert min(heights) < 0.3 or (gap_s < 0.6 and min(heights) < 0.8), (
-            min(heights), gap_s)  # (two intervals would mean a message missing)
-        assert any(0.5 < h < 4.0 for h in heights)  # ...and the climb through the levels
-    # one row per position message the autopilot sent (its rate, not the agent's), from the
-    # first one the agent could place (once it knew home)
+    # How many vehicle seconds lie between two position messages is the simulator's business
+    # (its 100 Hz wall-time cap leaves one per 0.4 vehicle-s at 40x, fewer when the host is
+    # busy), so the record is checked against what was sent, not against a rate: one row per
+    # position message the autopilot sent (its rate, not the agent's), every one of them from
+    # the first the agent could place (once it knew home). A recorder that polled at its own
+    # rate (5 Hz wall once: a row per 8 vehicle-s at 40x) misses messages here.
     sent = _position_times(out / "flight.tlog")
     recorded = {int(r["time_boot_ms"]) for r in rows}
-    assert recorded <= sent and len(recorded) == len(rows)
-    assert all(ms < min(recorded) for ms in sent - recorded)
-    if speedup == 40:
-        gaps = [b - a for a, b in itertools.pairwise(t)]
-        assert max(gaps) < 5.0  # vehicle seconds between rows (was 8 s at 40x)
+    assert len(recorded) == len(rows)
+    assert recorded == {ms for ms in sent if ms >= min(recorded)}
     f = s["found"]
     ends = [math.hypot(float(r["north_m"]) - f["north_m"], float(r["east_m"]) - f["east_m"])
             for r in armed[-5:]]

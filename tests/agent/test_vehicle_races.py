@@ -144,10 +144,9 @@ def test_a_takeover_while_waiting_for_the_landing_ends_it(tmp_path: Path) -> Non
         async with flying(tmp_path) as (v, fake):
             await asyncio.wait_for(v.end("land"), 20)
             asyncio.get_running_loop().call_later(0.3, fake.take_over, POSCTL)
-            t0 = time.monotonic()
+            # told, not timed out: a timeout returns False (event land_timeout), no error
             with pytest.raises(PilotOverrideError) as exc:
                 await asyncio.wait_for(v.wait_landed(30.0), 40)
-            assert time.monotonic() - t0 < 20.0  # told, not timed out
             assert "landing at the found point" in str(exc.value)
             await asyncio.sleep(0.3)
     _run(main)

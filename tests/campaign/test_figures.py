@@ -3,6 +3,7 @@ by themselves, and each figure is written."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -66,20 +67,21 @@ def test_figures_drawn_in_processes_are_the_serial_ones(tmp_path: Path) -> None:
 def test_a_drawer_left_early_stops_at_once(tmp_path: Path) -> None:
     """Leaving it before the rows (an error, Ctrl-C) ends the drawing process while it is
     still importing matplotlib, without a word, and no figure of the rows is drawn."""
+    # "At once": ended by close()'s SIGTERM (exit 1 from its handler, or -15 before the
+    # handler is in place), not by the SIGKILL that follows a 5 s join, nor by finishing.
     code = (
         "import time\n"
         "from uav_soil.campaign.runner import allow_fork\n"
         "allow_fork()\n"
         "from uav_soil.campaign import CampaignConfig\n"
         "from uav_soil.campaign.figures import FigureDrawer\n"
-        "t0 = time.perf_counter()\n"
         f"with FigureDrawer({str(tmp_path)!r}, CampaignConfig(trials=1), processes=2) as d:\n"
         "    server = d._server\n"
         "    time.sleep(0.2)\n"
-        "print(server.exitcode is not None, time.perf_counter() - t0 < 2.0)\n")
+        "print(server.exitcode)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["True", "True"]
+    assert r.stdout.split() in (["1"], [str(-signal.SIGTERM)]), r.stdout
     assert not r.stderr
     assert not list(tmp_path.glob("fig6*"))

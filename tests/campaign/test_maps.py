@@ -1,6 +1,9 @@
-"""The fast map generator has the literal one's statistics (abundance, blob sizes)."""
+"""The fast map generator has the literal one's statistics (abundance, blob sizes), and the
+search does not notice it: the same success rates and the same distribution of steps."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import cv2
 import numpy as np
@@ -71,17 +74,26 @@ SUCCESS_MAPS = 290
 Z_ALPHA, Z_POWER = 2.576, 0.842
 
 
-@pytest.mark.timeout(600)
-def test_fast_and_literal_maps_give_the_same_success_rates() -> None:
-    """The search does not notice the generator: the per-map success rates of the default
-    methods on fast and on literal maps agree, with the power to see a 3-point difference."""
+@pytest.fixture(scope="module")
+def campaigns() -> dict[str, list[dict[str, Any]]]:
+    """The default campaign's rows on SUCCESS_MAPS fast and as many literal maps (seed 31)."""
     from uav_soil.campaign import CampaignConfig, run_campaign
     from uav_soil.campaign.runner import default_workers
 
+    return {gen: run_campaign(CampaignConfig(trials=SUCCESS_MAPS, seed=31,
+                                             generator=gen),  # type: ignore[arg-type]
+                              workers=default_workers())
+            for gen in ("fast", "literal")}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_fast_and_literal_maps_give_the_same_success_rates(
+        campaigns: dict[str, list[dict[str, Any]]]) -> None:
+    """The search does not notice the generator: the per-map success rates of the default
+    methods on fast and on literal maps agree, with the power to see a 3-point difference."""
     scores = {}
-    for gen in ("fast", "literal"):
-        cfg = CampaignConfig(trials=SUCCESS_MAPS, seed=31, generator=gen)  # type: ignore[arg-type]
-        rows = run_campaign(cfg, workers=default_workers())
+    for gen, rows in campaigns.items():
         per_map: dict[int, list[bool]] = {}
         for r in rows:
             per_map.setdefault(r["trial"], []).append(r["status"] == "found")
@@ -92,3 +104,86 @@ def test_fast_and_literal_maps_give_the_same_success_rates() -> None:
     detectable = (Z_ALPHA + Z_POWER) * se
     assert detectable <= 0.03, f"only a {100 * detectable:.1f}-point difference is detectable"
     assert abs(f.mean() - lit.mean()) / se < Z_ALPHA, (f.mean(), lit.mean())
+
+
+# The steps of every (method, theta) cell compared as distributions, not means: a two-sample
+# permutation test of the largest Kolmogorov-Smirnov distance over the cells (no scipy here).
+# The maps are the exchangeable unit, so a permutation swaps whole maps (all of a map's cells
+# at once) between the two samples; the largest distance over the cells takes care of testing
+# twelve cells at once, and the ties of integer steps are exact under permutation. The two
+# samples share the seed (the same target abundances and observation streams), which makes
+# them positively correlated and this unpaired test conservative. A p-value below 1e-3 fails:
+# a false alarm at most once in a thousand seeds; with 9,999 permutations the smallest
+# possible p-value is 1e-4.
+PERMUTATIONS = 9_999
+ALPHA = 1e-3
+
+
+def steps_by_map(rows: list[dict[str, Any]]) -> tuple[list[tuple[str, float]], np.ndarray]:
+    """(cells, steps): steps[i, j] of map i in cell j = (method, theta)."""
+    cells = sorted({(r["method"], r["theta"]) for r in rows})
+    col = {c: j for j, c in enumerate(cells)}
+    trials = sorted({r["trial"] for r in rows})
+    row = {t: i for i, t in enumerate(trials)}
+    steps = np.full((len(trials), len(cells)), -1, np.int64)
+    for r in rows:
+        steps[row[r["trial"]], col[(r["method"], r["theta"])]] = r["steps"]
+    assert (steps >= 0).all()
+    return cells, steps
+
+
+def max_ks(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest two-sample KS distance over the columns of two (maps, cells) integer arrays."""
+    top = int(max(a.max(), b.max())) + 1
+    offsets = np.arange(a.shape[1]) * top
+
+    def cdf(x: np.ndarray) -> np.ndarray:
+        counts = np.bincount((x + offsets).ravel(), minlength=a.shape[1] * top)
+        return counts.reshape(a.shape[1], top).cumsum(axis=1) / x.shape[0]
+
+    return float(np.abs(cdf(a) - cdf(b)).max())
+
+
+def permutation_p(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
+                  permutations: int = PERMUTATIONS) -> tuple[float, float]:
+    """(largest KS distance, its permutation p-value) of samples ``a`` and ``b``."""
+    observed = max_ks(a, b)
+    pool = np.concatenate([a, b])
+    n = a.shape[0]
+    as_large = 0
+    for _ in range(permutations):
+        order = rng.permutation(pool.shape[0])
+        as_large += max_ks(pool[order[:n]], pool[order[n:]]) >= observed
+    return observed, (1 + as_large) / (1 + permutations)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_fast_and_literal_maps_give_the_same_distribution_of_steps(
+        campaigns: dict[str, list[dict[str, Any]]]) -> None:
+    """The steps of each method at each theta have one distribution on fast and on literal
+    maps; the same test tells a generator with half the correlation length apart."""
+    from uav_soil.campaign import CampaignConfig, runner
+
+    cells, fast = steps_by_map(campaigns["fast"])
+    cells_l, literal = steps_by_map(campaigns["literal"])
+    assert cells == cells_l and fast.shape == literal.shape == (SUCCESS_MAPS, len(cells))
+    assert len(cells) >= 10  # every default method at both thetas
+    d, p = permutation_p(fast, literal, np.random.default_rng(7))
+    assert p >= ALPHA, (d, p)
+
+    # A generator that differs (sigma 12.5 px instead of 25: smaller, more blobs) on the same
+    # seeds, in this process: the test must see it.
+    cfg = CampaignConfig(trials=SUCCESS_MAPS, seed=31)
+    real = runner.MapConfig
+    runner.MapConfig = lambda generator: real(generator=generator, sigma_px=12.5)  # type: ignore[assignment,misc]
+    runner._SETUPS.clear()
+    try:
+        biased = [r for t in range(SUCCESS_MAPS) for r in runner.run_trial(cfg, t)]
+    finally:
+        runner.MapConfig = real  # type: ignore[misc]
+        runner._SETUPS.clear()
+    _, wrong = steps_by_map(biased)
+    d_wrong, p_wrong = permutation_p(wrong, literal, np.random.default_rng(7))
+    assert p_wrong < ALPHA, (d_wrong, p_wrong)
+    assert d_wrong > d

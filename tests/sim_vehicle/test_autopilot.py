@@ -134,7 +134,10 @@ def test_offboard_loss_in_wall_time_holds_then_returns() -> None:
         run(ap, wall, 1.0, wall_speed=20.0)
         local_sp(ap, 3.0, 0.0, -5.0)
     assert ap.mode == Mode.OFFBOARD and not ap.counters.failsafes
-    # The stream stops: after 1 s of wall time, hold; 2 s of sim later, RTL (COM_OBL_RC_ACT=3).
+    # The stream stops: 19 s of sim time but 0.95 s of wall time later, still offboard...
+    run(ap, wall, 19.0, wall_speed=20.0, until=lambda: ap.mode != Mode.OFFBOARD)
+    assert ap.mode == Mode.OFFBOARD and not ap.counters.failsafes
+    # ...past 1 s of wall time, hold; 2 s of sim later, RTL (COM_OBL_RC_ACT=3).
     run(ap, wall, 1.1, until=lambda: ap.mode != Mode.OFFBOARD)
     assert ap.mode == Mode.HOLD and ap.counters.failsafes == ["offboard_loss"]
     run(ap, wall, 2.1, until=lambda: ap.mode != Mode.HOLD)

@@ -43,16 +43,18 @@ def test_offboard_setpoint_loss_holds_then_returns(gcs: Gcs, gcs_port: int) -> N
             setpoint(gcs, 2.0, 0.0, -5.0)
             time.sleep(0.05)
         assert gcs.command(M.MAV_CMD_DO_SET_MODE, 129, 6, 0).result == 0
-        t_end = time.monotonic() + 1.5  # stream at 20 Hz wall: 30 sim-s at 20x, no failsafe
-        while time.monotonic() < t_end:
+        # 10 Hz of wall time is one setpoint per 2 sim-s at 20x: a loss judged in sim time
+        # (1 s) would fire; judged in wall time, as PX4's, it must not. When the loss fires
+        # (1 s of wall time after the last setpoint, with no sim time involved) is checked
+        # on a clock the test moves, in test_autopilot.py.
+        for _ in range(15):  # 30 sim-s
             setpoint(gcs, 2.0, 0.0, -5.0)
-            time.sleep(0.05)
+            time.sleep(0.1)
         assert st.vehicle.autopilot.counters.failsafes == []
         assert mode_of(gcs.recv("HEARTBEAT", 2.0, src_comp=1)) == OFFBOARD
-        t_stop = time.monotonic()
-        assert wait_mode(gcs, HOLD, 3.0) is not None  # stream stopped: hold ...
-        assert time.monotonic() - t_stop >= 0.8       # ... after ~1 s of WALL time, not sim
-        assert wait_mode(gcs, RTL, 3.0) is not None   # ... then the configured action
+        # the stream stops: hold, then (COM_FAIL_ACT_T later) the configured action
+        assert wait_mode(gcs, HOLD, 10.0) is not None
+        assert wait_mode(gcs, RTL, 10.0) is not None
         assert st.vehicle.autopilot.counters.failsafes == ["offboard_loss"]
         txt = gcs.recv("STATUSTEXT", 2.0)
         assert txt is not None

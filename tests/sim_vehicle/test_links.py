@@ -155,12 +155,15 @@ def test_latency_delays_both_directions(gcs: Gcs, gcs_port: int) -> None:
 
 def test_heartbeats_keep_wall_time_when_sim_time_is_slow(gcs: Gcs, gcs_port: int) -> None:
     # At 0.2x one sim-second is five wall-seconds; a ground station still needs >= 1 Hz.
-    with sim_thread(out_port=gcs_port, speedup=0.2):
+    # Counted in sim time: heartbeats at 1 Hz of sim time would take 4 sim-s (20 wall-s) for
+    # the next four; paced by the wall clock they come in well under one sim-second (a busy
+    # host only slows sim time further).
+    with sim_thread(out_port=gcs_port, speedup=0.2) as st:
         assert gcs.recv("HEARTBEAT", 5.0, src_comp=1) is not None
-        t0 = time.monotonic()
+        sim0 = st.sim.sim_time_s
         for _ in range(4):
-            assert gcs.recv("HEARTBEAT", 1.5, src_comp=1) is not None
-        assert time.monotonic() - t0 < 4 * 1.5
+            assert gcs.recv("HEARTBEAT", 10.0, src_comp=1) is not None
+        assert st.sim.sim_time_s - sim0 < 1.0
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
