@@ -8,7 +8,14 @@ with each episode building its own pattern. It runs the paper's four methods at 
 visibilities. It is a different random stream, so only its speed is compared, never results.
 
     .venv/bin/python bench/bench_campaign.py [--trials N] [--workers W] [--full N]
+    .venv/bin/python bench/bench_campaign.py --ratios 100 [--rounds 3]
     .venv/bin/python bench/bench_campaign.py --end-to-end 1000 [--end-to-end 5000 ...]
+
+``--ratios N`` splits the speed-up into its parts, on one core, in-process, each side timed
+once a round in alternating order: the maps alone (the reference's full-resolution pipeline,
+ours with ``--generator literal``, ours with the fast generator), the episodes alone with both
+sides on the same (fast) maps (ours compiled with its stand-in episodes, and ``--plain``),
+and a trial end to end (map, bound and episodes; ours with either generator).
 
 The first form prints episodes/s (one core, and all workers), µs per step and ms per map for
 both, and the wall time of the full default campaign (``--full`` trials, 5 methods × 2 thetas, all
@@ -152,23 +159,33 @@ def ref_episode(mask: np.ndarray, method: str, theta: float, obs_rng: np.random.
     return steps
 
 
+def ref_trial_episodes(mask: np.ndarray, trial: int, seed: int = 12345) -> tuple[int, int]:
+    """(episodes, steps) of the paper's 4 methods x 2 thetas on one map, each episode with
+    fresh Generators of the trial's streams (the same streams as ``trial_streams``)."""
+    _, o_seq, p_seq = np.random.SeedSequence(seed, spawn_key=(trial,)).spawn(3)
+    episodes = steps = 0
+    for theta in THETAS:
+        for method in PAPER_METHODS:
+            steps += ref_episode(mask, method, theta, np.random.default_rng(o_seq),
+                                 np.random.default_rng(p_seq))
+            episodes += 1
+    return episodes, steps
+
+
 def ref_trials(trials: range) -> tuple[int, int, float, int]:
     """(episodes, steps, map seconds, map count) over the trials."""
     cv2.setNumThreads(1)
     episodes = steps = maps = 0
     map_s = 0.0
     for t in trials:
-        ss = np.random.SeedSequence(12345, spawn_key=(t,))
-        m_seq, o_seq, p_seq = ss.spawn(3)
+        m_seq = np.random.SeedSequence(12345, spawn_key=(t,)).spawn(3)[0]
         t0 = time.perf_counter()
         mask, _ = ref_map(np.random.default_rng(m_seq))
         map_s += time.perf_counter() - t0
         maps += 1
-        for theta in THETAS:
-            for method in PAPER_METHODS:
-                steps += ref_episode(mask, method, theta, np.random.default_rng(o_seq),
-                                     np.random.default_rng(p_seq))
-                episodes += 1
+        e, n = ref_trial_episodes(mask, t)
+        episodes += e
+        steps += n
     return episodes, steps, map_s, maps
 
 
@@ -215,6 +232,117 @@ def ours_in_process(trials: int) -> tuple[int, int, int, float]:
     finally:
         runner._episode = real
     return len(rows), sum(r["steps"] for r in rows), simulated[0], wall
+
+
+def _ours_on_maps(cfg: CampaignConfig, maps: dict[int, Any], use_fast: bool) -> float:
+    """Seconds of ``run_trial`` over ``maps`` (trial -> SoilMap) with the map generation
+    replaced by a look-up: the episodes (and each map's bound, which the reference does not
+    compute), not the maps."""
+    from uav_soil.campaign import runner
+
+    real = runner.generate_map
+    current = [0]
+    runner.generate_map = lambda *_a, **_k: maps[current[0]]
+    try:
+        t0 = time.perf_counter()
+        for t in maps:
+            current[0] = t
+            run_trial(cfg, t, use_fast=use_fast)
+        return time.perf_counter() - t0
+    finally:
+        runner.generate_map = real
+
+
+def ratios(trials: int, rounds: int) -> None:
+    """The reference against ours on one core, in three parts side by side: the maps alone,
+    the episodes alone on the same maps, and both (a trial end to end, in-process). Each
+    round times every side once, in the opposite order to the round before (A B ... B A), so
+    that a machine whose speed drifts, or that others share, weighs on both sides alike; the
+    figures are each side's median over the rounds."""
+    cv2.setNumThreads(1)
+    cfg = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS)
+    plain_cfg = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS)
+    run_trial(cfg, 0)  # compile / load the numba caches (loop and upsample)
+    run_trial(CampaignConfig(trials=1, seed=1, methods=PAPER_METHODS, generator="literal"), 0)
+    streams = {t: trial_streams(cfg.seed, t) for t in range(trials)}
+    fast_cfg, literal_cfg = MapConfig(generator="fast"), MapConfig(generator="literal")
+    # the maps both sides' episodes run on: ours (fast), which are also the ones it searches
+    maps = {t: generate_map(np.random.default_rng(streams[t].map), config=fast_cfg)
+            for t in range(trials)}
+
+    def timed(fn: Any) -> float:
+        t0 = time.perf_counter()
+        fn()
+        return time.perf_counter() - t0
+
+    def ref_maps() -> None:
+        for t in range(trials):
+            ref_map(np.random.default_rng(streams[t].map))
+
+    def our_maps(mc: MapConfig) -> Any:
+        return lambda: [generate_map(np.random.default_rng(streams[t].map), config=mc)
+                        for t in range(trials)]
+
+    def ref_episodes() -> None:
+        for t, m in maps.items():
+            ref_trial_episodes(m.mask, t)
+
+    def ours_e2e(c: CampaignConfig) -> Any:
+        return lambda: [run_trial(c, t) for t in range(trials)]
+
+    literal_e2e = CampaignConfig(trials=trials, seed=12345, methods=PAPER_METHODS,
+                                 generator="literal")
+    ref_share: list[float] = []  # the reference's map time over its whole time, each round
+
+    def _map_share(out: tuple[int, int, float, int]) -> None:
+        ref_share.append(out[2])
+    sides: dict[str, Any] = {
+        "maps: reference": ref_maps,
+        "maps: literal": our_maps(literal_cfg),
+        "maps: fast": our_maps(fast_cfg),
+        "episodes: reference": ref_episodes,
+        "episodes: ours": lambda: _ours_on_maps(cfg, maps, True),
+        "episodes: ours --plain": lambda: _ours_on_maps(plain_cfg, maps, False),
+        "end to end: reference": lambda: _map_share(ref_trials(range(trials))),
+        "end to end: ours": ours_e2e(cfg),
+        "end to end: ours, literal maps": ours_e2e(literal_e2e),
+    }
+    times: dict[str, list[float]] = {k: [] for k in sides}
+    for r in range(rounds):
+        for k in (list(sides) if r % 2 == 0 else list(reversed(sides))):
+            times[k].append(timed(sides[k]))
+    # (the reference's own clock on its maps, within each end-to-end run)
+    share = [m / t for m, t in zip(ref_share, times["end to end: reference"], strict=True)]
+    med = {k: float(np.median(v)) for k, v in times.items()}
+
+    def ms(k: str) -> str:
+        v = times[k]
+        return (f"{med[k] / trials * 1e3:.2f} ms/trial "
+                f"({min(v) / trials * 1e3:.2f}-{max(v) / trials * 1e3:.2f})")
+
+    def ratio(a: str, b: str) -> str:
+        per_round = [x / y for x, y in zip(times[a], times[b], strict=True)]
+        return (f"{med[a] / med[b]:.2f}x (rounds {min(per_round):.2f}-"
+                f"{max(per_round):.2f}x)")
+
+    print(f"{trials} trials of the paper's 4 methods x 2 thetas, one core, {rounds} rounds "
+          f"alternated; load average before {os.getloadavg()[0]:.1f}", flush=True)
+    for k in sides:
+        print(f"  {k:32s} {ms(k)}")
+    print(f"maps alone (fast generator vs literal): {ratio('maps: literal', 'maps: fast')}; "
+          f"reference vs fast: {ratio('maps: reference', 'maps: fast')}; "
+          f"reference vs literal: {ratio('maps: reference', 'maps: literal')}")
+    print(f"episodes alone, same maps (reference vs ours): "
+          f"{ratio('episodes: reference', 'episodes: ours')}; "
+          f"of which --plain vs compiled with stand-ins: "
+          f"{ratio('episodes: ours --plain', 'episodes: ours')}; "
+          f"reference vs --plain: {ratio('episodes: reference', 'episodes: ours --plain')}")
+    print(f"end to end (reference vs ours): {ratio('end to end: reference', 'end to end: ours')}"
+          f"; with the literal generator: "
+          f"{ratio('end to end: reference', 'end to end: ours, literal maps')}; the "
+          f"reference spends {float(np.median(share)):.0%} of its time on maps "
+          f"({min(share):.0%}-{max(share):.0%})")
+    print(f"load average after {os.getloadavg()[0]:.1f}")
 
 
 def reference_run(trials: int, workers: int) -> int:
@@ -276,12 +404,20 @@ def main() -> None:
     ap.add_argument("--end-to-end", type=int, action="append", default=[], metavar="N",
                     help="time the reference command against `uav-soil experiment` at N "
                     "trials (repeatable) and exit")
+    ap.add_argument("--ratios", type=int, default=None, metavar="N",
+                    help="the three ratios on one core over N trials (maps alone, episodes "
+                    "alone on the same maps, end to end) and exit")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="--ratios: rounds, each side once a round in alternating order")
     ap.add_argument("--reference-run", type=int, default=None, metavar="N",
                     help=argparse.SUPPRESS)
     args = ap.parse_args()
     w, n = args.workers, args.trials
     if args.reference_run is not None:
         reference_run(args.reference_run, w)
+        return
+    if args.ratios is not None:
+        ratios(args.ratios, args.rounds)
         return
     if args.end_to_end:
         for trials in args.end_to_end:
