@@ -61,3 +61,26 @@ def test_both_paths_run_the_rules_own_step_functions() -> None:
         pol = SearchPolicy(MethodSpec(kind, "lissajous"), center=(500.0, 500.0),
                            bounds=(0.0, 0.0, 999.0, 999.0))
         assert pol._rule.step is step  # type: ignore[attr-defined]
+
+
+def test_a_new_method_is_one_module_in_the_rules_package(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A module dropped beside the built-in rules is found on first use: its kind parses,
+    flies through SearchPolicy and runs in the campaign (on the plain path)."""
+    import sys
+
+    (tmp_path / "hover.py").write_text(
+        "from uav_soil.search.rules import register\n"
+        "from uav_soil.search.rules._blobrun import BlobRun\n"
+        "from uav_soil.search.rules.naive import step\n"
+        "register('hover', lambda ctx: BlobRun(step, ctx, needs_blob=False))\n")
+    monkeypatch.setattr(rules, "__path__", [*rules.__path__, str(tmp_path)])
+    monkeypatch.setattr(rules, "_loaded", False)
+    try:
+        assert "hover" in rules.kinds()
+        cfg = CampaignConfig(trials=2, seed=4, thetas=(0.7,),
+                             methods=("lissajous", "hover+lissajous"))
+        rows = run_trial(cfg, 1)
+        assert rows[0]["steps"] == rows[1]["steps"] and rows[1]["method"] == "hover+lissajous"
+    finally:
+        rules.unregister("hover")
+        sys.modules.pop("uav_soil.search.rules.hover", None)
