@@ -36,8 +36,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from uav_soil.agent import FlightPlanner, load_mission  # noqa: E402
-from uav_soil.agent._sim import SimWorld  # noqa: E402
 from uav_soil.campaign.summary import Z95, wilson  # noqa: E402
+from uav_soil.mission._sim_world import SimWorld  # noqa: E402
 from uav_soil.search.episode import EpisodeConfig, run_episode  # noqa: E402
 from uav_soil.world.visibility import VisibilityModel  # noqa: E402
 

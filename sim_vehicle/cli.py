@@ -22,7 +22,7 @@ from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_
 from sim_vehicle.errors import ConfigError, SimVehicleError
 from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
 from sim_vehicle.world import WorldConfig
-from uav_soil._args import (
+from uav_soil.argtypes import (
     DEFAULT_SEED,
     SPEEDUP_MAX,
     SPEEDUP_MIN,
@@ -31,7 +31,7 @@ from uav_soil._args import (
     nonempty,
     seed,
 )
-from uav_soil._args import finite_float as _float
+from uav_soil.argtypes import finite_float as _float
 from uav_soil.errors import EXIT_INTERNAL, UavSoilError
 
 __all__ = ["build_parser", "main", "sim_config_from_args"]

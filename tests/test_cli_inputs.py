@@ -193,7 +193,7 @@ def test_internal_error_in_a_flight_is_recorded_as_70(tmp_path: Path) -> None:
     import asyncio
 
     from uav_soil.agent._agent import fly_mission
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
 
     def broken_simulator(port: int) -> object:
         raise RuntimeError(f"a bug on port {port}")
@@ -243,9 +243,9 @@ def test_one_seed_one_world_and_one_default(tmp_path: Path) -> None:
     assert d_default == pytest.approx(s_default, abs=1e-5)
     assert abs(d4 - d_default) > 1e-3  # the seeds do draw different worlds
 
-    from uav_soil._args import DEFAULT_SEED
-    from uav_soil.agent._sim import SimWorld
+    from uav_soil.argtypes import DEFAULT_SEED
     from uav_soil.cli import build_parser
+    from uav_soil.mission._sim_world import SimWorld
     assert build_parser().parse_args(["fly"]).seed == DEFAULT_SEED
     fly_world = SimWorld.generate(DEFAULT_SEED, 1000, 0.1, None)  # what fly --sim computes
     assert fly_world.soil.abundance == pytest.approx(s_default, abs=1e-5)
@@ -253,7 +253,7 @@ def test_one_seed_one_world_and_one_default(tmp_path: Path) -> None:
 
 def test_one_speedup_cap_and_camera_help_lists_only_what_works() -> None:
     from sim_vehicle.cli import build_camera_parser, build_parser
-    from uav_soil._args import SPEEDUP_MAX
+    from uav_soil.argtypes import SPEEDUP_MAX
     assert SPEEDUP_MAX == 1000.0
     assert build_parser().parse_args(["--speedup", "1000"]).speedup == 1000.0
     r = _run(*UAV, "fly", "--dry-run", "--speedup", "1000")

@@ -6,9 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from uav_soil.agent.cli import DEFAULT_MISSION, _resolve_mission
+from uav_soil.agent.cli import DEFAULT_MISSION
 from uav_soil.cli import main
 from uav_soil.shipped import mission_dir, resolve_mission, shipped_missions
+from uav_soil.shipped import resolve_mission as _resolve_mission
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from uav_soil._args import DEFAULT_SEED, finite_float, path_arg, seed
+from uav_soil.argtypes import DEFAULT_SEED, finite_float, path_arg, seed
 from uav_soil.errors import ConfigError, MapError
 from uav_soil.search.episode import EpisodeConfig, EpisodeResult, run_episode
 from uav_soil.search.policy import HeuristicConfig, MethodSpec

@@ -9,7 +9,7 @@ common set and the CRC extra computed from it exactly as pymavlink's generator d
 wire bytes are what PX4 sends), as classes of pymavlink's ``ardupilotmega`` dialect: any
 encoder of it packs them.
 
-It is shared by the agent (:mod:`uav_soil.agent._dialect`, which adds them to its decoder)
+It is shared by the agent (:mod:`uav_soil.vehicle._dialect`, which adds them to its decoder)
 and the simulator (:mod:`sim_vehicle.px4_messages`, which sends them), and has no side effect:
 importing it neither touches a dialect's message map nor the environment, and it imports
 nothing of the agent.

@@ -20,10 +20,10 @@ import numpy as np
 from uav_soil.errors import ConfigError
 
 if TYPE_CHECKING:
-    from uav_soil.agent._mission import Mission
     from uav_soil.field.budget import SamplingBudget
     from uav_soil.field.sampling import SamplingPlan
     from uav_soil.frames import LocalFrame
+    from uav_soil.mission._mission import Mission
 
 __all__ = ["register", "run", "sampling_budget", "sampling_plan", "worst_step_s"]
 
@@ -128,9 +128,9 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uav_soil.agent._mission import load_mission
     from uav_soil.field.figure import plot_plan
     from uav_soil.field.writers import plan_geojson, plan_kml, qgc_plan, write_json
+    from uav_soil.mission._mission import load_mission
     from uav_soil.shipped import resolve_mission
 
     mission = load_mission(resolve_mission(args.mission))
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     frame, home_from = _frame(mission)
     under = None
     if getattr(args, "basemap", None):
-        from uav_soil.web._basemap import load_basemap, place
+        from uav_soil.field.basemap import load_basemap, place
         under = place(load_basemap(args.basemap), frame)
     out: Path = args.out
     try:

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from uav_soil.agent._authority import Authority, Yield, is_failsafe_text
-from uav_soil.agent._modes import FlightMode, StatusText, StatusTextJoiner
-from uav_soil.agent._telemetry import TelemetryDecoder
+from uav_soil.vehicle._authority import Authority, Yield, is_failsafe_text
+from uav_soil.vehicle._modes import FlightMode, StatusText, StatusTextJoiner
+from uav_soil.vehicle._telemetry import TelemetryDecoder
 
 F = FlightMode
 

@@ -20,13 +20,13 @@ import cv2
 import numpy as np
 import pytest
 
-from uav_soil.agent._camera import MavlinkCamera, OpenCvCamera, check_image_url, fetch_image
-from uav_soil.agent._events import EventLog
-from uav_soil.agent._link import MavLink, mavlink
-from uav_soil.agent._mission import SafetySpec
-from uav_soil.agent._vehicle import Vehicle
 from uav_soil.errors import VehicleError
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.mission._mission import SafetySpec
+from uav_soil.records._events import EventLog
+from uav_soil.vehicle._camera import MavlinkCamera, OpenCvCamera, check_image_url, fetch_image
+from uav_soil.vehicle._link import MavLink, mavlink
+from uav_soil.vehicle._vehicle import Vehicle
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 PNG = bytes(cv2.imencode(".png", np.full((25, 25), 255, np.uint8))[1])

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from uav_soil.agent._fence import (
+from uav_soil.field.geometry import FieldShape, fence_rings
+from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle._fence import (
     EXCLUSION,
     FENCE,
     INCLUSION,
@@ -14,9 +16,7 @@ from uav_soil.agent._fence import (
     compare_items,
     fence_items,
 )
-from uav_soil.agent._link import mavlink as M
-from uav_soil.field.geometry import FieldShape, fence_rings
-from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle._link import mavlink as M
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)
 _VEHICLE = M.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -9,7 +9,9 @@ import math
 import time
 
 from tests.sim_vehicle.helpers import free_udp_port, sim_thread
-from uav_soil.agent._fence import (
+from uav_soil.field.geometry import FieldShape, fence_rings
+from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle._fence import (
     FenceDownload,
     FenceItem,
     FenceUpload,
@@ -17,10 +19,8 @@ from uav_soil.agent._fence import (
     fence_items,
     run_transfer,
 )
-from uav_soil.agent._link import MavLink, Msg
-from uav_soil.agent._link import mavlink as M
-from uav_soil.field.geometry import FieldShape, fence_rings
-from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle._link import MavLink, Msg
+from uav_soil.vehicle._link import mavlink as M
 
 HOME = GeoPoint(47.397742, 8.545594, 488.0)  # the simulator's default home
 FIELD = FieldShape.from_rings([(-12, -12), (-12, 12), (12, 12), (12, 4), (3, 4), (3, -4),

@@ -26,13 +26,13 @@ import shapely
 from pymavlink import mavutil
 
 from tests.agent.conftest import PY, REPO, free_udp_port, run_fly
-from uav_soil.agent._area import Area
-from uav_soil.agent._events import EventLog
-from uav_soil.agent._mission import load_mission
-from uav_soil.agent._modes import Telemetry
-from uav_soil.agent._takeoff import check_takeoff_point
 from uav_soil.errors import ConfigError, MissionError
+from uav_soil.flight._takeoff import check_takeoff_point
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.mission._area import Area
+from uav_soil.mission._mission import load_mission
+from uav_soil.records._events import EventLog
+from uav_soil.vehicle._modes import Telemetry
 
 HOME = (41.9870, -93.6250, 300.0)
 """The field's reference point ([area] home): a field near Ames, Iowa, far from the

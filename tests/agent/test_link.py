@@ -14,8 +14,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from uav_soil.agent import MavLink, parse_url
-from uav_soil.agent._link import mavlink, source_host
 from uav_soil.errors import ConfigError, VehicleError
+from uav_soil.vehicle._link import mavlink, source_host
 
 
 class _Sink:
@@ -170,7 +170,7 @@ def test_px4_messages_decode_and_only_malformed_packets_count_as_bad(tmp_path: P
     """PX4 sends LINK_NODE_STATUS, TIME_ESTIMATE_TO_TARGET, EVENT and CURRENT_EVENT_SEQUENCE
     on every link: they decode; a well-framed message of an id nobody knows is counted as
     unknown; only garbage and a corrupted checksum are bad."""
-    from uav_soil.agent._dialect import message_class
+    from uav_soil.vehicle._dialect import message_class
 
     px4 = [
         mavlink.MAVLink_link_node_status_message(123, 50, 60, 1000, 2000, 0, 0, 0, 5, 6, 0),
@@ -210,7 +210,7 @@ def test_px4_messages_decode_and_only_malformed_packets_count_as_bad(tmp_path: P
 
 
 def test_event_description_names_id_levels_and_arguments() -> None:
-    from uav_soil.agent._dialect import describe_event
+    from uav_soil.vehicle._dialect import describe_event
 
     m = mavlink.MAVLink_event_message(0, 0, 0x0501ABCD, 4321, 7, 0x63, [0xDE, 0xAD] + [0] * 38)
     d = describe_event(m)
@@ -225,7 +225,7 @@ def test_dialect_crc_extras_match_pymavlinks_generator() -> None:
     import pymavlink
     from pymavlink.generator import mavparse
 
-    from uav_soil.agent._dialect import crc_extra
+    from uav_soil.vehicle._dialect import crc_extra
 
     xml = mavparse.MAVXML(str(Path(pymavlink.__file__).parent / "dialects/v20/common.xml"),
                           "2.0")

@@ -183,7 +183,7 @@ def test_cli_bad_flags_exit_2(tmp_path: Path) -> None:
 
 def test_a_mission_that_only_fits_without_its_battery_reserve_is_refused(tmp_path: Path
                                                                          ) -> None:
-    from uav_soil.agent._planner import plan_summary
+    from uav_soil.flight._planner import plan_summary
 
     plan = plan_summary(load_mission(PAPER))
     worst = float(plan["worst_case_time_s"])  # type: ignore[arg-type]

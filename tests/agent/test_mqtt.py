@@ -127,9 +127,9 @@ def test_abort_returns_to_launch(tmp_path: Path, mqtt_broker: Broker) -> None:
 
 
 def test_publish_queue_is_bounded_drop_oldest() -> None:
-    from uav_soil.agent._agent import Control
-    from uav_soil.agent._events import EventLog
     from uav_soil.agent._mqtt import MqttBridge
+    from uav_soil.flight._flight import Control
+    from uav_soil.records._events import EventLog
 
     async def main() -> MqttBridge:
         b = MqttBridge("mqtt://127.0.0.1:1", "uav1", EventLog(None), vehicle=None,  # type: ignore[arg-type]
@@ -146,9 +146,9 @@ def test_publish_queue_is_bounded_drop_oldest() -> None:
 def test_retained_topics_are_current_before_online_is_announced() -> None:
     """Seen in CI: a subscriber that read the retained topics on ``online = true`` still got
     the last flight's ``status``, because this flight's queued one went out after ``online``."""
-    from uav_soil.agent._agent import Control
-    from uav_soil.agent._events import EventLog
     from uav_soil.agent._mqtt import MqttBridge
+    from uav_soil.flight._flight import Control
+    from uav_soil.records._events import EventLog
 
     class Recorder:  # the part of aiomqtt.Client the handshake uses, in order
         def __init__(self) -> None:

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 
 from uav_soil._style import NOT_SOIL, SOIL
-from uav_soil.agent._mission import load_mission
-from uav_soil.agent._plot import plot_trajectory
+from uav_soil.mission._mission import load_mission
+from uav_soil.records._plot import plot_trajectory
 from uav_soil.shipped import mission_dir
 
 
@@ -54,10 +54,10 @@ def test_a_flight_across_the_area_has_one_panel(tmp_path: Path) -> None:
 def test_a_sampling_flight_shows_its_cells_by_outcome_and_its_samples(tmp_path: Path) -> None:
     """Seen on grid-sampling: the picture had the track and the scans but not one cell, so
     which cell was sampled, and which had no soil, could not be read off it."""
-    from uav_soil.agent._plot import CELL_OUTCOMES, SAMPLE
-    from uav_soil.agent._sampling import SampleLog, SampleRecord
+    from uav_soil.flight._sampling import SampleLog, SampleRecord
     from uav_soil.frames import GeoPoint, LocalFrame
     from uav_soil.plan import sampling_plan
+    from uav_soil.records._plot import CELL_OUTCOMES, SAMPLE
 
     mission = load_mission(mission_dir() / "grid-sampling.toml")
     plan = sampling_plan(mission)

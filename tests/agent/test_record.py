@@ -12,11 +12,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter
-from uav_soil.agent._link import mavlink
-from uav_soil.agent._planner import Capture
-from uav_soil.agent._record import FlightRecorder, same_place
-from uav_soil.agent._vehicle import FlightMode, Telemetry
+from uav_soil.flight._record import FlightRecorder, same_place
+from uav_soil.records._events import EventLog, ImageArchive, TrackWriter
+from uav_soil.vehicle._link import mavlink
+from uav_soil.vehicle._targets import Capture
+from uav_soil.vehicle._vehicle import FlightMode, Telemetry
 
 
 def _stats() -> SimpleNamespace:
@@ -105,8 +105,8 @@ def test_settling_counts_only_samples_after_the_setpoint_went_out() -> None:
     """A vehicle already within the tolerance of a new, nearby setpoint has not arrived: only
     samples that arrived after the setpoint was sent count; exactly on it and at rest is
     arrival at once; near it, SETTLE_S of the vehicle's clock."""
-    from uav_soil.agent._planner import Setpoint
-    from uav_soil.agent._record import SETTLE_S, Settling
+    from uav_soil.flight._record import SETTLE_S, Settling
+    from uav_soil.vehicle._targets import Setpoint
 
     sp = Setpoint(1.0, 2.0, -3.0, 0.0)
     tel = Telemetry(north_m=1.09, east_m=2.0, down_m=-3.0, vn_m_s=0.0, ve_m_s=0.0,

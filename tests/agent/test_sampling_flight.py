@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 
 from tests.agent.conftest import REPO, fly_cmd, pid_alive, run_fly
-from uav_soil.agent._mission import load_mission
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.mission._mission import load_mission
 
 HOME = (47.397742, 8.545594, 488.0)
 RES_M = 0.25

@@ -13,11 +13,11 @@ import pytest
 import shapely
 
 from uav_soil.agent import FlightPlanner, Setpoint, load_mission
-from uav_soil.agent._authority import Authority
-from uav_soil.agent._modes import FlightMode
-from uav_soil.agent._sampling import SampleLog, SampleRecord
+from uav_soil.flight._sampling import SampleLog, SampleRecord
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.plan import sampling_plan
+from uav_soil.vehicle._authority import Authority
+from uav_soil.vehicle._modes import FlightMode
 
 REPO = Path(__file__).resolve().parents[2]
 GRID = REPO / "uav_soil/missions/grid-sampling.toml"
@@ -141,7 +141,7 @@ def test_a_transit_from_the_margins_edge_goes_around_the_pond(tmp_path: Path) ->
     in-field path refused that end, and a straight line across the pond breached the fence.
     The end is moved slightly deeper instead; the path never crosses the pond."""
     from tests.agent.test_sampling_flight import POND_NE, _mission
-    from uav_soil.agent._route import in_field_path
+    from uav_soil.flight._route import in_field_path
 
     m = load_mission(_mission(tmp_path))
     emitted: list[str] = []

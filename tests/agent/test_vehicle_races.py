@@ -18,9 +18,9 @@ from pymavlink import mavutil
 from tests.agent.conftest import MISSIONS
 from tests.agent.fake_autopilot import HOLD, LAND, POSCTL, RTL, FakePx4, M
 from uav_soil.agent import Setpoint, Vehicle, load_mission
-from uav_soil.agent._events import EventLog
-from uav_soil.agent._link import MavLink
 from uav_soil.errors import CommandError, PilotOverrideError, StallError, VehicleError
+from uav_soil.records._events import EventLog
+from uav_soil.vehicle._link import MavLink
 
 PAPER = MISSIONS / "paper-high-visibility.toml"
 _COMMANDS = (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from uav_soil.campaign import figures
+from uav_soil.campaign import figure_drawer, figures
 from uav_soil.campaign.claims import evaluate_claims
 from uav_soil.campaign.config import CampaignConfig
 from uav_soil.campaign.fidelity import _command, bound_note, fidelity_markdown, mismatch_note
@@ -137,7 +137,7 @@ def test_figures_draw_belief_equals_truth_only(tmp_path: Path,
     for name in ("_vs_abundance", "_failures", "_heuristic_lissajous"):
         monkeypatch.setattr(figures, name, capture)
     monkeypatch.setattr(figures, "_visibility", lambda *_: None)
-    figures.write_figures(tmp_path, _rows(cfg), cfg)
+    figure_drawer.write_figures(tmp_path, _rows(cfg), cfg)
     assert len(seen) == 5
     for rows in seen:
         assert rows and all(r["belief_theta"] == r["theta"] for r in rows)

@@ -12,7 +12,8 @@ import cv2
 
 from uav_soil._style import method_styles
 from uav_soil.campaign import CampaignConfig, run_campaign
-from uav_soil.campaign.figures import FIGURES, write_figures
+from uav_soil.campaign.figure_drawer import write_figures
+from uav_soil.campaign.figures import FIGURES
 
 
 def test_method_styles_are_distinct() -> None:
@@ -49,7 +50,7 @@ def test_figures_drawn_in_processes_are_the_serial_ones(tmp_path: Path) -> None:
         "from uav_soil.campaign.runner import allow_fork\n"
         "allow_fork()\n"
         "from uav_soil.campaign import CampaignConfig, run_campaign\n"
-        "from uav_soil.campaign.figures import FigureDrawer\n"
+        "from uav_soil.campaign.figure_drawer import FigureDrawer\n"
         f"cfg = CampaignConfig.from_json({cfg.to_json()!r})\n"
         "from pathlib import Path\n"
         f"with FigureDrawer(Path({str(forked)!r}), cfg, processes=2) as d:\n"
@@ -74,7 +75,7 @@ def test_a_drawer_left_early_stops_at_once(tmp_path: Path) -> None:
         "from uav_soil.campaign.runner import allow_fork\n"
         "allow_fork()\n"
         "from uav_soil.campaign import CampaignConfig\n"
-        "from uav_soil.campaign.figures import FigureDrawer\n"
+        "from uav_soil.campaign.figure_drawer import FigureDrawer\n"
         f"with FigureDrawer({str(tmp_path)!r}, CampaignConfig(trials=1), processes=2) as d:\n"
         "    server = d._server\n"
         "    time.sleep(0.2)\n"

@@ -135,7 +135,7 @@ def _mission(tmp_path: Path, area: str, extra: str = "") -> Path:
 
 def test_mission_boundary_errors_name_mission_field_and_boundary_file(tmp_path: Path,
                                                                       write_geojson) -> None:
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
 
     write_geojson(polygon_doc(BOWTIE), "bad.geojson")
     m = _mission(tmp_path, '[area]\nboundary = "bad.geojson"\nhome = [47.397742, 8.545594, 488]')
@@ -157,7 +157,7 @@ def test_mission_boundary_errors_name_mission_field_and_boundary_file(tmp_path: 
 
 
 def test_mission_with_a_boundary_keeps_the_clamp_inside(tmp_path: Path, write_geojson) -> None:
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
 
     write_geojson(polygon_doc(U, POND), "u.geojson")
     fr = LocalFrame(HOME)  # take off in the U's west arm, 40 m west of the U's centre

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from uav_soil.agent._mission import Area
 from uav_soil.errors import ConfigError
 from uav_soil.field import FieldShape
+from uav_soil.mission._mission import Area
 
 # A U opening north: two 20 m arms around a 60 m wide, 80 m deep gap. Its vertex centroid
 # lies in the gap, outside the field: the old clamp's fallback.

@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 
 from tests.field.conftest import FIELDS, REPO
-from uav_soil.agent._mission import load_mission
 from uav_soil.agent._sim import SimProcess
 from uav_soil.errors import ConfigError, MissionError
 from uav_soil.field.world import world_size_px
+from uav_soil.mission._mission import load_mission
 
 MISSIONS = FIELDS.parent
 

@@ -259,8 +259,8 @@ def test_the_env_flies_seek_by_name() -> None:
 
 def test_a_mission_flies_seek_by_name() -> None:
     from uav_soil.agent import FlightPlanner
-    from uav_soil.agent._mission import parse_mission
-    from uav_soil.agent._planner import Capture
+    from uav_soil.mission._mission import parse_mission
+    from uav_soil.vehicle._targets import Capture
     from uav_soil.world import render_view
 
     doc = tomllib.loads((MISSIONS / "paper-high-visibility.toml").read_text())

@@ -246,7 +246,7 @@ def sampling_field(tmp: Path, *, speedup: float = 1.0) -> tuple[Path, list[str]]
     text += "\n[safety]\nconnect_timeout_s = 180.0\n"
     path = tmp / "two-cells.toml"
     path.write_text(text)
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
     m = load_mission(path)
     flags = ["--map", str(tmp / "soil.png"), "--resolution", repr(res_m), "--hfov",
              repr(m.camera.hfov_deg), "--visibility", repr(m.sim.theta)]
@@ -255,7 +255,7 @@ def sampling_field(tmp: Path, *, speedup: float = 1.0) -> tuple[Path, list[str]]
 
 def world_flags(seed: int) -> list[str]:
     """The follower's world for the mission (home comes from PX4's HOME_POSITION)."""
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
     m = load_mission(MISSION)
     s = m.sim
     flags = ["--seed", str(seed), "--resolution", repr(s.resolution_m_px), "--map-size",

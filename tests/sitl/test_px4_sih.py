@@ -46,8 +46,8 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(FLIGHT_TIMEOUT_S + 300)]
 
 
 def _world(seed: int) -> object:
-    from uav_soil.agent._mission import load_mission
-    from uav_soil.agent._sim import SimWorld
+    from uav_soil.mission._mission import load_mission
+    from uav_soil.mission._sim_world import SimWorld
     s = load_mission(MISSION).sim
     return SimWorld.generate(seed, s.size_px, s.resolution_m_px,
                              s.abundance if s.abundance > 0 else None)
@@ -65,7 +65,7 @@ def test_agent_finds_soil_on_px4_sih(px4: Px4, tmp_path: Path, seed: int) -> Non
     world = _world(seed)
     assert world.is_soil_ne(found["north_m"], found["east_m"])  # type: ignore[attr-defined]
     # found at the lowest level of the band, not below its floor (issue 12: one reference)
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
     h_min = load_mission(MISSION).altitude.h_min_m
     assert abs(found["height_m"] - h_min) <= 0.3, found
     assert summary["steps"] <= 300

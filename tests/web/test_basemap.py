@@ -13,8 +13,8 @@ import pytest
 
 from tests.web.geotiff import MARK_RGB, write_orthophoto
 from uav_soil.errors import ConfigError
+from uav_soil.field.basemap import PlacedBasemap, load_basemap, place
 from uav_soil.frames import GeoPoint, LocalFrame
-from uav_soil.web._basemap import PlacedBasemap, load_basemap, place
 
 REPO = Path(__file__).resolve().parents[2]
 HOME = GeoPoint(47.397742, 8.545594, 488.0)

@@ -16,7 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uav_soil.agent._events import (
+from uav_soil.mission._mission import load_mission
+from uav_soil.records._events import (
     ImageArchive,
     TrackWriter,
     _fmt,
@@ -25,7 +26,6 @@ from uav_soil.agent._events import (
     read_poses,
     read_track,
 )
-from uav_soil.agent._mission import load_mission
 from uav_soil.web._replay import load_run
 
 REPO = Path(__file__).resolve().parents[2]

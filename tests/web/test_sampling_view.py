@@ -20,8 +20,8 @@ from shapely.geometry import Point, Polygon
 
 from tests.web.conftest import REPO, OfflinePage, open_offline, poll, serve
 from tests.web.geotiff import MARK_RGB, write_orthophoto
-from uav_soil.agent._events import read_events, read_track
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.records._events import read_events, read_track
 
 SIM_HOME = GeoPoint(47.397742, 8.545594, 488.0)
 MARK_NE = (120.0, 150.0)

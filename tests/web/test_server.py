@@ -14,10 +14,10 @@ from typing import Any
 import aiohttp
 import pytest
 
-from uav_soil.agent._agent import Control
-from uav_soil.agent._events import EventLog, TrackWriter
-from uav_soil.agent._mission import load_mission
 from uav_soil.errors import ConfigError
+from uav_soil.flight._flight import Control
+from uav_soil.mission._mission import load_mission
+from uav_soil.records._events import EventLog, TrackWriter
 from uav_soil.web import ViewState, WebServer, mission_info, parse_web_address
 from uav_soil.web._replay import load_run
 from uav_soil.web._server import _Page

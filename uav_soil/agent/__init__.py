@@ -4,8 +4,13 @@ A tiny public API over private modules (as aiomqtt does)::
 
     from uav_soil.agent import load_mission, fly_mission, FlightPlanner
 
-Names are imported on first use, so that ``uav-soil fly --help`` (or importing one private
-module) does not load the whole agent: OpenCV, the search, aiohttp.
+The agent is the top of the packages below it (``python -m uav_soil._layers`` draws them):
+:mod:`uav_soil.mission` (mission files, the field), :mod:`uav_soil.records` (what a flight
+writes), :mod:`uav_soil.vehicle` (one autopilot over MAVLink), :mod:`uav_soil.flight` (the
+decisions of one flight), and the view (:mod:`uav_soil.web`) and MQTT, which observe the event
+stream and steer a flight through :class:`uav_soil.flight.Control`. Names are imported on first
+use, so that ``uav-soil fly --help`` (or importing one private module) does not load the whole
+agent: OpenCV, the search, aiohttp.
 """
 
 from __future__ import annotations
@@ -14,13 +19,23 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from uav_soil.agent._agent import Control, FlightResult, fly_mission
-    from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-    from uav_soil.agent._link import MavLink, parse_url
-    from uav_soil.agent._mission import Mission, load_mission, parse_mission
-    from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint, plan_summary
-    from uav_soil.agent._sim import SimProcess, SimWorld
-    from uav_soil.agent._vehicle import FlightMode, SetpointStreamer, Vehicle, VehicleState
+    from uav_soil.agent._agent import FlightResult, fly_mission
+    from uav_soil.agent._sim import SimProcess
+    from uav_soil.flight import Control, Decision, FlightPlanner, plan_summary
+    from uav_soil.mission import Mission, SimWorld, load_mission, parse_mission
+    from uav_soil.vehicle import (
+        Capture,
+        ColourSegmenter,
+        FlightMode,
+        MavLink,
+        MavlinkCamera,
+        OpenCvCamera,
+        Setpoint,
+        SetpointStreamer,
+        Vehicle,
+        VehicleState,
+        parse_url,
+    )
 
 __all__ = [
     "Capture",
@@ -48,32 +63,18 @@ __all__ = [
 ]
 
 _WHERE = {
-    "Capture": "_planner",
-    "ColourSegmenter": "_camera",
-    "Control": "_agent",
-    "Decision": "_planner",
-    "FlightMode": "_vehicle",
-    "FlightPlanner": "_planner",
-    "FlightResult": "_agent",
-    "MavLink": "_link",
-    "MavlinkCamera": "_camera",
-    "Mission": "_mission",
-    "OpenCvCamera": "_camera",
-    "Setpoint": "_planner",
-    "SetpointStreamer": "_vehicle",
-    "SimProcess": "_sim",
-    "SimWorld": "_sim",
-    "Vehicle": "_vehicle",
-    "VehicleState": "_vehicle",
-    "fly_mission": "_agent",
-    "load_mission": "_mission",
-    "parse_mission": "_mission",
-    "parse_url": "_link",
-    "plan_summary": "_planner",
+    "FlightResult": "uav_soil.agent._agent",
+    "fly_mission": "uav_soil.agent._agent",
+    "SimProcess": "uav_soil.agent._sim",
+    **dict.fromkeys(("Control", "Decision", "FlightPlanner", "plan_summary"), "uav_soil.flight"),
+    **dict.fromkeys(("Mission", "SimWorld", "load_mission", "parse_mission"), "uav_soil.mission"),
+    **dict.fromkeys(("Capture", "ColourSegmenter", "FlightMode", "MavLink", "MavlinkCamera",
+                     "OpenCvCamera", "Setpoint", "SetpointStreamer", "Vehicle", "VehicleState",
+                     "parse_url"), "uav_soil.vehicle"),
 }
 
 
 def __getattr__(name: str) -> Any:
     if name in _WHERE:
-        return getattr(importlib.import_module(f"uav_soil.agent.{_WHERE[name]}"), name)
+        return getattr(importlib.import_module(_WHERE[name]), name)
     raise AttributeError(f"module 'uav_soil.agent' has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""The mission agent: connect, fly one search (:mod:`uav_soil.agent._flight`), end, write
+"""The mission agent: connect, fly one search (:mod:`uav_soil.flight._flight`), end, write
 artefacts.
 
 The decision loop is the only writer of setpoints; everything else (heartbeat, setpoint
@@ -20,14 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uav_soil.agent._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter, json_safe, keep_mission
-from uav_soil.agent._flight import Control, _Aborted, _Flight, _Interrupted, _Stats
-from uav_soil.agent._link import MavLink
-from uav_soil.agent._mission import Mission
-from uav_soil.agent._planner import FlightPlanner
 from uav_soil.agent._sim import SimProcess
-from uav_soil.agent._vehicle import Vehicle
 from uav_soil.errors import (
     EXIT_INTERNAL,
     LinkLostError,
@@ -36,6 +29,13 @@ from uav_soil.errors import (
     VehicleError,
     VehicleFailsafeError,
 )
+from uav_soil.flight._flight import Control, _Aborted, _Flight, _Interrupted, _Stats
+from uav_soil.flight._planner import FlightPlanner
+from uav_soil.mission._mission import Mission
+from uav_soil.records._events import EventLog, ImageArchive, TrackWriter, json_safe, keep_mission
+from uav_soil.vehicle._camera import ColourSegmenter, MavlinkCamera, OpenCvCamera
+from uav_soil.vehicle._link import MavLink
+from uav_soil.vehicle._vehicle import Vehicle
 
 __all__ = ["Control", "FlightResult", "fly_mission"]
 
@@ -82,7 +82,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
     the mission view is served (uav_soil.web), over ``basemap`` (a
-    :class:`uav_soil.web._basemap.Basemap`) when given."""
+    :class:`uav_soil.field.basemap.Basemap`) when given."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -156,7 +156,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                         if mission.sampling.scheme == "single":
                             status = await flight.run()
                         else:
-                            from uav_soil.agent._sampling import fly_sampling
+                            from uav_soil.flight._sampling import fly_sampling
                             from uav_soil.plan import sampling_plan
                             status = await fly_sampling(flight, sampling_plan(mission), run_dir,
                                                         (sim_context or {}).get("world"))
@@ -265,7 +265,7 @@ def _finish(run_dir: Path, mission: Mission, status: str, code: int, error: str,
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default)
                                           + "\n")
     try:
-        from uav_soil.agent._plot import plot_trajectory
+        from uav_soil.records._plot import plot_trajectory
         plot_trajectory(run_dir / "trajectory.png", mission, track, flight.stats.captures
                         if flight else [], summary, sim_context,
                         sampling=flight.sampling if flight else None)

@@ -25,12 +25,12 @@ from collections import deque
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
-from uav_soil.agent._events import EventLog, json_safe
 from uav_soil.errors import ConfigError
+from uav_soil.records._events import EventLog, json_safe
 
 if TYPE_CHECKING:
-    from uav_soil.agent._agent import Control
-    from uav_soil.agent._vehicle import Vehicle
+    from uav_soil.flight._flight import Control
+    from uav_soil.vehicle._vehicle import Vehicle
 
 __all__ = ["MqttBridge", "parse_mqtt_url"]
 

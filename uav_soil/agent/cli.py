@@ -21,13 +21,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
-from uav_soil._args import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, int_in, nonempty
-from uav_soil._args import finite_float as _float
-from uav_soil._args import seed as _seed
+from uav_soil.argtypes import DEFAULT_SEED, SPEEDUP_MAX, SPEEDUP_MIN, int_in, nonempty
+from uav_soil.argtypes import finite_float as _float
+from uav_soil.argtypes import seed as _seed
 from uav_soil.errors import EXIT_INTERNAL, ConfigError, MapError, MissionError
 
 if TYPE_CHECKING:
-    from uav_soil.agent._mission import Mission
+    from uav_soil.mission._mission import Mission
 
 __all__ = ["DEFAULT_MISSION", "register", "run"]
 
@@ -184,7 +184,7 @@ def _print_plan(plan: dict[str, Any]) -> None:
             + ("fits" if smp["fits_endurance"] else
                f"DOES NOT FIT ({smp['cells_that_fit']} of {smp['cells']} cells fit)"))
     if "fence" in plan:  # --upload-fence
-        from uav_soil.agent._fence import describe_preview
+        from uav_soil.vehicle._fence import describe_preview
         fence = describe_preview(plan["fence"], plan["fence_field_vertices"])
         lines.append(f"fence        {fence}")
     print("\n".join(lines))
@@ -253,9 +253,9 @@ def _refuse_sampling(mission: Mission, check: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from uav_soil.agent._agent import fly_mission
-    from uav_soil.agent._mission import load_mission
-    from uav_soil.agent._planner import plan_summary
     from uav_soil.agent._sim import SimProcess
+    from uav_soil.flight._planner import plan_summary
+    from uav_soil.mission._mission import load_mission
     from uav_soil.search.policy import MethodSpec
 
     mission = load_mission(_resolve_mission(args.mission))
@@ -284,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
     if args.basemap is not None:
         if args.web is None:
             raise ConfigError("--basemap is drawn in the mission view: give --web too")
-        from uav_soil.web._basemap import load_basemap, place
+        from uav_soil.field.basemap import load_basemap, place
         basemap = load_basemap(args.basemap)  # a bad file says so before anything flies
         if args.sim or mission.home is not None:  # where home will be is known: near it?
             from uav_soil.plan import _frame
@@ -292,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.loss < 1.0:
         raise ConfigError(f"--loss must be in [0, 1), got {args.loss}")
     if args.connect:
-        from uav_soil.agent._link import parse_url
+        from uav_soil.vehicle._link import parse_url
         try:
             parse_url(args.connect)  # bad URL -> ConfigError before anything starts
         except ConfigError as exc:
@@ -317,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
     if check is not None:
         plan["sampling"] = check
     if args.upload_fence:  # the fence each autopilot would get, shown by --dry-run
-        from uav_soil.agent._fence import fence_preview
+        from uav_soil.vehicle._fence import fence_preview
         plan["fence"] = fence_preview(mission.area.shape, mission.area.geofence_margin_m)
         plan["fence_field_vertices"] = mission.area.shape.vertex_count
     if args.dry_run:

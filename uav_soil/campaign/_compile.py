@@ -20,15 +20,7 @@ _MAX_WARM_TRIALS = 20
 def _cache_state() -> tuple[int, int] | None:
     """(compiled functions with a current cache entry, compiled functions), or None when
     numba is missing or its cache cannot be inspected."""
-    from uav_soil.search import (
-        _fast,
-        _fast_blob,
-        _fast_draws,
-        _fast_seek,
-        _fast_view,
-        bound,
-        seek,
-    )
+    from uav_soil.search import _fast, _fast_blob, _fast_draws, _fast_seek, _fast_view, bound, seek
     from uav_soil.world import _upsample
 
     if not _fast.AVAILABLE:

@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from uav_soil._args import int_in, path_arg
-from uav_soil._args import seed as _seed
+from uav_soil.argtypes import int_in, path_arg
+from uav_soil.argtypes import seed as _seed
 from uav_soil.campaign.config import PAPER_THETAS, CampaignConfig
 from uav_soil.errors import ConfigError
 from uav_soil.search.policy import DEFAULT_METHODS
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     allow_fork()  # before any cv2 call: local workers are then forked from this process
     from tqdm import tqdm
 
-    from uav_soil.campaign.figures import FigureDrawer
+    from uav_soil.campaign.figure_drawer import FigureDrawer
     from uav_soil.campaign.runner import fast_available, run_campaign
     from uav_soil.campaign.summary import summarize, write_rows, write_summary
 

@@ -15,14 +15,10 @@ from typing import Any
 
 from uav_soil.campaign.claims import SPARSE, Claim, _ci, _Data, _p, evaluate_claims
 from uav_soil.campaign.config import CampaignConfig
-from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, _each, write_figures
+from uav_soil.campaign.figure_drawer import write_figures
+from uav_soil.campaign.figures import FIGURES, INTERVALS, M_PER_PX, _each
 from uav_soil.campaign.runner import Row
-from uav_soil.campaign.summary import (
-    bound_markdown,
-    has_mismatch,
-    mismatch_markdown,
-    read_rows,
-)
+from uav_soil.campaign.summary import bound_markdown, has_mismatch, mismatch_markdown, read_rows
 from uav_soil.errors import ConfigError
 from uav_soil.search.episode import EpisodeConfig
 

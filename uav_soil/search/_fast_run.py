@@ -25,12 +25,7 @@ from uav_soil.search._fast import (
 from uav_soil.search._fast_draws import RAW_DRAWS
 from uav_soil.search.heuristic import largest_blob
 from uav_soil.search.rules._blobrun import deepest_point
-from uav_soil.search.rules._common import (
-    BLOB_CONSTANTS,
-    BLOB_STATE,
-    STEP,
-    blob_constants,
-)
+from uav_soil.search.rules._common import BLOB_CONSTANTS, BLOB_STATE, STEP, blob_constants
 from uav_soil.world.camera import LEVELS
 
 __all__ = ["COMPILED", "ObservationDraws", "ViewCache", "area_table", "run_fast"]

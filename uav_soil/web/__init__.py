@@ -11,10 +11,11 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from uav_soil.agent._agent import Control
-    from uav_soil.agent._events import EventLog
-    from uav_soil.agent._mission import Mission
-    from uav_soil.web._server import COMMANDS, WebServer, parse_web_address
+    from uav_soil.flight._flight import Control
+    from uav_soil.mission._mission import Mission
+    from uav_soil.records._events import EventLog
+    from uav_soil.web._http import parse_web_address
+    from uav_soil.web._server import COMMANDS, WebServer
     from uav_soil.web._state import ViewState, mission_info
 
 __all__ = ["COMMANDS", "ViewState", "WebServer", "mission_info", "parse_web_address",
@@ -31,7 +32,7 @@ def serve_flight(address: str, mission: Mission, events: EventLog, control: Cont
                      control=control, **kwargs)  # type: ignore[arg-type]
 
 
-_WHERE = {"COMMANDS": "_server", "WebServer": "_server", "parse_web_address": "_server",
+_WHERE = {"COMMANDS": "_server", "WebServer": "_server", "parse_web_address": "_http",
           "ViewState": "_state", "mission_info": "_state"}
 
 

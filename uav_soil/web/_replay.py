@@ -1,6 +1,6 @@
 """A finished run, replayed in the mission view: its artefacts turned into the page's messages.
 
-Every file is read through the reader beside its writer (:mod:`uav_soil.agent._events`).
+Every file is read through the reader beside its writer (:mod:`uav_soil.records._events`).
 ``events.jsonl`` gives the ``ev`` messages as they were; ``track.csv`` (a row per position
 message) gives ``tel`` messages, shifted onto the event clock by the step numbers both record
 (both are wall clocks, started at different moments). ``summary.json`` names the run's own
@@ -22,8 +22,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from uav_soil.agent._events import read_events, read_poses, read_track
 from uav_soil.errors import ConfigError
+from uav_soil.records._events import read_events, read_poses, read_track
 from uav_soil.web._images import png, soilmap_extent, soilmap_png
 from uav_soil.web._state import ViewState, cells_info, mission_info
 
@@ -141,7 +141,7 @@ def _track_offset(track: list[dict[str, Any]], events: list[dict[str, Any]]) -> 
 
 def _load_mission(path: Path, summary: dict[str, Any], events: list[dict[str, Any]]) -> Any:
     """The run's copy of its mission (relative to the run folder), else the file flown."""
-    from uav_soil.agent._mission import load_mission
+    from uav_soil.mission._mission import load_mission
     from uav_soil.shipped import resolve_mission
 
     starts = [e for e in events if e.get("event") == "start"]
@@ -179,10 +179,10 @@ def _world(mission: Any, summary: dict[str, Any]) -> Any:
     sim = summary.get("sim")
     if mission is None or not isinstance(sim, dict) or not isinstance(sim.get("seed"), int):
         return None
-    from uav_soil.agent._sim import SimProcess
+    from uav_soil.mission._sim_world import sim_world
 
     try:
-        return SimProcess(mission, out_port=0, seed=sim["seed"], speedup=1.0).world()
+        return sim_world(mission, int(sim["seed"]))
     except Exception:  # a missing map file: replay without the true soil layer
         return None
 
@@ -191,7 +191,7 @@ def _home_frame(events: list[dict[str, Any]], mission: Any) -> Any:
     """The frame the run was flown in: the field frame its ``home`` event reports (the
     vehicle's home in runs before the field frame), else the mission's (as ``plan`` takes
     it)."""
-    from uav_soil.web._basemap import frame_of_home_event
+    from uav_soil.field.basemap import frame_of_home_event
 
     for e in events:
         if e.get("event") == "home":
@@ -246,7 +246,7 @@ def load_run(run_dir: str | Path, *, basemap: str | Path | None = None) -> Run:
     images = "stored" if poses else ("rendered" if world else None)
     placed = None
     if basemap is not None:
-        from uav_soil.web._basemap import load_basemap, place
+        from uav_soil.field.basemap import load_basemap, place
         placed = place(load_basemap(basemap), _home_frame(events, mission))
         state.basemap = placed.extent()
     return Run(path, state, timeline, timeline[-1]["t"] if timeline else 0.0, images,

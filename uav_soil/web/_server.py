@@ -24,77 +24,28 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from importlib import resources
 from typing import TYPE_CHECKING, Any
 
 from aiohttp import WSMsgType, web
 
-from uav_soil.agent._events import json_safe
 from uav_soil.errors import ConfigError
+from uav_soil.records._events import json_safe
+from uav_soil.web._http import _LOOPBACK, _assets, _error, _Page, parse_web_address
 from uav_soil.web._images import CaptureImages, soilmap_extent, soilmap_png
 from uav_soil.web._state import ViewState, cells_info
 
 if TYPE_CHECKING:
-    from uav_soil.agent._agent import Control
-    from uav_soil.agent._events import EventLog
-    from uav_soil.web._basemap import Basemap, PlacedBasemap
+    from uav_soil.field.basemap import Basemap, PlacedBasemap
+    from uav_soil.flight._flight import Control
+    from uav_soil.records._events import EventLog
 
-__all__ = ["COMMANDS", "WebServer", "parse_web_address"]
+__all__ = ["COMMANDS", "WebServer"]
 
 COMMANDS = ("pause", "resume", "abort")
 _LINGER_S = 2.0
 """After the flight, how long the view may stay up for the pages' last requests."""
 _QUIET_S = 0.3
 """...and how long without a request ends that wait."""
-_LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
-_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css",
-          ".svg": "image/svg+xml"}
-
-
-def parse_web_address(text: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` → (host, port); the host defaults to 127.0.0.1, port 0 picks one."""
-    host, sep, port_text = str(text).strip().rpartition(":")
-    if not sep:
-        host = "127.0.0.1"
-    host = host.strip("[]") or "127.0.0.1"
-    try:
-        port = int(port_text)
-    except ValueError as exc:
-        raise ConfigError(f"--web {text!r}: use [HOST:]PORT, e.g. 8080 or 0.0.0.0:0") from exc
-    if not 0 <= port <= 65535:
-        raise ConfigError(f"--web {text!r}: port must be in 0..65535")
-    return host, port
-
-
-def _assets() -> dict[str, tuple[bytes, str]]:
-    root = resources.files("uav_soil.web") / "static"
-    out: dict[str, tuple[bytes, str]] = {}
-    for item in root.iterdir():
-        suffix = "." + item.name.rpartition(".")[2]
-        if item.is_file() and suffix in _TYPES:
-            out[item.name] = (item.read_bytes(), _TYPES[suffix])
-    return out
-
-
-class _Page:
-    """One connected page: its own bounded queue, drained by its sender. A page that fell
-    so far behind that its queue overflowed (oldest dropped, counted) is sent a fresh
-    snapshot next, so it never shows a flight with steps missing."""
-
-    def __init__(self, ws: web.WebSocketResponse, size: int, control: bool) -> None:
-        self.ws = ws
-        self.control = control
-        self.queue: deque[str] = deque(maxlen=size)
-        self.wake = asyncio.Event()
-        self.dropped = 0
-        self.resync = False
-
-    def put(self, data: str) -> None:
-        if len(self.queue) == self.queue.maxlen:
-            self.dropped += 1
-            self.resync = True
-        self.queue.append(data)
-        self.wake.set()
 
 
 class WebServer:
@@ -197,7 +148,7 @@ class WebServer:
         self.publish(msg)
 
     async def _place_basemap(self, home: dict[str, Any]) -> None:
-        from uav_soil.web._basemap import frame_of_home_event, place
+        from uav_soil.field.basemap import frame_of_home_event, place
 
         assert self.basemap is not None
         try:
@@ -521,6 +472,3 @@ class WebServer:
         return web.Response(body=self.placed_basemap.png, content_type="image/png",
                             headers={"Cache-Control": "max-age=3600"})
 
-
-def _error(status: int, text: str) -> web.Response:
-    return web.json_response({"error": text, "accepted": False}, status=status)

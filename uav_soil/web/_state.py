@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from uav_soil.agent._mission import Mission
+    from uav_soil.mission._mission import Mission
 
 __all__ = ["CELL_STATUSES", "ViewState", "cells_info", "mission_info"]
 

@@ -19,15 +19,16 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
-from uav_soil.agent._dialect import describe_event
-from uav_soil.agent._events import EventLog, TrackWriter
-from uav_soil.agent._link import Msg
-from uav_soil.agent._mission import Mission
-from uav_soil.agent._planner import Capture, Decision, Setpoint
+from uav_soil.flight._planner import Decision
+from uav_soil.mission._mission import Mission
+from uav_soil.records._events import EventLog, TrackWriter
+from uav_soil.vehicle._dialect import describe_event
+from uav_soil.vehicle._link import Msg
+from uav_soil.vehicle._targets import Capture, Setpoint
 from uav_soil.world.camera import LEVELS
 
 if TYPE_CHECKING:
-    from uav_soil.agent._vehicle import Telemetry, Vehicle
+    from uav_soil.vehicle._vehicle import Telemetry, Vehicle
 
 __all__ = ["EXACT_M", "SETTLE_S", "FlightRecorder", "Settling", "asks_to_move", "same_place"]
 

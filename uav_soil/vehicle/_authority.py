@@ -36,7 +36,7 @@ from collections import deque
 from dataclasses import dataclass, replace
 from typing import Literal
 
-from uav_soil.agent._modes import FlightMode, StatusText
+from uav_soil.vehicle._modes import FlightMode, StatusText
 
 __all__ = ["Authority", "Yield"]
 

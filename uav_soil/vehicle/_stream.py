@@ -16,8 +16,8 @@ import asyncio
 import time
 from collections.abc import Callable
 
-from uav_soil.agent._planner import Setpoint
 from uav_soil.errors import VehicleError
+from uav_soil.vehicle._targets import Setpoint
 
 __all__ = ["SetpointStreamer"]
 

@@ -12,7 +12,7 @@ Why pymavlink here and not MAVSDK 4 (docs/mavlink-notes.md has the whole account
 
 So the whole link is pymavlink's **generated codec** (``MAVLink`` with a file-like sink, never
 ``mavutil``; the ``ardupilotmega`` dialect plus the common-set messages PX4 sends that
-pymavlink lacks, see :mod:`uav_soil.agent._dialect`) on asyncio transports; MAVSDK's URL
+pymavlink lacks, see :mod:`uav_soil.vehicle._dialect`) on asyncio transports; MAVSDK's URL
 syntax is kept so ``--connect`` takes the same strings (udpin://, udpout://, tcpout://,
 serial://). Third-party errors become
 VehicleError at this boundary.
@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from uav_soil.agent._dialect import mavlink
 from uav_soil.errors import ConfigError, VehicleError
+from uav_soil.vehicle._dialect import mavlink
 
 __all__ = ["Endpoint", "MavLink", "mavlink", "parse_url", "source_host"]
 

@@ -18,11 +18,6 @@ import contextlib
 import math
 import time
 
-from uav_soil.agent._link import mavlink
-from uav_soil.agent._modes import FlightMode, Telemetry, VehicleState, decode_mode, set_mode_args
-from uav_soil.agent._planner import Setpoint
-from uav_soil.agent._stream import SetpointStreamer
-from uav_soil.agent._vehicle_io import AbortRequested, InterruptRequested, VehicleLink
 from uav_soil.errors import (
     CommandError,
     ConfigError,
@@ -30,6 +25,11 @@ from uav_soil.errors import (
     PilotOverrideError,
     VehicleError,
 )
+from uav_soil.vehicle._link import mavlink
+from uav_soil.vehicle._modes import FlightMode, Telemetry, VehicleState, decode_mode, set_mode_args
+from uav_soil.vehicle._stream import SetpointStreamer
+from uav_soil.vehicle._targets import Setpoint
+from uav_soil.vehicle._vehicle_io import AbortRequested, InterruptRequested, VehicleLink
 
 __all__ = ["AbortRequested", "FlightMode", "InterruptRequested", "SetpointStreamer",
            "Telemetry", "Vehicle", "VehicleState", "decode_mode"]

@@ -16,8 +16,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from uav_soil.agent._area import Area
 from uav_soil.errors import ConfigError, VehicleError
+from uav_soil.mission._area import Area
 
 __all__ = ["STRAIGHT_CLEARANCE", "in_field_path", "move_legs", "split_path"]
 

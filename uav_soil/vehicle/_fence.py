@@ -34,13 +34,13 @@ from typing import TYPE_CHECKING, Any
 
 import shapely
 
-from uav_soil.agent._link import MavLink, Msg, mavlink
 from uav_soil.errors import ConfigError, FenceError
 from uav_soil.field.geometry import FenceRings, FieldShape, fence_rings
 from uav_soil.frames import LocalFrame
+from uav_soil.vehicle._link import MavLink, Msg, mavlink
 
 if TYPE_CHECKING:
-    from uav_soil.agent._vehicle import Vehicle
+    from uav_soil.vehicle._vehicle import Vehicle
 
 __all__ = ["FENCE_VERTEX_LIMITS", "FenceDownload", "FenceItem", "FenceUpload", "compare_items",
            "describe_preview", "fence_items", "fence_preview", "run_transfer", "upload_fence",

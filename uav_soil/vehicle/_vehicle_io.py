@@ -29,21 +29,6 @@ import math
 import time
 from collections import deque
 
-from uav_soil.agent._authority import Authority, Yield
-from uav_soil.agent._events import EventLog
-from uav_soil.agent._link import MavLink, Msg, mavlink
-from uav_soil.agent._mission import SafetySpec
-from uav_soil.agent._modes import (
-    StatusTextJoiner,
-    Telemetry,
-    VehicleState,
-    command_name,
-    decode_mode,
-    result_name,
-)
-from uav_soil.agent._planner import Setpoint
-from uav_soil.agent._stream import SetpointStreamer
-from uav_soil.agent._telemetry import TelemetryDecoder
 from uav_soil.errors import (
     CommandError,
     ConfigError,
@@ -54,6 +39,21 @@ from uav_soil.errors import (
     VehicleFailsafeError,
 )
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.mission._mission import SafetySpec
+from uav_soil.records._events import EventLog
+from uav_soil.vehicle._authority import Authority, Yield
+from uav_soil.vehicle._link import MavLink, Msg, mavlink
+from uav_soil.vehicle._modes import (
+    StatusTextJoiner,
+    Telemetry,
+    VehicleState,
+    command_name,
+    decode_mode,
+    result_name,
+)
+from uav_soil.vehicle._stream import SetpointStreamer
+from uav_soil.vehicle._targets import Setpoint
+from uav_soil.vehicle._telemetry import TelemetryDecoder
 
 __all__ = ["AbortRequested", "InterruptRequested", "VehicleLink", "yield_error"]
 

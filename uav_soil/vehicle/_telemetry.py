@@ -22,9 +22,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from uav_soil.agent._link import Msg, mavlink
-from uav_soil.agent._modes import Telemetry
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle._link import Msg, mavlink
+from uav_soil.vehicle._modes import Telemetry
 
 __all__ = ["Readiness", "TelemetryDecoder"]
 

@@ -37,8 +37,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uav_soil.agent._planner import FlightPlanner, Setpoint
-from uav_soil.agent._route import in_field_path, split_path
 from uav_soil.field.sampling import Cell, SamplingPlan
 from uav_soil.field.writers import (
     PointRecord,
@@ -47,11 +45,14 @@ from uav_soil.field.writers import (
     points_kml,
     write_points_csv,
 )
+from uav_soil.flight._planner import FlightPlanner
+from uav_soil.flight._route import in_field_path, split_path
 from uav_soil.frames import LocalFrame
+from uav_soil.vehicle._targets import Setpoint
 
 if TYPE_CHECKING:
-    from uav_soil.agent._flight import _Flight
-    from uav_soil.agent._sim import SimWorld
+    from uav_soil.flight._flight import _Flight
+    from uav_soil.mission._sim_world import SimWorld
 
 __all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
 

@@ -22,13 +22,7 @@ import os
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from uav_soil.mavlink_px4 import (
-    EXTRA_MESSAGES,
-    MESSAGE_CLASSES,
-    crc_extra,
-    mavlink,
-    message_class,
-)
+from uav_soil.mavlink_px4 import EXTRA_MESSAGES, MESSAGE_CLASSES, crc_extra, mavlink, message_class
 
 __all__ = ["EXTRA_MESSAGES", "crc_extra", "describe_event", "mavlink", "message_class"]
 

@@ -15,8 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from uav_soil.agent._link import mavlink
 from uav_soil.errors import CommandError
+from uav_soil.vehicle._link import mavlink
 
 __all__ = ["FlightMode", "StatusText", "StatusTextJoiner", "Telemetry", "VehicleState",
            "command_name", "decode_mode", "result_name", "set_mode_args"]

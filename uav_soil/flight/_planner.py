@@ -17,51 +17,18 @@ import cv2
 import numpy as np
 import shapely
 
-from uav_soil.agent._mission import Mission
 from uav_soil.errors import UnknownStateError
 from uav_soil.field.cellsearch import cell_waypoints, fitted_patterns
 from uav_soil.field.geometry import FieldShape
 from uav_soil.field.sampling import Cell
 from uav_soil.frames import PixelGrid
+from uav_soil.mission._mission import Mission
 from uav_soil.search.patterns import PatternConfig, make_pattern
 from uav_soil.search.policy import Action, HeuristicConfig, Observation, SearchPolicy
+from uav_soil.vehicle._targets import Capture, Setpoint
 from uav_soil.world.camera import LEVELS, Footprint
 
-__all__ = ["Capture", "Decision", "FlightPlanner", "Setpoint", "plan_summary"]
-
-
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    """A position target in mission NED (relative to home), metres, with a heading."""
-
-    north_m: float
-    east_m: float
-    down_m: float
-    yaw_deg: float
-
-    def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in (self.north_m, self.east_m, self.down_m,
-                                              self.yaw_deg))
-
-
-@dataclass(frozen=True, slots=True)
-class Capture:
-    """One image with the pose of its capture."""
-
-    image: np.ndarray
-    """Grey (uint8) or boolean segmentation, soil bright; any square size."""
-    north_m: float
-    """Capture position, metres north of home."""
-    east_m: float
-    """Capture position, metres east of home."""
-    height_m: float
-    """Capture height above home, metres."""
-    yaw_deg: float
-    """Heading at capture, clockwise from north (the image top)."""
-    time_s: float = math.nan
-    """Capture time (vehicle clock), seconds, for the record."""
-    index: int = -1
-    """Image index from the camera."""
+__all__ = ["Decision", "FlightPlanner", "plan_summary"]
 
 
 @dataclass(frozen=True, slots=True)

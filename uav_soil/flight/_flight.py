@@ -1,7 +1,7 @@
 """The decision loop of one flight: take off, search with the one policy, move.
 
 :class:`_Flight` owns one vehicle's search: it is the only writer of setpoints, checks every
-move against the field (:mod:`uav_soil.agent._route`), waits for the vehicle to settle
+move against the field (:mod:`uav_soil.flight._route`), waits for the vehicle to settle
 before each capture and keeps the flight's statistics. :mod:`uav_soil.agent._agent` runs it
 beside the link, the streamer and the recorders and writes the artefacts.
 """
@@ -14,15 +14,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from uav_soil.agent._camera import MavlinkCamera, OpenCvCamera
-from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter
-from uav_soil.agent._mission import Mission
-from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
-from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
-from uav_soil.agent._route import move_legs, split_path
-from uav_soil.agent._takeoff import TakeoffPoint, check_takeoff_point
-from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
 from uav_soil.errors import VehicleError
+from uav_soil.flight._planner import Decision, FlightPlanner
+from uav_soil.flight._record import FlightRecorder, Settling, asks_to_move, same_place
+from uav_soil.flight._route import move_legs, split_path
+from uav_soil.flight._takeoff import TakeoffPoint, check_takeoff_point
+from uav_soil.mission._mission import Mission
+from uav_soil.records._events import EventLog, ImageArchive, TrackWriter
+from uav_soil.vehicle._camera import MavlinkCamera, OpenCvCamera
+from uav_soil.vehicle._targets import Capture, Setpoint
+from uav_soil.vehicle._vehicle import AbortRequested, InterruptRequested, Vehicle
 
 __all__ = ["MAX_NO_PROGRESS", "Control"]
 
@@ -123,9 +124,9 @@ class _Flight:
 
     async def move_to(self, sp: Setpoint) -> bool:
         """Command a setpoint and wait (kicking the streamer) until the vehicle has settled
-        on it (:class:`~uav_soil.agent._record.Settling`). A straight line there that would
+        on it (:class:`~uav_soil.flight._record.Settling`). A straight line there that would
         cross a hole or cut a concave edge is flown round it, corner by corner, at the
-        setpoint's height (:mod:`uav_soil.agent._route`). Heights here and in the capture
+        setpoint's height (:mod:`uav_soil.flight._route`). Heights here and in the capture
         are one reference: metres above the agent's home (docs/flying.md)."""
         sp, clamped = self.pl.clamp(sp)
         if clamped:
@@ -205,7 +206,7 @@ class _Flight:
         await v.wait_ready()
         self.takeoff_point = check_takeoff_point(m, v, self.events)
         if self.upload_fence:  # before arming: a fence that fails refuses the take-off
-            from uav_soil.agent._fence import upload_mission_fence
+            from uav_soil.vehicle._fence import upload_mission_fence
             self.phase = "fence"
             self.fence = await upload_mission_fence(
                 v, m.area.shape, m.area.geofence_margin_m,

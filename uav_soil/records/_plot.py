@@ -17,8 +17,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon, Rectangle
 
 from uav_soil._style import FOUND, HOME, NOT_SOIL, SCAN, TRACK, soil_cmap, soil_legend_handles
-from uav_soil.agent._events import TrackWriter
-from uav_soil.agent._mission import Mission
+from uav_soil.mission._mission import Mission
+from uav_soil.records._events import TrackWriter
 
 TAKEOFF = "#ff9f1c"
 """The vehicle's own take-off point, where it is not the field's planned one."""

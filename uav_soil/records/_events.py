@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, TextIO
 
 if TYPE_CHECKING:
-    from uav_soil.agent._mission import Mission
+    from uav_soil.mission._mission import Mission
 
 __all__ = ["MISSION_DIR", "EventLog", "ImageArchive", "TrackWriter", "keep_mission",
            "read_events", "read_poses", "read_track"]

@@ -1,6 +1,6 @@
 """Image sources: the MAVLink camera protocol, and OpenCV (RTSP, V4L2 devices, files).
 
-Both return a :class:`~uav_soil.agent._planner.Capture`: the image **with the pose of its
+Both return a :class:`~uav_soil.flight._planner.Capture`: the image **with the pose of its
 capture** (MAVLink: the pose in CAMERA_IMAGE_CAPTURED; OpenCV: the telemetry sample nearest
 to the frame's arrival), never the pose the vehicle has when the agent gets round to it.
 """
@@ -20,13 +20,13 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from uav_soil.agent._link import Msg, mavlink, source_host
-from uav_soil.agent._planner import Capture
 from uav_soil.errors import CommandError, ConfigError, VehicleError
 from uav_soil.frames import GeoPoint, quaternion_to_yaw_deg
+from uav_soil.vehicle._link import Msg, mavlink, source_host
+from uav_soil.vehicle._targets import Capture
 
 if TYPE_CHECKING:
-    from uav_soil.agent._vehicle import Vehicle
+    from uav_soil.vehicle._vehicle import Vehicle
 
 __all__ = ["ColourSegmenter", "MavlinkCamera", "OpenCvCamera", "check_image_url", "fetch_image",
            "valid_pose"]

@@ -21,7 +21,7 @@ from uav_soil.field.where import offset_from_field
 from uav_soil.frames import GeoPoint, LocalFrame
 
 if TYPE_CHECKING:
-    from uav_soil.agent._mission import _Reader
+    from uav_soil.mission._reader import _Reader
 
 __all__ = ["Area", "parse_area", "parse_sampling"]
 

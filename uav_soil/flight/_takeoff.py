@@ -23,13 +23,13 @@ import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from uav_soil.agent._events import EventLog
-from uav_soil.agent._mission import Mission
 from uav_soil.errors import ConfigError, UnknownStateError
 from uav_soil.field.where import offset_from_field
+from uav_soil.mission._mission import Mission
+from uav_soil.records._events import EventLog
 
 if TYPE_CHECKING:
-    from uav_soil.agent._vehicle import Vehicle
+    from uav_soil.vehicle._vehicle import Vehicle
 
 __all__ = ["TakeoffPoint", "check_takeoff_point"]
 
