@@ -110,8 +110,9 @@ def test_bad_kml_and_unknown_formats(tmp_path: Path) -> None:
                   "</Polygon></Placemark></Document></kml>", "at least 4"),
         "b.kml": ("<kml><Document>", "not well-formed"),
         "c.kml": ('<!DOCTYPE kml [<!ENTITY a "b">]><kml/>', "DOCTYPE"),
-        "d.shp": ("", "unknown boundary format"),
-        "e.kmz": ("", "unzip"),
+        "d.shp": ("", "not a readable ESRI Shapefile"),
+        "e.kmz": ("", "not a readable KMZ"),
+        "g.txt": ("", "unknown boundary format"),
         "f.plan": (json.dumps({"fileType": "Mission"}), "not a QGroundControl plan"),
     }
     for name, (text, msg) in cases.items():

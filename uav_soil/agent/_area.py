@@ -49,6 +49,9 @@ class Area:
     """Setpoints are kept this far inside the area (from every edge, holes included)."""
     boundary_path: str = ""
     """The boundary file the polygon came from ("" when given in the mission)."""
+    boundary_notes: tuple[str, ...] = ()
+    """What reading the boundary file did that the user should know (a polygon inside
+    another made a hole); ``uav-soil plan`` prints them."""
     takeoff_distance_m: float = 30.0
     """Before arming, the vehicle must stand in the field or at most this far from its edge
     (the edge of a field is where people stand); it then flies one straight leg in."""
@@ -177,8 +180,9 @@ def parse_area(r: _Reader) -> tuple[Area, GeoPoint | None]:
                 raise ConfigError(
                     f"{p}: a boundary needs a home: give [area] home = [lat, lon, alt] inside "
                     f"the field, for example {boundary.suggest_home()}")
-            area = Area.from_shape(boundary.to_local(LocalFrame(home)),
-                                   geofence_margin_m=margin, boundary_path=str(p))
+            area = dataclasses.replace(
+                Area.from_shape(boundary.to_local(LocalFrame(home)), geofence_margin_m=margin,
+                                boundary_path=str(p)), boundary_notes=boundary.notes)
             h0 = home
 
             def swapped_inside() -> bool:

@@ -5,22 +5,31 @@
   ``[lon, lat(, alt)]``; each ring is closed (first position = last) with at least four.
 * **KML** (OGC 2.2): every ``Polygon`` (also inside ``MultiGeometry``), its
   ``outerBoundaryIs`` and each ``innerBoundaryIs`` ``LinearRing``; ``coordinates`` are
-  ``lon,lat[,alt]`` tuples separated by white space, rings closed. KMZ must be unzipped.
+  ``lon,lat[,alt]`` tuples separated by white space, rings closed. **KMZ** is the same KML
+  in a zip archive (its ``doc.kml``, else its first ``.kml``).
+* **ESRI Shapefile** (``.shp`` with its ``.shx``/``.dbf`` beside it, read with pyshp, no
+  GDAL): its polygons, in WGS84; a ``.prj`` of another system is converted with pyproj.
 * **QGroundControl plan** (``fileType`` "Plan"): the ``geoFence.polygons``; inclusion polygons
   make the field, exclusion polygons are cut out of it (holes); ``[lat, lon]`` points, ring
   implicitly closed. ``mission.plannedHomePosition`` gives a home when the mission has none.
 
-Everything read becomes one polygon with holes (the union of the parts, less the
-exclusions); several separate parts, a self-intersecting ring, a hole outside the field, a
+Everything read becomes one polygon with holes. A polygon that lies inside another is a hole
+of it (a farmyard or a pond exported as its own feature, the usual way GIS users store an
+exclusion; :attr:`GeoBoundary.notes` says which), a polygon inside that hole an island of
+field again; polygons that only touch are joined. A polygon that overlaps another without lying
+inside it is an error naming both. Several separate parts, a self-intersecting ring, a hole outside the field, a
 field too large (:data:`MAX_AREA_HA`, :data:`MAX_SPAN_M`) each give one :class:`ConfigError`
 that names the file and says where.
 """
 
 from __future__ import annotations
 
+import io
+import itertools
 import json
 import math
 import xml.etree.ElementTree as ET
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,13 +37,14 @@ from typing import Any
 
 import shapely
 from shapely import Polygon
+from struct import error as struct_error
 
 from uav_soil.errors import ConfigError
 from uav_soil.field.geometry import FieldShape, polygon_parts
 from uav_soil.frames import GeoPoint, LocalFrame
 
 __all__ = ["MAX_AREA_HA", "MAX_FILE_BYTES", "MAX_SPAN_M", "MAX_VERTICES", "GeoBoundary",
-           "load_boundary", "parse_boundary"]
+           "load_boundary", "load_polygons", "parse_boundary"]
 
 MAX_FILE_BYTES = 20_000_000
 """Largest boundary file read."""
@@ -58,6 +68,8 @@ class GeoBoundary:
     """The field in degrees (x = longitude, y = latitude), valid."""
     home: GeoPoint | None = None
     """A home position the file gives (a plan's plannedHomePosition), else None."""
+    notes: tuple[str, ...] = ()
+    """What the reading did that the user should know (a polygon made a hole)."""
 
     def suggest_home(self) -> str:
         """A point inside the field as a ``home = [...]`` suggestion (altitude to fill in)."""
@@ -93,23 +105,54 @@ class GeoBoundary:
 # -- reading ---------------------------------------------------------------------------------
 
 def load_boundary(path: str | Path) -> GeoBoundary:
-    """Read a boundary file; the format is chosen by its suffix (.geojson/.json, .kml,
-    .plan). Any problem is one ConfigError naming the file."""
+    """Read a boundary file; the format is chosen by its suffix (.geojson/.json, .kml, .kmz,
+    .shp, .plan). Any problem is one ConfigError naming the file."""
     p = Path(path)
+    if p.suffix.lower() == ".shp":
+        poly, notes = _one_polygon(_shapefile(p), [], str(p))
+        return GeoBoundary(str(p), poly, None, notes)
+    return parse_boundary(_read(p), str(p))
+
+
+def load_polygons(path: str | Path) -> list[tuple[str, Polygon]]:
+    """Every polygon of a GeoJSON, KML, KMZ or Shapefile, each with its name (the feature's
+    ``name`` property or placemark name, else where it is in the file), not joined: the
+    management zones of a ``[sampling] zones`` file. x = longitude, y = latitude."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".shp":
+        return _shapefile(p)
+    raw = _read(p)
+    if suffix == ".kmz":
+        raw, suffix = _kmz(raw, str(p)), ".kml"
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text ({exc})") from exc
+    if suffix in (".geojson", ".json"):
+        return _geojson(_json(text, str(p)), str(p))
+    if suffix == ".kml":
+        return _kml(text, str(p))
+    raise ConfigError(f"{p}: unknown polygon format {suffix or '(no suffix)'}; use .geojson, "
+                      ".kml, .kmz or .shp")
+
+
+def _read(p: Path) -> bytes:
     try:
         size = p.stat().st_size
         if size > MAX_FILE_BYTES:
             raise ConfigError(f"{p}: {size} bytes; a boundary file may have at most "
                               f"{MAX_FILE_BYTES}")
-        raw = p.read_bytes()
+        return p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read the boundary: {exc.strerror or exc}") from exc
-    return parse_boundary(raw, str(p))
 
 
 def parse_boundary(raw: bytes, path: str) -> GeoBoundary:
     """Parse boundary bytes; ``path``'s suffix selects the format and names the file."""
     suffix = Path(path).suffix.lower()
+    if suffix == ".kmz":
+        raw, suffix = _kmz(raw, path), ".kml"
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -122,12 +165,89 @@ def parse_boundary(raw: bytes, path: str) -> GeoBoundary:
         parts = _kml(text, path)
     elif suffix == ".plan":
         parts, holes, home = _plan(_json(text, path), path)
-    elif suffix == ".kmz":
-        raise ConfigError(f"{path}: KMZ is a zip archive; unzip it and give its doc.kml")
     else:
         raise ConfigError(f"{path}: unknown boundary format {suffix or '(no suffix)'}; use "
-                          ".geojson, .kml or a QGroundControl .plan")
-    return GeoBoundary(path, _one_polygon(parts, holes, path), home)
+                          ".geojson, .kml, .kmz, .shp or a QGroundControl .plan")
+    poly, notes = _one_polygon(parts, holes, path)
+    return GeoBoundary(path, poly, home, notes)
+
+
+def _kmz(raw: bytes, path: str) -> bytes:
+    """The KML inside a KMZ: ``doc.kml`` at the top, else the first ``.kml`` member."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as z:
+            kmls = [i for i in z.infolist() if i.filename.lower().endswith(".kml")]
+            if not kmls:
+                raise ConfigError(f"{path}: this KMZ holds no .kml file")
+            info = next((i for i in kmls if i.filename.lower() == "doc.kml"), kmls[0])
+            if info.file_size > MAX_FILE_BYTES:
+                raise ConfigError(f"{path}: {info.filename} unpacks to {info.file_size} bytes; "
+                                  f"at most {MAX_FILE_BYTES}")
+            with z.open(info) as f:
+                data = f.read(MAX_FILE_BYTES + 1)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError,
+            NotImplementedError) as exc:
+        raise ConfigError(f"{path}: not a readable KMZ (zip) archive: {exc}") from exc
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: its KML unpacks to more than {MAX_FILE_BYTES} bytes")
+    return data
+
+
+def _shapefile(p: Path) -> Named:
+    """An ESRI Shapefile's polygons (pyshp), named by a ``name`` attribute when it has one,
+    converted to WGS84 from the system its ``.prj`` gives."""
+    import shapefile  # pyshp
+
+    path = str(p)
+    try:
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: a boundary file may have at most {MAX_FILE_BYTES} bytes")
+        with shapefile.Reader(path) as rd:
+            fields = [f[0] for f in rd.fields[1:]]
+            name_key = next((f for f in fields if f.lower() in ("name", "label", "id")), None)
+            items = []
+            for i, sr in enumerate(rd.iterShapeRecords()):
+                geo = sr.shape.__geo_interface__
+                name = str(sr.record[name_key]) if name_key else ""
+                items.append({"type": "Feature", "geometry": geo,
+                              "properties": {"name": name or f"shape {i + 1}"}})
+    except ConfigError:
+        raise
+    except (OSError, shapefile.ShapefileException, ValueError, IndexError, struct_error) as exc:
+        raise ConfigError(f"{path}: not a readable ESRI Shapefile: {exc}") from exc
+    prj = p.with_suffix(".prj")
+    if prj.is_file():
+        items = _to_wgs84(items, prj)
+    if not items:
+        raise ConfigError(f"{path}: the shapefile holds no shape")
+    return _geojson({"type": "FeatureCollection", "features": items}, path)
+
+
+def _to_wgs84(items: list[dict[str, Any]], prj: Path) -> list[dict[str, Any]]:
+    """Features in the system ``prj`` (WKT) names, converted to longitude/latitude."""
+    from pyproj import CRS, Transformer
+    from pyproj.exceptions import CRSError
+
+    try:
+        crs = CRS.from_wkt(prj.read_text("utf-8", errors="replace"))
+    except (CRSError, OSError) as exc:
+        raise ConfigError(f"{prj}: not a coordinate system pyproj reads: {exc}") from exc
+    if crs.is_geographic and crs.equals(CRS.from_epsg(4326), ignore_axis_order=True):
+        return items
+    tr = Transformer.from_crs(crs, CRS.from_epsg(4326), always_xy=True)
+
+    def conv(c: Any) -> Any:
+        if c and isinstance(c[0], int | float):
+            x, y = tr.transform(c[0], c[1])
+            return [x, y]
+        return [conv(v) for v in c]
+
+    out = []
+    for f in items:
+        g = dict(f["geometry"])
+        g["coordinates"] = conv(g.get("coordinates", []))
+        out.append({**f, "geometry": g})
+    return out
 
 
 def _json(text: str, path: str) -> Any:
@@ -185,7 +305,11 @@ def _polygon(rings: Sequence[list[LonLat]], where: str, path: str) -> Polygon:
     return poly
 
 
-def _geojson(doc: Any, path: str) -> list[Polygon]:
+Named = list[tuple[str, Polygon]]
+"""Polygons with the name each is called by in messages (``features[1] "farmyard"``)."""
+
+
+def _geojson(doc: Any, path: str) -> Named:
     if not isinstance(doc, dict) or "type" not in doc:
         raise ConfigError(f"{path}: not a GeoJSON object (no \"type\")")
     crs = doc.get("crs")
@@ -207,8 +331,12 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
             for i, f in enumerate(feats):
                 collect(f, f"features[{i}]")
         elif t == "Feature":
+            props = obj.get("properties")
+            name = next((str(props[k]) for k in ("name", "Name", "NAME", "label", "id")
+                         if isinstance(props, dict) and props.get(k) not in (None, "")), "")
             if obj.get("geometry") is not None:
-                collect(obj["geometry"], f"{where}.geometry" if where else "geometry")
+                collect(obj["geometry"], (f"{where}" if where else "feature")
+                        + (f" \"{name}\"" if name else ""))
         elif t == "GeometryCollection":
             gs = obj.get("geometries")
             if not isinstance(gs, list):
@@ -224,7 +352,7 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
         collect(doc, "")
     except RecursionError:
         raise ConfigError(f"{path}: GeoJSON nested too deeply") from None
-    polys: list[Polygon] = []
+    polys: Named = []
     for where, g in geoms:
         coords = g.get("coordinates")
         nested = [coords] if g["type"] == "Polygon" else coords
@@ -241,7 +369,7 @@ def _geojson(doc: Any, path: str) -> list[Polygon]:
                     raise ConfigError(f"{path}: {rw}: must be a list of positions")
                 rs.append(_ring([_position(p, rw, path, lat_first=False) for p in r], rw, path,
                                 closed=True))
-            polys.append(_polygon(rs, w, path))
+            polys.append((w, _polygon(rs, w, path)))
     if not polys:
         raise ConfigError(f"{path}: no Polygon or MultiPolygon in this GeoJSON")
     return polys
@@ -268,16 +396,22 @@ def _kml_coords(el: ET.Element | None, where: str, path: str) -> list[LonLat]:
     return out
 
 
-def _kml(text: str, path: str) -> list[Polygon]:
+def _kml(text: str, path: str) -> Named:
     if "<!DOCTYPE" in text or "<!ENTITY" in text:
         raise ConfigError(f"{path}: KML with a DOCTYPE or entities is not read")
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise ConfigError(f"{path}: not well-formed XML: {exc}") from exc
-    polys: list[Polygon] = []
+    polys: Named = []
+    names: dict[int, str] = {}  # Polygon element -> its Placemark's name
+    for pm in (e for e in root.iter() if _local(e.tag) == "Placemark"):
+        nm = next((c.text or "" for c in pm if _local(c.tag) == "name"), "").strip()
+        for e in pm.iter():
+            if _local(e.tag) == "Polygon" and nm:
+                names[id(e)] = nm
     for k, pel in enumerate(e for e in root.iter() if _local(e.tag) == "Polygon"):
-        where = f"Polygon {k + 1}"
+        where = f"Polygon {k + 1}" + (f" \"{names[id(pel)]}\"" if id(pel) in names else "")
         outer = [c for c in pel if _local(c.tag) == "outerBoundaryIs"]
         if len(outer) != 1:
             raise ConfigError(f"{path}: {where}: needs exactly one outerBoundaryIs")
@@ -286,13 +420,13 @@ def _kml(text: str, path: str) -> list[Polygon]:
         for j, inner in enumerate(c for c in pel if _local(c.tag) == "innerBoundaryIs"):
             w = f"{where} innerBoundaryIs {j + 1}"
             rings.append(_ring(_kml_coords(inner, w, path), w, path, closed=True))
-        polys.append(_polygon(rings, where, path))
+        polys.append((where, _polygon(rings, where, path)))
     if not polys:
         raise ConfigError(f"{path}: no Polygon in this KML")
     return polys
 
 
-def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint | None]:
+def _plan(doc: Any, path: str) -> tuple[Named, list[Polygon], GeoPoint | None]:
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         raise ConfigError(f"{path}: not a QGroundControl plan (fileType must be \"Plan\")")
     fence = doc.get("geoFence")
@@ -304,7 +438,7 @@ def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint |
     if any(isinstance(c, dict) and c.get("inclusion", True) for c in circles):
         raise ConfigError(f"{path}: geoFence: an inclusion circle cannot be a field; draw "
                           "the field as a polygon")
-    inc: list[Polygon] = []
+    inc: Named = []
     exc: list[Polygon] = []
     for i, item in enumerate(fence.get("polygons", [])):
         where = f"geoFence.polygons[{i}]"
@@ -312,7 +446,10 @@ def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint |
             raise ConfigError(f"{path}: {where}: needs a \"polygon\" list of [lat, lon]")
         pts = [_position(p, where, path, lat_first=True) for p in item["polygon"]]
         poly = _polygon([_ring(pts, where, path, closed=False)], where, path)
-        (inc if item.get("inclusion", True) is not False else exc).append(poly)
+        if item.get("inclusion", True) is not False:
+            inc.append((where, poly))
+        else:
+            exc.append(poly)
     if not inc:
         raise ConfigError(f"{path}: the plan has no inclusion geoFence polygon (the field)")
     home = None
@@ -327,12 +464,37 @@ def _plan(doc: Any, path: str) -> tuple[list[Polygon], list[Polygon], GeoPoint |
     return inc, exc, home
 
 
-def _one_polygon(parts: list[Polygon], holes: list[Polygon], path: str) -> Polygon:
-    field = shapely.union_all(parts)
+def _one_polygon(parts: Named, holes: list[Polygon], path: str
+                 ) -> tuple[Polygon, tuple[str, ...]]:
+    """One field of the named parts, less ``holes`` (a plan's exclusions): a part inside
+    another is a hole of it (inside a hole, field again), touching parts are joined, and a
+    part that overlaps another without lying inside it is an error naming both."""
+    notes: list[str] = []
+    for (na, a), (nb, b) in itertools.combinations(parts, 2):
+        if a.within(b) or b.within(a):
+            continue
+        shared = a.intersection(b).area
+        if shared > 1e-6 * min(a.area, b.area):
+            raise ConfigError(
+                f"{path}: {na} and {nb} overlap ({100 * shared / min(a.area, b.area):.0f} % of "
+                "the smaller) without one lying inside the other: a polygon inside the field "
+                "is taken as a hole (an exclusion), but these cross; fix the boundary in the "
+                "GIS or give one field per file")
+    total = max(sum(b.area for _, b in parts), 1e-30)
+    depth: list[tuple[int, str, Polygon]] = []
+    for name, a in parts:
+        outer = [nb for nb, b in parts if b is not a and a.within(b) and not b.within(a)]
+        depth.append((len(outer), name, a))
+        if len(outer) % 2 == 1:
+            notes.append(f"{name} lies inside {outer[-1]}: made a hole of it "
+                         f"({100 * a.area / total:.1f} % of the outline), never flown over")
+    field: Any = Polygon()
+    for d, _, a in sorted(depth, key=lambda t: t[0]):  # outermost first: field, hole, island
+        field = field.union(a) if d % 2 == 0 else field.difference(a)
     if holes:
         field = field.difference(shapely.union_all(holes))
     pieces = polygon_parts(field)
     if len(pieces) != 1:
         raise ConfigError(f"{path}: the field is {len(pieces)} separate parts; give one "
                           "connected field per mission (fly each part as its own mission)")
-    return pieces[0]
+    return pieces[0], tuple(notes)
