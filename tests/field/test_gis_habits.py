@@ -92,7 +92,7 @@ def test_kmz_is_read_as_its_kml(tmp_path: Path) -> None:
     empty = tmp_path / "empty.kmz"
     with zipfile.ZipFile(empty, "w") as z:
         z.writestr("a.txt", "x")
-    with pytest.raises(ConfigError, match="no .kml"):
+    with pytest.raises(ConfigError, match=r"no \.kml"):
         load_boundary(empty)
 
 

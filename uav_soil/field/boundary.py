@@ -16,9 +16,9 @@
 Everything read becomes one polygon with holes. A polygon that lies inside another is a hole
 of it (a farmyard or a pond exported as its own feature, the usual way GIS users store an
 exclusion; :attr:`GeoBoundary.notes` says which), a polygon inside that hole an island of
-field again; polygons that only touch are joined. A polygon that overlaps another without lying
-inside it is an error naming both. Several separate parts, a self-intersecting ring, a hole outside the field, a
-field too large (:data:`MAX_AREA_HA`, :data:`MAX_SPAN_M`) each give one :class:`ConfigError`
+field again; polygons that only touch are joined. A polygon that overlaps another without
+lying inside it is an error naming both. Several separate parts, a self-intersecting ring, a
+hole outside the field, a field too large (:data:`MAX_AREA_HA`, :data:`MAX_SPAN_M`) each give one :class:`ConfigError`
 that names the file and says where.
 """
 
@@ -33,11 +33,11 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from struct import error as struct_error
 from typing import Any
 
 import shapely
 from shapely import Polygon
-from struct import error as struct_error
 
 from uav_soil.errors import ConfigError
 from uav_soil.field.geometry import FieldShape, polygon_parts
