@@ -18,8 +18,8 @@ of it (a farmyard or a pond exported as its own feature, the usual way GIS users
 exclusion; :attr:`GeoBoundary.notes` says which), a polygon inside that hole an island of
 field again; polygons that only touch are joined. A polygon that overlaps another without
 lying inside it is an error naming both. Several separate parts, a self-intersecting ring, a
-hole outside the field, a field too large (:data:`MAX_AREA_HA`, :data:`MAX_SPAN_M`) each give one :class:`ConfigError`
-that names the file and says where.
+hole outside the field, a field too large (:data:`MAX_AREA_HA`, :data:`MAX_SPAN_M`) each
+give one :class:`ConfigError` that names the file and says where.
 """
 
 from __future__ import annotations
