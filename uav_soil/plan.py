@@ -99,7 +99,8 @@ def summary(mission: Mission, plan: SamplingPlan) -> dict[str, Any]:
                      "max_steps_per_sample": plan.spec.max_steps_per_sample
                      or mission.search.max_steps},
         "cells": [{"id": c.id, "label": c.label, "north_m": c.north_m, "east_m": c.east_m,
-                   "area_m2": c.area_m2, "fraction": c.fraction, "merged": c.merged}
+                   "area_m2": c.area_m2, "fraction": c.fraction, "merged": c.merged,
+                   "zone": c.zone or None}
                   for c in plan.cells],
         "skipped": [{"label": s.label, "reason": s.reason, "area_m2": float(s.polygon.area)}
                     for s in plan.skipped],

@@ -8,10 +8,12 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+import shapely
 
 from tests.field.conftest import FIELDS, HOME
 from uav_soil.cli import main
 from uav_soil.field import load_boundary
+from uav_soil.field.boundary import load_polygons
 from uav_soil.field.writers import MAV_CMD_NAV_WAYPOINT, plan_schema
 from uav_soil.frames import LocalFrame
 
@@ -82,12 +84,14 @@ def test_plan_geojson_and_kml_hold_the_field_cells_samples_and_tour(grid_out: Pa
     field = gj["features"][0]["geometry"]
     assert field["type"] == "Polygon" and len(field["coordinates"]) == 2  # exterior + pond
     assert field["coordinates"][0][0] == field["coordinates"][0][-1]
-    # the KML's polygons (field and cells) unite to the field again
-    frame = LocalFrame(HOME)
-    a = load_boundary(grid_out / "plan.kml").to_local(frame).polygon
-    b = load_boundary(FIELDS / "demo-farm.kml").to_local(frame).polygon
-    # cell vertices on the field's edges were rounded to 1e-8 degrees: sub-millimetre slivers
+    # the KML's field is the field, and its cells unite to it
+    polys = dict(load_polygons(grid_out / "plan.kml"))
+    a = polys.pop("field")
+    b = load_boundary(FIELDS / "demo-farm.kml").polygon
     assert a.symmetric_difference(b).area < 1e-5 * b.area
+    cells = shapely.union_all([p for k, p in polys.items() if k.startswith("G")])
+    # cell vertices on the field's edges were rounded to 1e-8 degrees: sub-millimetre slivers
+    assert cells.symmetric_difference(b).area < 1e-4 * b.area
 
 
 def test_zone_mission_plans_from_kml(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

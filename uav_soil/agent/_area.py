@@ -12,10 +12,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from uav_soil.errors import ConfigError
 from uav_soil.field import FieldShape, RingNE, load_boundary
+from uav_soil.field.boundary import GeoBoundary, load_polygons
 from uav_soil.field.sampling import MAX_CELLS, SCHEMES, SamplingSpec
 from uav_soil.field.where import offset_from_field
 from uav_soil.frames import GeoPoint, LocalFrame
@@ -246,18 +247,49 @@ def _latlon_shape(latlon: list[tuple[float, float]], home: GeoPoint) -> FieldSha
                                   for lat, lon in latlon])
 
 
-def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:
+def _zone_polygons(r: _Reader, rel: str, home: GeoPoint | None
+                   ) -> tuple[str, tuple[tuple[str, Any], ...]]:
+    """``[sampling] zones``: the file (relative to the mission) and its named polygons in
+    local metres about home."""
+    p = Path(rel)
+    if not p.is_absolute():
+        p = Path(r.path).parent / p
+    if home is None:
+        raise r.fail("sampling.zones", "a zones file needs [area] home (or a boundary that "
+                     "gives one) to place it")
+    frame = LocalFrame(home)
+    out = []
+    try:
+        for name, poly in load_polygons(p):
+            shape = GeoBoundary(str(p), poly).to_local(frame)
+            out.append((name, shape.polygon))
+    except ConfigError as exc:
+        raise r.fail("sampling.zones", str(exc)) from exc
+    if len(out) > MAX_CELLS:
+        raise r.fail("sampling.zones", f"{p}: {len(out)} zones; at most {MAX_CELLS}")
+    return str(p), tuple(out)
+
+
+def parse_sampling(r: _Reader, max_steps: int, home: GeoPoint | None = None) -> SamplingSpec:
     """The ``[sampling]`` section (default: one search over the whole field)."""
     sec = r.section("sampling")
     r.check_keys("sampling", sec, ("scheme", "cell_m", "min_cell_fraction", "small_cells",
                                    "count", "min_separation_m", "max_steps_per_sample",
-                                   "seed"))
+                                   "seed", "zones", "max_zone_ha", "depth_cm", "max_offset_m",
+                                   "sample_id"))
     scheme = r.str_("sampling", sec, "scheme", "single", SCHEMES)
     for key, needs in (("cell_m", "grid"), ("min_cell_fraction", "grid"),
                        ("small_cells", "grid"), ("count", "zones"),
-                       ("min_separation_m", "zones")):
+                       ("min_separation_m", "zones"), ("zones", "zones"),
+                       ("max_zone_ha", "zones")):
         if key in sec and scheme != needs:
             raise r.fail(f"sampling.{key}", f"only applies to scheme = \"{needs}\"")
+    if "zones" in sec and ("count" in sec or "max_zone_ha" in sec):
+        raise r.fail("sampling.zones", "a zones file gives the zones: count and max_zone_ha "
+                     "are for zones generated from the outline")
+    zones_file, zone_polys = "", cast("tuple[tuple[str, Any], ...]", ())
+    if "zones" in sec:
+        zones_file, zone_polys = _zone_polygons(r, r.str_("sampling", sec, "zones", ""), home)
     try:
         return SamplingSpec(
             scheme=scheme,  # type: ignore[arg-type]
@@ -270,7 +302,13 @@ def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:
             min_separation_m=r.num("sampling", sec, "min_separation_m", 0.0, lo=0.0),
             max_steps_per_sample=r.int_("sampling", sec, "max_steps_per_sample", max_steps,
                                         lo=1, hi=100_000),
-            seed=r.int_("sampling", sec, "seed", 0, lo=0))
+            seed=r.int_("sampling", sec, "seed", 0, lo=0),
+            max_zone_ha=r.num("sampling", sec, "max_zone_ha", 0.0, lo=0.0),
+            zones_file=zones_file, zone_polygons=zone_polys,
+            depth_cm=(r.num("sampling", sec, "depth_cm", None, lo=0.0, lo_open=True, hi=500.0)
+                      if "depth_cm" in sec else None),
+            max_offset_m=r.num("sampling", sec, "max_offset_m", 0.0, lo=0.0),
+            sample_id=r.str_("sampling", sec, "sample_id", "{field}-{date}-{cell}"))
     except ConfigError as exc:
         if getattr(exc, "field", None):
             raise

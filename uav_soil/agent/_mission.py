@@ -163,6 +163,9 @@ class VehicleSpec:
     """Mean electrical power in flight, watts (energy = time × power)."""
     takeoff_timeout_s: float = 60.0
     """Time allowed from arming to reaching the start height, seconds."""
+    max_sorties: int = 1
+    """Most batteries (sorties) a job may take; ``uav-soil plan`` exits 2 when the worst case
+    needs more."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -254,6 +257,15 @@ class Mission:
     """Home given in the file (needed for a lat/lon polygon); None = the vehicle's."""
     sampling: SamplingSpec = field(default_factory=SamplingSpec)
     """The sampling protocol (``[sampling]``): one search (default), a grid or zones."""
+    field_name: str = ""
+    """``[mission] field``: the field's name in the sample record and ids (default: the
+    mission's name)."""
+    farm: str = ""
+    """``[mission] farm``: the farm, for the lab record."""
+    crop: str = ""
+    """``[mission] crop``: the crop, for the lab record."""
+    operator: str = ""
+    """``[mission] operator`` (or ``fly --operator``): who flew, for the lab record."""
 
     @property
     def res_m(self) -> float:
@@ -344,9 +356,14 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
             raise r.fail(key, f"unknown section (allowed: {', '.join(_SECTIONS)})")
 
     m = r.section("mission")
-    r.check_keys("mission", m, ("name", "description"))
+    r.check_keys("mission", m, ("name", "description", "field", "farm", "crop", "operator"))
     name = r.str_("mission", m, "name", Path(path).stem)
     description = r.str_("mission", m, "description", "")
+    ident = {k: r.str_("mission", m, k, "").strip() for k in ("field", "farm", "crop",
+                                                               "operator")}
+    for key, text in ident.items():
+        if len(text) > 200 or any(ord(ch) < 32 for ch in text):
+            raise r.fail(f"mission.{key}", f"at most 200 printable characters, got {text!r}")
 
     area, home = parse_area(r)
 
@@ -413,7 +430,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     v = r.section("vehicle")
     r.check_keys("vehicle", v, ("name", "endurance_s", "reserve_fraction", "power_w",
-                                "takeoff_timeout_s"))
+                                "takeoff_timeout_s", "max_sorties"))
     vname = r.str_("vehicle", v, "name", "uav1")
     if not vname or any(ch in vname for ch in "/#+ ") or len(vname) > 64:
         raise r.fail("vehicle.name", f"must be 1-64 characters without / # + or spaces, "
@@ -423,7 +440,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         endurance_s=r.num("vehicle", v, "endurance_s", 1200.0, lo=1.0),
         reserve_fraction=r.num("vehicle", v, "reserve_fraction", 0.2, lo=0.0, hi=0.9),
         power_w=r.num("vehicle", v, "power_w", 250.0, lo=0.0),
-        takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0))
+        takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0),
+        max_sorties=r.int_("vehicle", v, "max_sorties", 1, lo=1, hi=1000))
 
     sf = r.section("safety")
     r.check_keys("safety", sf, ("setpoint_rate_hz", "stall_timeout_s", "heartbeat_timeout_s",
@@ -470,7 +488,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
         image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
 
-    sampling = parse_sampling(r, search.max_steps)
+    sampling = parse_sampling(r, search.max_steps, home)
     if area.boundary_path:  # the simulated world is sized to the field (fly --sim)
         try:
             world_size_px(area.shape.bounds_ne, sim.resolution_m_px, at_least_px=sim.size_px)
@@ -479,7 +497,9 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,
                    on_found=on_found, speeds=speeds, vehicle=vehicle,  # type: ignore[arg-type]
-                   safety=safety, sim=sim, home=home, sampling=sampling)
+                   safety=safety, sim=sim, home=home, sampling=sampling,
+                   field_name=ident["field"] or name, farm=ident["farm"], crop=ident["crop"],
+                   operator=ident["operator"])
 
 
 def load_mission(path: str | Path) -> Mission:

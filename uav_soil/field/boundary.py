@@ -118,7 +118,16 @@ def load_polygons(path: str | Path) -> list[tuple[str, Polygon]]:
     """Every polygon of a GeoJSON, KML, KMZ or Shapefile, each with its name (the feature's
     ``name`` property or placemark name, else where it is in the file), not joined: the
     management zones of a ``[sampling] zones`` file. x = longitude, y = latitude."""
-    p = Path(path)
+    return [(_bare(n), poly) for n, poly in _named(Path(path))]
+
+
+def _bare(where: str) -> str:
+    """``features[1] "farmyard"`` -> ``farmyard``; a place without a name as it is."""
+    i = where.find(' "')
+    return where[i + 2:-1] if i >= 0 and where.endswith('"') else where
+
+
+def _named(p: Path) -> Named:
     suffix = p.suffix.lower()
     if suffix == ".shp":
         return _shapefile(p)
@@ -470,8 +479,12 @@ def _one_polygon(parts: Named, holes: list[Polygon], path: str
     another is a hole of it (inside a hole, field again), touching parts are joined, and a
     part that overlaps another without lying inside it is an error naming both."""
     notes: list[str] = []
+
+    def inside(a: Polygon, b: Polygon) -> bool:  # within, up to the rounding of lon/lat files
+        return a is not b and a.area <= b.area and a.difference(b).area <= 1e-6 * a.area
+
     for (na, a), (nb, b) in itertools.combinations(parts, 2):
-        if a.within(b) or b.within(a):
+        if inside(a, b) or inside(b, a):
             continue
         shared = a.intersection(b).area
         if shared > 1e-6 * min(a.area, b.area):
@@ -483,7 +496,7 @@ def _one_polygon(parts: Named, holes: list[Polygon], path: str
     total = max(sum(b.area for _, b in parts), 1e-30)
     depth: list[tuple[int, str, Polygon]] = []
     for name, a in parts:
-        outer = [nb for nb, b in parts if b is not a and a.within(b) and not b.within(a)]
+        outer = [nb for nb, b in parts if inside(a, b)]
         depth.append((len(outer), name, a))
         if len(outer) % 2 == 1:
             notes.append(f"{name} lies inside {outer[-1]}: made a hole of it "

@@ -5,9 +5,12 @@
   the field (holes cut out, a cell cut in two by a hole or a bay is two pieces); a piece under
   ``min_cell_fraction`` of a full cell is merged into the neighbour it shares the longest edge
   with (``small_cells = "merge"``) or skipped (``"skip"``); one sample per cell;
-* ``zones``: ``count`` zones of about equal area (k-means over points drawn uniformly in the
-  field with the caller's Generator, zones = their Voronoi cells clipped to the field), one
-  sample per zone, samples at least ``min_separation_m`` apart.
+* ``zones``: ``count`` zones of equal area (the field turned by an angle the caller's
+  Generator draws, then cut in two by a straight line at the share of area each side needs,
+  across its longer side, and each part again; within 1 % of equal, checked against
+  :data:`ZONE_AREA_TOLERANCE`), none over ``max_zone_ha`` or the plan says why not; or the
+  management zones of a file (``zone_polygons``, one polygon per zone with its name, clipped
+  to the field); one sample per zone, samples at least ``min_separation_m`` apart.
 
 Each cell's sample point (where its search starts) lies ``margin`` inside the field and inside
 the cell; the cells are visited from home in a nearest-neighbour + 2-opt order over in-field
@@ -23,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 import shapely
+import shapely.affinity
 from shapely import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
@@ -30,13 +34,17 @@ from uav_soil.errors import ConfigError
 from uav_soil.field.geometry import FieldShape, PolygonMeasures, polygon_parts, trace_path
 from uav_soil.field.tour import nearest_neighbour_tour, two_opt
 
-__all__ = ["SCHEMES", "Cell", "SamplingPlan", "SamplingSpec", "Scheme", "SkippedCell",
-           "plan_sampling"]
+__all__ = ["SAMPLE_ID_FIELDS", "SCHEMES", "ZONE_AREA_TOLERANCE", "Cell", "SamplingPlan",
+           "SamplingSpec", "Scheme", "SkippedCell", "check_sample_id", "plan_sampling"]
 
 Scheme = Literal["single", "grid", "zones"]
 SCHEMES: tuple[Scheme, ...] = ("single", "grid", "zones")
 MAX_CELLS = 5000
 """Most cells or zones a plan may have."""
+ZONE_AREA_TOLERANCE = 0.15
+"""Generated zones are within this share of the equal area (the docs' promise)."""
+SAMPLE_ID_FIELDS = ("field", "farm", "date", "cell", "zone")
+"""The names a ``sample_id`` pattern may use (``{field}-{date}-{cell}``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +68,23 @@ class SamplingSpec:
     ``search.max_steps``."""
     seed: int = 0
     """Seed of the Generator that draws the zones (grids are deterministic)."""
+    max_zone_ha: float = 0.0
+    """Generated zones: none may be larger, hectares (0 = no limit); a field that would need
+    larger zones is refused, saying the count that would do."""
+    zones_file: str = ""
+    """Zones: the file the management zones came from ("" = zones generated from the
+    outline)."""
+    zone_polygons: tuple[tuple[str, BaseGeometry], ...] = field(default=(), compare=False)
+    """Zones read from ``zones_file``: (name, polygon in local metres, x = east_m,
+    y = north_m), in the file's order."""
+    depth_cm: float | None = None
+    """Sampling depth written in the record, centimetres (None = not given)."""
+    max_offset_m: float = 0.0
+    """The search may go at most this far from a cell's planned point, metres (0 = the whole
+    cell): the cell's search room is the cell intersected with a disc of this radius."""
+    sample_id: str = "{field}-{date}-{cell}"
+    """The pattern of a bag's id, with the names of :data:`SAMPLE_ID_FIELDS`; it must hold
+    ``{cell}`` (or ``{zone}``) so that two cells of one job never share an id."""
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -80,7 +105,31 @@ class SamplingSpec:
                               f"{self.max_steps_per_sample}")
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
+        if not (math.isfinite(self.max_zone_ha) and self.max_zone_ha >= 0):
+            raise ConfigError(f"max_zone_ha must be >= 0, got {self.max_zone_ha}")
+        if not (math.isfinite(self.max_offset_m) and self.max_offset_m >= 0):
+            raise ConfigError(f"max_offset_m must be >= 0, got {self.max_offset_m}")
+        if self.depth_cm is not None and not (math.isfinite(self.depth_cm)
+                                              and 0 < self.depth_cm <= 500):
+            raise ConfigError(f"depth_cm must be in (0, 500], got {self.depth_cm}")
+        check_sample_id(self.sample_id)
 
+
+def check_sample_id(pattern: str) -> None:
+    """A ConfigError unless ``pattern`` formats with :data:`SAMPLE_ID_FIELDS` only and holds
+    the cell (the part that makes two samples of one job differ)."""
+    import string
+    try:
+        names = [f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None]
+    except ValueError as exc:
+        raise ConfigError(f"sample_id {pattern!r}: {exc}") from exc
+    bad = [n for n in names if n not in SAMPLE_ID_FIELDS]
+    if bad:
+        raise ConfigError(f"sample_id {pattern!r}: unknown {{{bad[0]}}}; use "
+                          + ", ".join(f"{{{n}}}" for n in SAMPLE_ID_FIELDS))
+    if "cell" not in names and "zone" not in names:
+        raise ConfigError(f"sample_id {pattern!r} must hold {{cell}}: without it two samples "
+                          "of a job share an id")
 
 @dataclass(frozen=True, kw_only=True)
 class Cell(PolygonMeasures):
@@ -102,6 +151,16 @@ class Cell(PolygonMeasures):
     """Its area over a full cell's (grid) or over the field's share per zone (zones)."""
     merged: int = 0
     """How many small pieces were merged into it."""
+    zone: str = ""
+    """The management zone's name from a zones file ("" otherwise)."""
+
+    def search_room(self, max_offset_m: float) -> BaseGeometry:
+        """Where this cell's search may go: the cell, and with ``max_offset_m`` > 0 only
+        within that distance of the planned point (x = east_m, y = north_m)."""
+        if max_offset_m <= 0:
+            return self.polygon
+        disc = Point(self.east_m, self.north_m).buffer(max_offset_m, quad_segs=16)
+        return self.polygon.intersection(disc)
 
     def bounds_px(self, res_m: float) -> tuple[float, float, float, float]:
         """``(x_min, y_min, x_max, y_max)`` in the agent's virtual pixels of ``res_m`` metres
@@ -233,49 +292,78 @@ def _merge_small(pieces: list[Polygon], full_m2: float, spec: SamplingSpec
     return big, skipped
 
 
-def _zones(shape: FieldShape, region: BaseGeometry, spec: SamplingSpec,
-           rng: np.random.Generator) -> list[BaseGeometry]:
-    """``count`` zones of about equal area: k-means over uniform points of ``region``."""
+def _zones(shape: FieldShape, spec: SamplingSpec, rng: np.random.Generator
+           ) -> list[BaseGeometry]:
+    """``count`` zones of equal area: the field turned by a drawn angle, cut recursively across
+    its longer side at the area share each side needs (bisection on the cut's position)."""
     k = spec.count
-    n0, n1, e0, e1 = shape.bounds_ne
-    want = max(3000, 60 * k)
-    pts = np.zeros((0, 2))
-    for _ in range(50):
-        cand = rng.uniform((e0, n0), (e1, n1), size=(want, 2))
-        pts = np.vstack([pts, cand[shapely.contains_xy(region, cand[:, 0], cand[:, 1])]])
-        if len(pts) >= want:
-            break
-    if len(pts) < k:
-        raise ConfigError(f"the field has no room for {k} zones inside the margin")
-    pts = pts[:want]
-    # k-means++ seeding, then Lloyd iterations
-    cent = [pts[int(rng.integers(len(pts)))]]
-    d2 = np.sum((pts - cent[0]) ** 2, axis=1)
-    for _ in range(1, k):
-        total = d2.sum()
-        i = int(rng.choice(len(pts), p=d2 / total)) if total > 0 else int(rng.integers(len(pts)))
-        cent.append(pts[i])
-        d2 = np.minimum(d2, np.sum((pts - pts[i]) ** 2, axis=1))
-    c = np.asarray(cent)
-    for _ in range(30):
-        lab = np.argmin(((pts[:, None, :] - c[None, :, :]) ** 2).sum(-1), axis=1)
-        new = np.asarray([pts[lab == j].mean(0) if np.any(lab == j) else c[j]
-                          for j in range(k)])
-        if np.allclose(new, c, atol=1e-3):
-            c = new
-            break
-        c = new
+    ha = shape.area_m2 / k / 1e4
+    if spec.max_zone_ha > 0 and ha > spec.max_zone_ha:
+        need = math.ceil(shape.area_m2 / 1e4 / spec.max_zone_ha)
+        raise ConfigError(f"{k} equal zones of this {shape.area_m2 / 1e4:.2f} ha field are "
+                          f"{ha:.2f} ha each, over max_zone_ha {spec.max_zone_ha:g} ha: "
+                          f"count = {need} or more keeps every zone within it")
     if k == 1:
         return [shape.polygon]
-    env = shapely.box(e0 - 1, n0 - 1, e1 + 1, n1 + 1)
-    vor = list(shapely.voronoi_polygons(shapely.multipoints(c), extend_to=env).geoms)
-    # the Voronoi output order is not the sites': match each site to the region holding it
-    out: list[BaseGeometry] = []
-    for x, y in c:
-        site = Point(x, y)
-        region_k = next(g for g in vor if g.covers(site))
-        out.append(region_k.intersection(shape.polygon))
+    angle = float(rng.uniform(0.0, 180.0))
+    c = shape.polygon.centroid
+
+    def areal(g: BaseGeometry) -> BaseGeometry:  # the polygons of an overlay, lines dropped
+        parts = polygon_parts(g)
+        return parts[0] if len(parts) == 1 else shapely.MultiPolygon(parts)
+
+    def cut(poly: BaseGeometry, n: int) -> list[BaseGeometry]:
+        if n == 1:
+            return [poly]
+        n1 = n // 2
+        want = poly.area * n1 / n
+        x0, y0, x1, y1 = shapely.affinity.rotate(poly, angle, origin=c).bounds
+        across_x = (x1 - x0) >= (y1 - y0)
+        lo, hi = (x0, x1) if across_x else (y0, y1)
+
+        def side(t: float) -> BaseGeometry:  # the half-plane below t, in the turned frame
+            box = (shapely.box(x0 - 1, y0 - 1, t, y1 + 1) if across_x
+                   else shapely.box(x0 - 1, y0 - 1, x1 + 1, t))
+            return shapely.affinity.rotate(box, -angle, origin=c)
+
+        for _ in range(50):
+            mid = (lo + hi) / 2.0
+            if poly.intersection(side(mid)).area < want:
+                lo = mid
+            else:
+                hi = mid
+        half = side((lo + hi) / 2.0)
+        return (cut(areal(poly.intersection(half)), n1)
+                + cut(areal(poly.difference(half)), n - n1))
+
+    out = cut(shape.polygon, k)
+    full = shape.area_m2 / k
+    worst = max(abs(z.area - full) / full for z in out)
+    if worst > ZONE_AREA_TOLERANCE:  # a cut through a narrow neck can still miss it
+        raise ConfigError(f"{k} zones of this field could not be made equal: one is "
+                          f"{100 * worst:.0f} % off the equal {full / 1e4:.2f} ha (at most "
+                          f"{100 * ZONE_AREA_TOLERANCE:.0f} %); change count or seed")
     return out
+
+
+def _file_zones(shape: FieldShape, spec: SamplingSpec
+                ) -> tuple[list[tuple[BaseGeometry, str]], list[tuple[BaseGeometry, str]]]:
+    """The zones of ``spec.zone_polygons`` clipped to the field, and those left without
+    field; two zones that overlap are an error naming both."""
+    zs = spec.zone_polygons
+    for (na, a), (nb, b) in itertools.combinations(zs, 2):
+        shared = a.intersection(b).area
+        if shared > 1e-3 * min(a.area, b.area):
+            raise ConfigError(f"{spec.zones_file}: zones {na!r} and {nb!r} overlap "
+                              f"({shared:.0f} m²): each spot of the field is in one zone")
+    out, skipped = [], []
+    for name, z in zs:
+        piece = z.intersection(shape.polygon)
+        if piece.is_empty or piece.area < 1.0:
+            skipped.append((z, f"zone {name!r} lies outside the field"))
+        else:
+            out.append((piece, name))
+    return out, skipped
 
 
 # -- the plan ----------------------------------------------------------------------------------
@@ -292,6 +380,7 @@ def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
     label_fmt = {"single": "S{}", "grid": "G{:03d}", "zones": "Z{:02d}"}[spec.scheme]
     polys: list[tuple[BaseGeometry, int, float]] = []  # polygon, merged count, fraction
     skipped_raw: list[tuple[BaseGeometry, str]] = []
+    names: dict[int, str] = {}  # id() of a zone polygon -> its name in the zones file
     if spec.scheme == "single":
         full = shape.area_m2
         polys.append((shape.polygon, 0, 1.0))
@@ -299,16 +388,30 @@ def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
         full = spec.cell_m * spec.cell_m
         cells, skipped_raw = _merge_small(_grid_pieces(shape, spec.cell_m), full, spec)
         polys = [(p, n, p.area / full) for p, n in cells]
+    elif spec.zone_polygons:
+        zones, skipped_raw = _file_zones(shape, spec)
+        if not zones:
+            raise ConfigError(f"{spec.zones_file}: no zone overlaps the field")
+        full = shape.area_m2 / len(zones)
+        polys = [(p, 0, p.area / full) for p, _ in zones]
+        names = {id(p): n for p, n in zones}
     else:
         if rng is None:
             raise ConfigError("zones need a numpy Generator (sampling.seed)")
         full = shape.area_m2 / spec.count
-        polys = [(p, 0, p.area / full) for p in _zones(shape, region, spec, rng)]
+        polys = [(p, 0, p.area / full) for p in _zones(shape, spec, rng)]
     if len(polys) > MAX_CELLS:
         raise ConfigError(f"{len(polys)} cells; at most {MAX_CELLS} are planned (raise cell_m)")
     found: list[tuple[BaseGeometry, int, float, tuple[float, float]]] = []
+    # sample points in the piece of the inset home is in: another piece (cut off by a
+    # passage narrower than twice the margin) could not be flown to
+    home_pt = Point(start[1], start[0])
+    main = min(polygon_parts(region), key=lambda q: q.distance(home_pt), default=region)
+    deep = main.buffer(-0.25)  # a point on the inset's edge may fail the path's covers test
+    main = deep if not deep.is_empty else main
     for p, n, frac in polys:
-        pt = start if spec.scheme == "single" else _sample_point(p, region)
+        pt = start if spec.scheme == "single" else (_sample_point(p, main)
+                                                    or _sample_point(p, region))
         if pt is None:
             skipped_raw.append((p, f"no point {margin_m} m inside the field"))
         else:
@@ -340,7 +443,8 @@ def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
     for rank, idx in enumerate(order[1:], start=1):
         p, n, frac, (cn, ce) = found[int(idx) - 1]
         cells_out.append(Cell(id=rank, label=label_fmt.format(rank), north_m=cn, east_m=ce,
-                              polygon=p, fraction=float(frac), merged=n))
+                              polygon=p, fraction=float(frac), merged=n,
+                              zone=names.get(id(p), "")))
     seq = [int(i) for i in order] + [0]
     legs = tuple(tuple(trace_path(nxt, nodes, a, b)) if a != b else (pts[a], pts[b])
                  for a, b in itertools.pairwise(seq))
