@@ -105,6 +105,8 @@ def summary(mission: Mission, plan: SamplingPlan) -> dict[str, Any]:
         "skipped": [{"label": s.label, "reason": s.reason, "area_m2": float(s.polygon.area)}
                     for s in plan.skipped],
         "endurance": check,
+        "limits_max_sorties": mission.vehicle.max_sorties,
+        "boundary_notes": list(mission.area.boundary_notes),
     }
 
 
@@ -129,14 +131,29 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from uav_soil.agent._fence import FENCE_VERTEX_LIMITS
     from uav_soil.agent._mission import load_mission
     from uav_soil.field.figure import plot_plan
+    from uav_soil.field.geometry import fence_rings
     from uav_soil.field.writers import plan_geojson, plan_kml, qgc_plan, write_json
     from uav_soil.shipped import resolve_mission
 
     mission = load_mission(resolve_mission(args.mission))
     plan = sampling_plan(mission)
     frame, home_from = _frame(mission)
+    limit = FENCE_VERTEX_LIMITS[args.autopilot]
+    try:  # the fence the autopilot takes: the field simplified to its vertex limit
+        rings = fence_rings(mission.area.shape, margin_m=mission.area.geofence_margin_m,
+                            max_vertices=limit)
+        fence_doc: dict[str, Any] = {
+            "autopilot": args.autopilot, "limit": limit, "vertices": rings.vertex_count,
+            "field_vertices": mission.area.shape.vertex_count,
+            "simplified": rings.tolerance_m > 0, "tolerance_m": rings.tolerance_m,
+            "outside_field_m": rings.outside_field_m}
+    except ConfigError as exc:
+        rings = None
+        fence_doc = {"autopilot": args.autopilot, "limit": limit, "error": str(exc),
+                     "field_vertices": mission.area.shape.vertex_count, "simplified": False}
     under = None
     if getattr(args, "basemap", None):
         from uav_soil.web._basemap import load_basemap, place
@@ -150,12 +167,15 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "plan.plan", qgc_plan(
         plan, frame, height_m=band.altitude(band.start_level),
         hover_speed_m_s=mission.speeds.horizontal_m_s,
-        firmware_type=12 if args.autopilot == "px4" else 3))
+        firmware_type=12 if args.autopilot == "px4" else 3, fence=rings))
     write_json(out / "plan.geojson", plan_geojson(plan, frame))
     (out / "plan.kml").write_text(plan_kml(plan, frame, mission.name))
     plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
-              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped", basemap=under)
+              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped", basemap=under,
+              fence=rings if fence_doc["simplified"] else None)
     doc = summary(mission, plan)
+    doc["fence"] = fence_doc
+    doc["limits"] = _limits(mission, doc["endurance"])
     doc["home"] = {"lat_deg": frame.home.lat_deg, "lon_deg": frame.home.lon_deg,
                    "alt_m": frame.home.alt_m, "from": home_from}
     write_json(out / "plan.json", doc)
@@ -167,7 +187,28 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.flush()
     except BrokenPipeError:  # the reader went away (| head); the files are written
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    if doc["limits"]:
+        for why in doc["limits"]:
+            print(f"uav-soil plan: cannot be done under the mission's limits: {why}",
+                  file=sys.stderr)
+        return 2
     return 0
+
+
+def _limits(mission: Mission, e: dict[str, Any]) -> list[str]:
+    """Why the job cannot be flown under the mission's limits ([] when it can)."""
+    out = []
+    if e["unreachable_cells"]:
+        cells = e["unreachable_cells"]
+        out.append(f"{len(cells)} cells ({', '.join(cells[:8])}{' ...' if len(cells) > 8 else ''}"
+                   f") cannot be reached and sampled within one battery ({e['usable_s']:.0f} s "
+                   "usable): raise [vehicle] endurance_s, lower max_steps_per_sample, or take "
+                   "off nearer")
+    need, most = e["batteries_needed"], mission.vehicle.max_sorties
+    if need > most:
+        out.append(f"the worst case {e['worst_case_time_s']:.0f} s needs {need} batteries of "
+                   f"{e['usable_s']:.0f} s usable, over [vehicle] max_sorties = {most}")
+    return out
 
 
 def _print(doc: dict[str, Any], out: Path) -> None:
@@ -191,7 +232,20 @@ def _print(doc: dict[str, Any], out: Path) -> None:
         f"({e['search_s_per_cell']:.0f} s search + {e['found_s_per_cell']:.0f} s on found "
         f"per cell); usable {e['usable_s']:.0f} s -> {fit}",
     ]
+    lines.append(f"batteries    {e['batteries_needed']} (worst case / usable, before the tour "
+                 f"is split into sorties); at most {doc['limits_max_sorties']}")
     lines += [f"skipped      {sk['label']}: {sk['reason']} ({sk['area_m2']:.0f} m²)"
               for sk in doc["skipped"]]
+    lines += [f"note         {n}" for n in doc["boundary_notes"]]
+    fd = doc["fence"]
+    label = {"px4": "PX4", "ardupilot": "ArduPilot"}[fd["autopilot"]]
+    if "error" in fd:
+        lines.append(f"WARNING      the fence cannot be made for {label} (limit {fd['limit']} "
+                     f"vertices): {fd['error']}")
+    elif fd["simplified"]:
+        lines.append(f"WARNING      the field's {fd['field_vertices']} vertices are over "
+                     f"{label}'s fence limit of {fd['limit']}: the fence (plan.plan, "
+                     f"--upload-fence) is simplified to {fd['vertices']} vertices, up to "
+                     f"{fd['outside_field_m']:.1f} m outside the field (dashed in plan.png)")
     lines.append(f"wrote        {out}/plan.plan, plan.geojson, plan.kml, plan.png, plan.json")
     print("\n".join(lines))

@@ -107,9 +107,40 @@ def run(args: argparse.Namespace) -> int:
         dest = dest / f"{hit.name}.toml"
     if dest.exists() and not args.force:
         raise ConfigError(f"{dest} exists; add --force to overwrite it")
+    # the files the mission names, beside the copy where it will look for them
+    extra = [(src, dest.parent / rel) for rel, src in mission_files(hit.path)]
+    for src, to in extra:
+        if to.exists() and not args.force and to.read_bytes() != src.read_bytes():
+            raise ConfigError(f"{to} exists and differs from the shipped {src.name}; add "
+                              "--force to overwrite it")
     try:
         shutil.copyfile(hit.path, dest)
+        for src, to in extra:
+            to.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, to)
     except OSError as exc:
         raise ConfigError(f"cannot write {dest}: {exc.strerror or exc}") from exc
-    print(f"copied {hit.name} to {dest}; edit it, then `uav-soil fly --mission {dest}`")
+    also = "".join(f", {to}" for _, to in extra)
+    print(f"copied {hit.name} to {dest}{also}; edit it, then "
+          f"`uav-soil fly --mission {dest}`")
     return 0
+
+
+def mission_files(path: Path) -> list[tuple[Path, Path]]:
+    """The files a mission refers to by a path relative to itself (``[area] boundary``,
+    ``[sampling] zones``, ``[sim] map``; a Shapefile with its .shx, .dbf, .prj, .cpg), as
+    (that relative path, the file), those that exist."""
+    try:
+        doc = tomllib.loads(path.read_text("utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return []
+    out: list[tuple[Path, Path]] = []
+    for sec, key in (("area", "boundary"), ("sampling", "zones"), ("sim", "map")):
+        v = doc.get(sec, {}).get(key) if isinstance(doc.get(sec), dict) else None
+        if not isinstance(v, str) or not v or Path(v).is_absolute() or ".." in Path(v).parts:
+            continue
+        rels = [Path(v)]
+        if Path(v).suffix.lower() == ".shp":
+            rels += [Path(v).with_suffix(s) for s in (".shx", ".dbf", ".prj", ".cpg")]
+        out += [(r, path.parent / r) for r in rels if (path.parent / r).is_file()]
+    return out

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from pathlib import Path
 
 import jsonschema
 import pytest
 import shapely
 
-from tests.field.conftest import FIELDS, HOME
+from tests.field.conftest import FIELDS, HOME, lonlat_ring
 from uav_soil.cli import main
 from uav_soil.field import load_boundary
 from uav_soil.field.boundary import load_polygons
@@ -102,15 +103,42 @@ def test_zone_mission_plans_from_kml(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert doc["boundary"].endswith("demo-farm.kml")
 
 
-def test_plan_says_how_many_cells_fit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def _short(tmp_path: Path, endurance_s: float, extra: str = "") -> Path:
     text = (MISSIONS / "grid-sampling.toml").read_text().replace(
-        "endurance_s = 3000.0", "endurance_s = 900.0").replace(
+        "endurance_s = 3000.0", f"endurance_s = {endurance_s}{extra}").replace(
         'boundary = "fields/demo-farm.geojson"', f'boundary = "{FIELDS / "demo-farm.geojson"}"')
     m = tmp_path / "short.toml"
     m.write_text(text)
-    assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 0
-    out = capsys.readouterr().out
-    assert "DOES NOT FIT" in out and "cells fit" in out
+    return m
+
+
+def test_a_plan_that_does_not_fit_the_endurance_is_exit_2_with_the_batteries_it_needs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # issue 19: `plan` exited 0 when the plan did not fit the endurance
+    m = _short(tmp_path, 900.0)
+    assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
+    cap = capsys.readouterr()
+    assert "DOES NOT FIT" in cap.out and "cells fit" in cap.out
+    doc = json.loads((tmp_path / "o" / "plan.json").read_text())  # the files are written
+    e = doc["endurance"]
+    assert e["batteries_needed"] == math.ceil(e["worst_case_time_s"] / e["usable_s"]) == 3
+    assert "needs 3 batteries" in cap.err and "max_sorties = 1" in cap.err
+    assert len(cap.err.strip().splitlines()) == 1
+    # the same job allowed three batteries can be done
+    m = _short(tmp_path, 900.0, "\nmax_sorties = 3")
+    assert main(["plan", str(m), "--out", str(tmp_path / "p")]) == 0
+    assert "batteries    3" in capsys.readouterr().out
+
+
+def test_a_cell_no_battery_can_reach_is_exit_2_naming_it(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:
+    m = _short(tmp_path, 200.0, "\nmax_sorties = 1000")
+    assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    doc = json.loads((tmp_path / "o" / "plan.json").read_text())
+    far = doc["endurance"]["unreachable_cells"]
+    assert far and f"{len(far)} cells ({far[0]}" in err and "within one battery" in err
 
 
 def test_a_protocol_the_field_cannot_hold_is_exit_2_naming_the_mission(
@@ -137,3 +165,56 @@ def test_plan_takes_a_shipped_missions_name_as_fly_does(tmp_path: Path,
     assert main(["plan", "no-such-mission", "--out", str(tmp_path / "q")]) == 2
     err = capsys.readouterr().err
     assert "no-such-mission" in err and "uav-soil missions" in err
+
+
+@pytest.mark.parametrize(("autopilot", "limit"), [("px4", 64), ("ardupilot", 60)])
+def test_plan_warns_when_the_fence_is_simplified_and_writes_the_simplified_fence(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], autopilot: str, limit: int
+        ) -> None:
+    # issue 19: a 3,200-vertex fence went into plan.plan without a word
+    ring = [(150.0 * math.sin(2 * math.pi * k / 3200) * (1 + 0.02 * math.sin(k)),
+             150.0 * math.cos(2 * math.pi * k / 3200)) for k in range(3200)]
+    (tmp_path / "round.geojson").write_text(json.dumps(
+        {"type": "Feature", "properties": {}, "geometry": {
+            "type": "Polygon", "coordinates": [lonlat_ring(ring)]}}))
+    text = (MISSIONS / "grid-sampling.toml").read_text().replace(
+        'boundary = "fields/demo-farm.geojson"', 'boundary = "round.geojson"').replace(
+        "endurance_s = 3000.0", "endurance_s = 3000.0\nmax_sorties = 10")
+    m = tmp_path / "round.toml"
+    m.write_text(text)
+    out = tmp_path / "o"
+    assert main(["plan", str(m), "--out", str(out), "--autopilot", autopilot]) == 0
+    printed = capsys.readouterr().out
+    assert "WARNING" in printed and "3200 vertices" in printed and f"limit of {limit}" in printed
+    fence = json.loads((out / "plan.json").read_text())["fence"]
+    assert fence["simplified"] and fence["vertices"] <= limit
+    polys = json.loads((out / "plan.plan").read_text())["geoFence"]["polygons"]
+    assert sum(len(p["polygon"]) for p in polys) == fence["vertices"] <= limit
+    # the demo farm fits as it is: no warning, the fence is the field
+    assert main(["plan", "grid-sampling", "--out", str(tmp_path / "d")]) == 0
+    assert "WARNING" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["grid-sampling", "zone-sampling"])
+def test_missions_copy_brings_the_field_files_so_the_next_command_works(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        name: str) -> None:
+    # issue 19: `missions --copy grid-sampling` wrote the mission without its field file
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "work").mkdir()
+    assert main(["missions", "--copy", name, "--to", "work"]) == 0
+    copied = tmp_path / "work" / f"{name}.toml"
+    field = next((tmp_path / "work" / "fields").iterdir())
+    assert field.read_bytes() == (FIELDS / field.name).read_bytes()
+    assert "fields/" in capsys.readouterr().out
+    assert main(["plan", str(copied), "--out", str(tmp_path / "p")]) == 0
+    doc = json.loads((tmp_path / "p" / "plan.json").read_text())
+    assert Path(doc["boundary"]).resolve() == field.resolve()
+    # an edited field file is never overwritten without --force
+    field.write_text(field.read_text().replace("8.54", "8.55", 1))
+    assert main(["missions", "--copy", name, "--to", "work", "--force"]) == 0
+    assert field.read_bytes() == (FIELDS / field.name).read_bytes()
+    field.write_text("edited")
+    (tmp_path / "work" / f"{name}.toml").unlink()
+    assert main(["missions", "--copy", name, "--to", "work"]) == 2
+    assert "differs" in capsys.readouterr().err and field.read_text() == "edited"

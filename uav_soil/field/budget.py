@@ -4,7 +4,9 @@ Pure arithmetic on a :class:`~uav_soil.field.sampling.SamplingPlan`: take-off, t
 legs at cruise speed, per cell the worst-case search (every step used) and the found action,
 and the way home. Like the single-search ``plan_summary`` of the agent, the mission is refused
 when the worst case does not fit the usable endurance; here the answer also says how many
-cells (in tour order) do fit.
+cells (in tour order) do fit, how many batteries the whole worst case needs
+(``ceil(worst case / usable)``, an estimate until the tour is split into sorties) and which
+cells no single battery can reach and sample.
 """
 
 from __future__ import annotations
@@ -61,6 +63,12 @@ def endurance_check(plan: SamplingPlan, budget: SamplingBudget) -> dict[str, Any
     fits = cum <= budget.usable_s
     k_fit = int(np.argmin(fits)) if not fits.all() else n
     worst = float(cum[-1]) if n else budget.takeoff_s + budget.landing_s
+    # a cell alone, flown from home and back on a full battery: past usable_s no split of the
+    # tour into sorties can sample it
+    alone = (budget.takeoff_s + 2.0 * back + per_cell + budget.landing_s) if n else back
+    unreachable = [plan.cells[i].label for i in np.flatnonzero(alone > budget.usable_s)]
+    # the estimate the sortie splitter will replace: each battery flies the worst case's share
+    batteries = math.ceil(worst / budget.usable_s) if budget.usable_s > 0 else 0
     return {
         "cells": n,
         "skipped": len(plan.skipped),
@@ -72,5 +80,7 @@ def endurance_check(plan: SamplingPlan, budget: SamplingBudget) -> dict[str, Any
         "usable_s": budget.usable_s,
         "fits_endurance": bool(n and fits.all()),
         "cells_that_fit": k_fit,
+        "batteries_needed": batteries,
+        "unreachable_cells": unreachable,
     }
 

@@ -34,9 +34,10 @@ def _add(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
 
 
 def plot_plan(plan: SamplingPlan, path: str | Path, *, title: str = "",
-              basemap: Any = None) -> None:
+              basemap: Any = None, fence: Any = None) -> None:
     """Draw the plan to a PNG, over ``basemap`` (a placed basemap of the mission view:
-    ``image_bgra``, ``east_min_m``, ``north_max_m``, ``width_m``, ``height_m``) if given."""
+    ``image_bgra``, ``east_min_m``, ``north_max_m``, ``width_m``, ``height_m``) if given;
+    ``fence`` (:class:`~uav_soil.field.geometry.FenceRings`): the simplified fence, dashed."""
     fig = Figure(figsize=(8, 8), dpi=110)
     ax = fig.add_subplot()
     if basemap is not None:
@@ -54,6 +55,11 @@ def plot_plan(plan: SamplingPlan, path: str | Path, *, title: str = "",
                     xytext=(2, 2), textcoords="offset points", zorder=6)
     for s in plan.skipped:
         _add(ax, s.polygon, fc="#bbbbbb", ec="#777777", lw=0.6, hatch="//", zorder=3)
+    if fence is not None:
+        for k, ring in enumerate((fence.inclusion_ne, *fence.exclusions_ne)):
+            ne = [*ring, ring[0]]
+            ax.plot([e for _, e in ne], [n for n, _ in ne], "--", color="#6a1b9a", lw=1.0,
+                    zorder=4, label=f"fence, {fence.vertex_count} vertices" if k == 0 else None)
     pts = [plan.legs[0][0]] + [p for leg in plan.legs for p in leg[1:]]
     ax.plot([e for _, e in pts], [n for n, _ in pts], "-", color="#c0392b", lw=1.0,
             zorder=4, label=f"tour {plan.tour_length_m:.0f} m")

@@ -24,7 +24,7 @@ import shapely
 from shapely import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from uav_soil.field.geometry import polygon_parts
+from uav_soil.field.geometry import FenceRings, polygon_parts
 from uav_soil.field.sampling import SamplingPlan
 from uav_soil.frames import LocalFrame
 
@@ -262,16 +262,24 @@ def _item(seq: int, command: int, lat: float, lon: float, alt_m: float,
 
 
 def qgc_plan(plan: SamplingPlan, frame: LocalFrame, *, height_m: float, hover_speed_m_s: float,
-             firmware_type: int = 12, vehicle_type: int = 2) -> dict[str, Any]:
+             firmware_type: int = 12, vehicle_type: int = 2,
+             fence: FenceRings | None = None) -> dict[str, Any]:
     """A QGroundControl Plan: the field as the inclusion fence and each hole as an exclusion
     fence; take-off, then a waypoint at every sample point (and at the in-field turns between
     them, so the route QGroundControl draws stays inside the fence), then return to launch.
     ``firmware_type`` is MAV_AUTOPILOT (12 PX4, 3 ArduPilot), ``vehicle_type`` MAV_TYPE
-    (2 quadrotor)."""
-    field_ll = geometry_lonlat(plan.shape.polygon, frame)
-    assert isinstance(field_ll, Polygon)
-    fences = [_fence_polygon(field_ll.exterior, True)]
-    fences += [_fence_polygon(h, False) for h in field_ll.interiors]
+    (2 quadrotor). ``fence``: the field as simplified to the autopilot's vertex limit
+    (:func:`~uav_soil.field.geometry.fence_rings`), else the field as it is."""
+    if fence is not None:
+        def ring_ll(ring_ne: Any) -> Any:
+            return geometry_lonlat(Polygon([(e, n) for n, e in ring_ne]), frame).exterior
+        fences = [_fence_polygon(ring_ll(fence.inclusion_ne), True)]
+        fences += [_fence_polygon(ring_ll(r), False) for r in fence.exclusions_ne]
+    else:
+        field_ll = geometry_lonlat(plan.shape.polygon, frame)
+        assert isinstance(field_ll, Polygon)
+        fences = [_fence_polygon(field_ll.exterior, True)]
+        fences += [_fence_polygon(h, False) for h in field_ll.interiors]
     h = frame.home
     alt = round(float(height_m), 3)
     items = [_item(1, MAV_CMD_NAV_TAKEOFF, h.lat_deg, h.lon_deg, alt)]
