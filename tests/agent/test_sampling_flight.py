@@ -24,6 +24,7 @@ import pytest
 
 from tests.agent.conftest import REPO, fly_cmd, pid_alive, run_fly
 from uav_soil.agent._mission import load_mission
+from uav_soil.agent._sampling import COLUMNS
 from uav_soil.frames import GeoPoint, LocalFrame
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -68,6 +69,12 @@ def _mission(tmp: Path, *, on_found: str = "land", endurance_s: float = 3000.0,
     return p
 
 
+def _visited(out: Path) -> list[dict]:
+    """The features of samples.geojson whose cell was flown."""
+    feats = json.loads((out / "samples.geojson").read_text())["features"]
+    return [f for f in feats if f["properties"]["status"] not in ("pending", "not_visited")]
+
+
 def _summary(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
@@ -94,9 +101,10 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["status"] == "sampled" and s["autopilot"] == autopilot
-    assert s["sampling"] | {"files": None} == {
+    assert s["sampling"] | {"files": None, "job_date": None} == {
         "scheme": "grid", "cells": 3, "sampled": 2, "not_found": 1, "not_visited": 0,
-        "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2, "files": None}
+        "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2, "files": None,
+        "job_date": None}
     counters = s["sim"]["final"]["counters"]
     assert counters["setpoints_out_of_fence"] == counters["setpoints_nonfinite"] == 0
     if autopilot == "px4":  # ArduPilot refuses the stream on the ground and in LAND
@@ -106,34 +114,48 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert s["sim"]["final"]["mode"] == "RTL"  # the end of the tour
     assert "2 of 3 cells sampled, 1 not found" in r.stdout
 
-    # samples.geojson: one point per cell, in tour order, inside the field
+    # samples.geojson: one feature per cell, in tour order; a point where it was sampled
     doc = json.loads((out / "samples.geojson").read_text())
     assert doc["type"] == "FeatureCollection"
     feats = doc["features"]
     assert [f["properties"]["id"] for f in feats] == [1, 2, 3]
     shape = mission.area.shape
     by_status: dict[str, list[dict]] = {}
+    today = s["sampling"]["job_date"].replace("-", "")
     for f in feats:
         p = f["properties"]
+        assert p["sample_id"] == f"grid-sampling-{today}-{p['cell']}"
+        assert shape.contains(*_local(p["planned_lat"], p["planned_lon"]))
+        assert {"cell", "status", "time_utc", "camera_height_m", "soil_fraction", "steps",
+                "in_soil", "notes", "planned_lat", "planned_lon", "offset_m", "cores",
+                "depth_cm", "field", "operator"} <= set(p)
+        assert p["time_utc"].endswith("Z") and 1 <= p["steps"] <= 25
+        by_status.setdefault(p["status"], []).append(p)
+        if p["status"] != "sampled":
+            continue
         assert f["geometry"]["type"] == "Point"
         lon, lat = f["geometry"]["coordinates"]
         assert (p["lat"], p["lon"]) == (lat, lon)
         n, e = _local(lat, lon)
         assert shape.contains(n, e, mission.area.geofence_margin_m - 0.6), (n, e)
         assert abs(n - p["north_m"]) < 0.05 and abs(e - p["east_m"]) < 0.05
-        assert {"cell", "status", "time_utc", "height_m", "soil_fraction", "steps",
-                "in_soil", "reason"} <= set(p)
-        assert p["time_utc"].endswith("Z") and 1 <= p["steps"] <= 25
-        by_status.setdefault(p["status"], []).append(p)
+        pn, pe = _local(p["planned_lat"], p["planned_lon"])
+        assert p["offset_m"] == pytest.approx(math.hypot(n - pn, e - pe), abs=0.05)
+        assert p["cores"] == 1
     assert len(by_status["sampled"]) == 2 and len(by_status["not_found"]) == 1
     for p in by_status["sampled"]:
         assert p["in_soil"] is True and p["soil_fraction"] > 0.9
         assert abs(p["north_m"]) < 10 and abs(abs(p["east_m"]) - 40) < 10  # on a patch
-        assert p["reason"] == "found; landed"
+        assert p["notes"] == "found; landed"
     empty = by_status["not_found"][0]
-    assert -20.0 < empty["east_m"] < 20.0  # the middle cell
-    assert empty["steps"] == 25 and empty["in_soil"] is False
-    assert empty["reason"].startswith("truncated: no image with > 90 % soil")
+    # issue 19: a sample never taken had coordinates; now only its planned point
+    assert -20.0 < _local(empty["planned_lat"], empty["planned_lon"])[1] < 20.0  # the middle
+    assert feats[[f["properties"]["status"] for f in feats].index("not_found")][
+        "geometry"] is None
+    assert all(empty[k] is None for k in ("lat", "lon", "north_m", "east_m", "offset_m",
+                                          "in_soil"))
+    assert empty["steps"] == 25 and empty["cores"] == 0
+    assert empty["notes"].startswith("truncated: no image with > 90 % soil")
 
     # the flight went on after the cell without soil
     ev = _events(out)
@@ -150,15 +172,24 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
         rows = list(csv.DictReader(fh))
     assert [int(x["id"]) for x in rows] == [1, 2, 3]
     assert [x["status"] for x in rows] == [f["properties"]["status"] for f in feats]
-    assert {"id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
-            "steps", "in_soil"} <= set(rows[0])
-    assert float(rows[0]["lat"]) == pytest.approx(feats[0]["properties"]["lat"], abs=1e-9)
+    assert list(rows[0]) == list(COLUMNS)
+    for x, f in zip(rows, feats, strict=True):
+        if f["properties"]["lat"] is None:
+            assert x["lat"] == x["lon"] == x["offset_m"] == "" and x["planned_lat"]
+        else:
+            assert float(x["lat"]) == pytest.approx(f["properties"]["lat"], abs=1e-9)
+
+    # samples.gpx: every planned point, and the sampled ones, as waypoints
+    gpx = ET.parse(out / "samples.gpx").getroot()
+    gns = {"g": "http://www.topografix.com/GPX/1/1"}
+    kinds = [w.findtext("g:type", namespaces=gns) for w in gpx.findall("g:wpt", gns)]
+    assert kinds.count("planned") == 3 and kinds.count("sampled") == 2
 
     # samples.kml: a placemark per sample named by its cell
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     kml = ET.parse(out / "samples.kml").getroot()
     names = [pm.findtext("k:name", namespaces=ns) for pm in kml.iter(f"{{{ns['k']}}}Placemark")]
-    assert names == [f["properties"]["cell"] for f in feats]
+    assert names == [f["properties"]["sample_id"] for f in feats if f["geometry"]]
 
     # cells.geojson: every cell with its status and polygon
     cells = json.loads((out / "cells.geojson").read_text())["features"]
@@ -173,8 +204,8 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
 def _wait_records(out: Path, n: int, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        p = out / "samples.csv"
-        if p.exists() and len(p.read_text().splitlines()) >= n + 1:
+        # the files are replaced one after the other: wait on the one read next
+        if (out / "samples.geojson").exists() and len(_visited(out)) >= n:
             return
         time.sleep(0.1)
     pytest.fail(f"fewer than {n} sample records within {timeout_s} s")
@@ -189,7 +220,7 @@ def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
                              cwd=REPO, start_new_session=True)
     try:
         _wait_records(out, 1, 120)
-        before = json.loads((out / "samples.geojson").read_text())["features"]
+        before = _visited(out)
         os.killpg(agent.pid, signal.SIGINT)
         _, err = agent.communicate(timeout=60)
     finally:
@@ -199,7 +230,7 @@ def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
     assert agent.returncode == 130, err
     s = _summary(out)
     assert s["status"] == "interrupted"
-    after = json.loads((out / "samples.geojson").read_text())["features"]
+    after = _visited(out)
     assert len(after) >= len(before) >= 1
     assert after[:len(before)] == before  # nothing taken back
     smp = s["sampling"]
@@ -209,7 +240,9 @@ def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
                 for c in json.loads((out / "cells.geojson").read_text())["features"]]
     assert statuses.count("not_visited") == smp["not_visited"]
     with (out / "samples.csv").open() as fh:
-        assert len(list(csv.DictReader(fh))) == len(after)
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 3  # every cell, once
+    assert [r["status"] for r in rows].count("not_visited") == smp["not_visited"]
     assert not any(p.name.endswith(".tmp") for p in out.iterdir())
     assert [e["mode"] for e in _events(out) if e["event"] == "mode_set"][-2:] == ["hold",
                                                                                  "rtl"]
@@ -299,9 +332,9 @@ def test_a_ground_station_taking_over_during_the_landing_to_sample_ends_the_flig
     assert smp["sampled"] == 0 and smp["found_action_not_done"] == 1
     assert smp["not_visited"] == 3 - len(ends) - 1
     # the sample found is on disk although its landing never completed
-    last = json.loads((out / "samples.geojson").read_text())["features"][-1]["properties"]
+    last = _visited(out)[-1]["properties"]
     assert last["cell"] == starts[-1] and last["status"] == "found"
-    assert last["reason"] == "found; land started"
+    assert last["notes"] == "found; land started"
     assert [e["mode"] for e in ev if e["event"] == "mode_set"][-1] == "land"  # nothing after
 
 
@@ -319,8 +352,9 @@ def test_the_shipped_zone_mission_flies_its_zones(tmp_path: Path) -> None:
     assert [f["properties"]["cell"] for f in feats] == [f"Z{i:02d}" for i in range(1, 6)]
     mission = load_mission(REPO / "uav_soil/missions/zone-sampling.toml")
     for f in feats:
-        n, e = _local(f["properties"]["lat"], f["properties"]["lon"])
-        assert mission.area.shape.contains(n, e), (n, e)
+        if f["properties"]["status"] == "sampled":
+            n, e = _local(f["properties"]["lat"], f["properties"]["lon"])
+            assert mission.area.shape.contains(n, e), (n, e)
 
 
 def test_pause_holds_in_a_transit_between_cells(tmp_path: Path, mqtt_broker: Any) -> None:

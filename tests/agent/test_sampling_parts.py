@@ -112,7 +112,11 @@ def test_the_record_is_complete_after_every_change(tmp_path: Path) -> None:
     log = SampleLog(tmp_path, plan, frame, world=None)
     cells = json.loads((tmp_path / "cells.geojson").read_text())["features"]
     assert [c["properties"]["status"] for c in cells] == ["pending"] * len(plan.cells)
-    assert json.loads((tmp_path / "samples.geojson").read_text())["features"] == []
+    # every cell has its row from the start, with its planned point only
+    first = json.loads((tmp_path / "samples.geojson").read_text())["features"]
+    assert len(first) == len(plan.cells)
+    assert all(f["geometry"] is None and f["properties"]["status"] == "pending"
+               for f in first)
     c = plan.cells[0]
     g = frame.to_geodetic(c.north_m, c.east_m)
     log.add(SampleRecord(id=1, cell=c.label, status="sampled", lat=g.lat_deg, lon=g.lon_deg,
@@ -120,7 +124,8 @@ def test_the_record_is_complete_after_every_change(tmp_path: Path) -> None:
                          steps=6, in_soil=None, north_m=c.north_m, east_m=c.east_m,
                          reason="found; landed"))
     feats = json.loads((tmp_path / "samples.geojson").read_text())["features"]
-    assert len(feats) == 1 and feats[0]["properties"]["cell"] == c.label
+    assert len(feats) == len(plan.cells) and feats[0]["properties"]["cell"] == c.label
+    assert feats[0]["geometry"]["type"] == "Point" and feats[1]["geometry"] is None
     assert "in_soil" not in feats[0]["properties"]  # not a simulation: no truth to give
     with (tmp_path / "samples.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -131,7 +136,7 @@ def test_the_record_is_complete_after_every_change(tmp_path: Path) -> None:
     assert sts == ["sampled"] + ["not_visited"] * (len(plan.cells) - 1)
     assert log.counts()["sampled"] == 1 and log.counts()["not_visited"] == len(plan.cells) - 1
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "cells.geojson", "samples.csv", "samples.geojson", "samples.kml"]
+        "cells.geojson", "samples.csv", "samples.geojson", "samples.gpx", "samples.kml"]
 
 
 def test_a_transit_from_the_margins_edge_goes_around_the_pond(tmp_path: Path) -> None:

@@ -142,3 +142,21 @@ def test_broken_shapefile_is_one_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="Shapefile") as ei:
         load_boundary(p)
     assert str(p) in str(ei.value)
+
+
+def test_plan_says_the_farmyard_became_a_hole(tmp_path: Path, capsys) -> None:
+    from uav_soil.cli import main
+    big = [(-150.0, -150.0), (-150.0, 150.0), (150.0, 150.0), (150.0, -150.0)]
+    yard = [(40.0, 40.0), (40.0, 100.0), (100.0, 100.0), (100.0, 40.0)]
+    (tmp_path / "farm.geojson").write_text(json.dumps(
+        _collection(_feature(big, "field 7"), _feature(yard, "farmyard"))))
+    text = (FIELDS.parent / "grid-sampling.toml").read_text().replace(
+        "fields/demo-farm.geojson", "farm.geojson").replace(
+        "endurance_s = 3000.0", "endurance_s = 3000.0\nmax_sorties = 10")
+    (tmp_path / "m.toml").write_text(text)
+    assert main(["plan", str(tmp_path / "m.toml"), "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "1 holes" in out and "8.64 ha" in out
+    assert 'note         features[1] "farmyard" lies inside features[0] "field 7"' in out
+    doc = json.loads((tmp_path / "o" / "plan.json").read_text())
+    assert len(doc["boundary_notes"]) == 1 and doc["field"]["holes"] == 1

@@ -178,8 +178,7 @@ def test_plan_warns_when_the_fence_is_simplified_and_writes_the_simplified_fence
         {"type": "Feature", "properties": {}, "geometry": {
             "type": "Polygon", "coordinates": [lonlat_ring(ring)]}}))
     text = (MISSIONS / "grid-sampling.toml").read_text().replace(
-        'boundary = "fields/demo-farm.geojson"', 'boundary = "round.geojson"').replace(
-        "endurance_s = 3000.0", "endurance_s = 3000.0\nmax_sorties = 10")
+        'boundary = "fields/demo-farm.geojson"', 'boundary = "round.geojson"')
     m = tmp_path / "round.toml"
     m.write_text(text)
     out = tmp_path / "o"

@@ -121,15 +121,18 @@ class FlightPlanner:
         if cell is None:
             self.waypoints = make_pattern(spec.pattern, self.patterns, center, self.bounds)
         else:
-            center, self.bounds = cell.center_px(self.res_m), cell.bounds_px(self.res_m)
+            # [sampling] max_offset_m: the search stays that close to the planned point
+            room = cell.search_room(mission.sampling.max_offset_m)
+            r = self.res_m
+            e0, n0, e1, n1 = room.bounds
+            center, self.bounds = cell.center_px(r), (e0 / r, -n1 / r, e1 / r, -n0 / r)
             self.patterns = fitted_patterns(center, self.bounds, spacing=float(cam.image_px),
                                             lissajous_a=s.lissajous_a,
                                             lissajous_b=s.lissajous_b)
-            r = self.res_m
-            cell_px = shapely.transform(cell.polygon, lambda xy: xy * np.array([1 / r, -1 / r]))
+            cell_px = shapely.transform(room, lambda xy: xy * np.array([1 / r, -1 / r]))
             self.waypoints = cell_waypoints(spec.pattern, self.patterns, center, self.bounds,
                                             cell_px)
-            self._cell_room = cell.polygon.intersection(a.shape.inset(a.geofence_margin_m))
+            self._cell_room = room.intersection(a.shape.inset(a.geofence_margin_m))
         self.policy = SearchPolicy(spec, center=center, bounds=self.bounds,
                                    footprint=self.footprint, patterns=self.patterns,
                                    heuristic=self.heuristic, waypoints=self.waypoints)

@@ -26,10 +26,12 @@ plan's ``skipped`` pieces).
 
 from __future__ import annotations
 
+import csv
 import datetime as dt
 import json
 import math
 import os
+import re
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -41,32 +43,43 @@ from uav_soil.agent._planner import FlightPlanner, Setpoint
 from uav_soil.agent._route import in_field_path, split_path
 from uav_soil.field.sampling import Cell, SamplingPlan
 from uav_soil.field.writers import (
+    GpxWaypoint,
     PointRecord,
     geometry_lonlat,
-    points_geojson,
     points_kml,
-    write_points_csv,
+    waypoints_gpx,
 )
-from uav_soil.frames import LocalFrame
+from uav_soil.frames import GeoPoint, LocalFrame
 
 if TYPE_CHECKING:
     from uav_soil.agent._flight import _Flight
+    from uav_soil.agent._mission import Mission
     from uav_soil.agent._sim import SimWorld
 
-__all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
+__all__ = ["COLUMNS", "FILES", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling",
+           "job_date_of", "sample_id"]
 
 HOVER_S = 3.0
 """``on_found = "hover"``: vehicle-clock seconds held over a sample before the next cell."""
 _HOVER_WALL_S = 60.0
 """Upper bound of that hold in wall seconds (a vehicle clock that does not advance)."""
-COLUMNS = ("id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
-           "steps", "in_soil", "north_m", "east_m", "reason")
-"""The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order."""
+COLUMNS = ("sample_id", "field", "farm", "crop", "operator", "date", "cell", "zone", "id",
+           "status", "planned_lat", "planned_lon", "lat", "lon", "offset_m", "depth_cm",
+           "cores", "time_utc", "steps", "soil_fraction", "camera_height_m", "in_soil",
+           "planned_north_m", "planned_east_m", "north_m", "east_m", "notes")
+"""The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order: one
+row per cell of the plan (one bag), documented in docs/sampling.md. ``lat``/``lon`` (and
+``north_m``/``east_m``, ``offset_m``) are the *sampled* point: empty for a cell whose sample
+was not taken, which keeps only its planned point."""
+FILES = ("samples.csv", "samples.geojson", "samples.kml", "samples.gpx", "cells.geojson")
+"""The record's files in the run folder, each replaced atomically after every change."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class SampleRecord:
-    """One visited cell: where its sample was taken, or why none was."""
+    """One visited cell: where its sample was taken, or why none was. The flight fills in
+    what it measured; :meth:`SampleLog.add` completes the rest from the plan and the mission
+    (the id, the planned point, the offset, who and where)."""
 
     id: int
     """The cell's position in the tour (1-based)."""
@@ -75,52 +88,117 @@ class SampleRecord:
     status: str
     """``sampled``, ``not_found``, or ``found`` (soil found, the on_found action not
     completed: the flight ended during it)."""
-    lat: float
+    lat: float | None
     """WGS84 latitude of the sample, degrees: the vehicle's own GLOBAL_POSITION_INT over the
-    found point (at touchdown for a landing); ``not_found``: the best image's position."""
-    lon: float
-    """WGS84 longitude, degrees."""
+    found point (at touchdown for a landing); None when no sample was taken."""
+    lon: float | None
+    """WGS84 longitude, degrees; None when no sample was taken."""
     time_utc: str
     """When the record was made, ISO 8601 UTC."""
     height_m: float
-    """Height above home of the capture, metres."""
+    """Height above home of the camera at the capture, metres (not a depth: the column is
+    ``camera_height_m``)."""
     soil_fraction: float
     """Soil share of the image (``not_found``: the best image of the cell)."""
     steps: int
     """Images taken in this cell."""
     in_soil: bool | None
     """Simulation only: the simulator's truth under the point (None on a real flight)."""
-    north_m: float
-    """Local position, metres north of home."""
-    east_m: float
-    """Local position, metres east of home."""
+    north_m: float | None
+    """Local position of the sample, metres north of home (None: not taken)."""
+    east_m: float | None
+    """Local position of the sample, metres east of home (None: not taken)."""
     reason: str
-    """``found`` (with the on_found action), or why the cell has no sample."""
+    """``found`` (with the on_found action), or why the cell has no sample (the ``notes``
+    column)."""
+    sample_id: str = ""
+    """The bag's id, ``[sampling] sample_id`` filled in (``demo-farm-20261222-G003``)."""
+    field: str = ""
+    """``[mission] field``."""
+    farm: str = ""
+    """``[mission] farm``."""
+    crop: str = ""
+    """``[mission] crop``."""
+    operator: str = ""
+    """``[mission] operator`` or ``fly --operator``."""
+    date: str = ""
+    """The job's date (UTC, ISO ``2026-12-22``): the day it started, kept by a resume."""
+    zone: str = ""
+    """The management zone's name (a ``[sampling] zones`` file), else ''."""
+    planned_lat: float | None = None
+    """WGS84 latitude of the cell's planned point (where its search starts), degrees."""
+    planned_lon: float | None = None
+    """WGS84 longitude of the planned point, degrees."""
+    planned_north_m: float | None = None
+    """The planned point, metres north of home."""
+    planned_east_m: float | None = None
+    """The planned point, metres east of home."""
+    offset_m: float | None = None
+    """Horizontal distance from the planned point to the sampled one, metres (None: not
+    taken)."""
+    depth_cm: float | None = None
+    """``[sampling] depth_cm``."""
+    cores: int = 0
+    """Soil cores in the bag (0 when no sample was taken)."""
+
+
+def sample_id(pattern: str, *, field: str, farm: str, date: str, cell: str, zone: str) -> str:
+    """A bag's id from the ``[sampling] sample_id`` pattern; each part is reduced to letters,
+    digits, ``.``, ``_`` and ``-`` (a label, a file name and a LIMS field all take it) and the
+    date is ``YYYYMMDD``."""
+    def slug(text: str) -> str:
+        out = re.sub(r"[^A-Za-z0-9._-]+", "-", text.strip()).strip("-")
+        return out or "x"
+    return pattern.format(field=slug(field), farm=slug(farm), date=date.replace("-", ""),
+                          cell=slug(cell), zone=slug(zone or cell))
+
+
+def job_date_of(run_dir: Path) -> str | None:
+    """The job date a run folder's ``samples.csv`` holds (what a resume continues with),
+    None when there is none."""
+    try:
+        with (run_dir / "samples.csv").open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                if re.fullmatch(r"\d{4}-\d{2}-\d{2}", row.get("date") or ""):
+                    return str(row["date"])
+    except (OSError, csv.Error, UnicodeDecodeError):
+        return None
+    return None
 
 
 class SampleLog:
     """The record of a sampling flight, on disk after every change."""
 
     def __init__(self, run_dir: Path, plan: SamplingPlan, frame: LocalFrame,
-                 world: SimWorld | None) -> None:
+                 world: SimWorld | None, *, mission: Mission | None = None,
+                 job_date: str | None = None) -> None:
         self.run_dir = run_dir
         self.plan = plan
         self.frame = frame
         self.world = world
+        self.mission = mission
+        self.job_date = job_date or job_date_of(run_dir) or dt.datetime.now(dt.UTC).date(
+            ).isoformat()
         self.records: list[SampleRecord] = []
         self.status: dict[int, str] = {c.id: "pending" for c in plan.cells}
+        self._cells = {c.id: c for c in plan.cells}
         self.write()
 
-    def add(self, rec: SampleRecord) -> None:
+    def add(self, rec: SampleRecord) -> SampleRecord:
+        """Record a visited cell (completed, see :meth:`complete`); returns what was written."""
+        rec = self.complete(rec)
         self.records.append(rec)
         self.status[rec.id] = rec.status
         self.write()
+        return rec
 
-    def replace_last(self, rec: SampleRecord) -> None:
+    def replace_last(self, rec: SampleRecord) -> SampleRecord:
         """The last record, completed (its on_found action done)."""
+        rec = self.complete(rec)
         self.records[-1] = rec
         self.status[rec.id] = rec.status
         self.write()
+        return rec
 
     def close(self) -> None:
         """The flight is over: cells never reached are ``not_visited``."""
@@ -128,6 +206,45 @@ class SampleLog:
             if st == "pending":
                 self.status[k] = "not_visited"
         self.write()
+
+    def complete(self, rec: SampleRecord) -> SampleRecord:
+        """``rec`` with the id, the mission's names, the planned point and the offset; the
+        sampled position is dropped when no sample was taken (``not_found``)."""
+        base = self._row(self._cells[rec.id], rec.status)
+        taken = rec.status in ("sampled", "found") and rec.lat is not None \
+            and rec.lon is not None
+        offset = None
+        if taken:
+            assert rec.lat is not None and rec.lon is not None
+            n, e, _ = self.frame.to_ned(GeoPoint(rec.lat, rec.lon, self.frame.home.alt_m))
+            offset = round(math.hypot(n - base.planned_north_m, e - base.planned_east_m), 2)
+        return replace(
+            rec, sample_id=base.sample_id, field=base.field, farm=base.farm, crop=base.crop,
+            operator=base.operator, date=base.date, zone=base.zone,
+            planned_lat=base.planned_lat, planned_lon=base.planned_lon,
+            planned_north_m=base.planned_north_m, planned_east_m=base.planned_east_m,
+            depth_cm=base.depth_cm, offset_m=offset,
+            cores=(rec.cores or 1) if rec.status == "sampled" else 0,
+            lat=rec.lat if taken else None, lon=rec.lon if taken else None,
+            north_m=rec.north_m if taken else None, east_m=rec.east_m if taken else None)
+
+    def _row(self, c: Cell, status: str) -> Any:
+        """A record of cell ``c`` with only what the plan and the mission say."""
+        m = self.mission
+        name = (m.field_name or m.name) if m is not None else "field"
+        pattern = m.sampling.sample_id if m is not None else "{field}-{date}-{cell}"
+        g = self.frame.to_geodetic(c.north_m, c.east_m)
+        return SampleRecord(
+            id=c.id, cell=c.label, status=status, lat=None, lon=None, time_utc="",
+            height_m=math.nan, soil_fraction=math.nan, steps=0, in_soil=None, north_m=None,
+            east_m=None, reason="", zone=c.zone, date=self.job_date,
+            sample_id=sample_id(pattern, field=name, farm=m.farm if m else "",
+                                date=self.job_date, cell=c.label, zone=c.zone),
+            field=name, farm=m.farm if m else "", crop=m.crop if m else "",
+            operator=m.operator if m else "", planned_lat=round(g.lat_deg, 8),
+            planned_lon=round(g.lon_deg, 8), planned_north_m=round(c.north_m, 3) + 0.0,
+            planned_east_m=round(c.east_m, 3) + 0.0,  # + 0.0: never "-0.0" in the file
+            depth_cm=m.sampling.depth_cm if m is not None else None)
 
     def counts(self) -> dict[str, Any]:
         """For ``summary.json``."""
@@ -139,18 +256,35 @@ class SampleLog:
                 "skipped": len(self.plan.skipped),
                 "samples_in_soil": sum(1 for r in self.records
                                        if r.status == "sampled" and r.in_soil),
-                "files": ["samples.geojson", "samples.csv", "samples.kml", "cells.geojson"]}
+                "job_date": self.job_date, "files": list(FILES)}
 
     # -- files ---------------------------------------------------------------------------
 
-    def _points(self) -> list[PointRecord]:
-        out = []
-        for r in self.records:
-            props = {k: v for k, v in asdict(r).items() if k not in ("lat", "lon")}
-            if self.world is None:
-                props.pop("in_soil")
-            out.append(PointRecord(lat_deg=r.lat, lon_deg=r.lon, properties=props))
-        return out
+    def rows(self) -> list[SampleRecord]:
+        """One record per cell of the plan in tour order: the visited cells' records, the
+        others with their planned point and status only."""
+        by_id = {r.id: r for r in self.records}
+        return [by_id.get(c.id) or self._row(c, self.status[c.id]) for c in self.plan.cells]
+
+    def _columns(self) -> list[str]:
+        return [c for c in COLUMNS if c != "in_soil" or self.world is not None]
+
+    def _props(self, r: SampleRecord) -> dict[str, Any]:
+        d = asdict(r)
+        d["camera_height_m"] = d.pop("height_m")
+        d["notes"] = d.pop("reason")
+        if r.status not in ("sampled", "found", "not_found"):  # never visited
+            d["time_utc"] = d["steps"] = d["soil_fraction"] = d["camera_height_m"] = None
+        return {k: (None if isinstance(d.get(k), float) and not math.isfinite(d[k])
+                    else d.get(k)) for k in self._columns()}
+
+    def _samples_geojson(self) -> dict[str, Any]:
+        feats = []
+        for r in self.rows():
+            geom = ({"type": "Point", "coordinates": [r.lon, r.lat]}
+                    if r.lat is not None and r.lon is not None else None)  # not taken: none
+            feats.append({"type": "Feature", "geometry": geom, "properties": self._props(r)})
+        return {"type": "FeatureCollection", "features": feats}
 
     def _cells_geojson(self) -> dict[str, Any]:
         feats = []
@@ -159,8 +293,10 @@ class SampleLog:
             g = json.loads(_geojson(geometry_lonlat(c.polygon, self.frame)))
             r = by_id.get(c.id)
             feats.append({"type": "Feature", "geometry": g, "properties": {
-                "id": c.id, "cell": c.label, "status": self.status[c.id],
-                "area_m2": round(c.area_m2, 1), "reason": r.reason if r else None}})
+                "id": c.id, "cell": c.label, "zone": c.zone or None,
+                "status": self.status[c.id], "area_m2": round(c.area_m2, 1),
+                "reason": r.reason if r else None,
+                "sample_id": r.sample_id if r else None}})
         for s in self.plan.skipped:
             g = json.loads(_geojson(geometry_lonlat(s.polygon, self.frame)))
             feats.append({"type": "Feature", "geometry": g, "properties": {
@@ -168,15 +304,41 @@ class SampleLog:
                 "area_m2": round(float(s.polygon.area), 1), "reason": s.reason}})
         return {"type": "FeatureCollection", "features": feats}
 
+    def _gpx(self) -> str:
+        wpts = []
+        for r in self.rows():
+            assert r.planned_lat is not None and r.planned_lon is not None
+            wpts.append(GpxWaypoint(lat_deg=r.planned_lat, lon_deg=r.planned_lon,
+                                    name=f"{r.sample_id} planned", kind="planned",
+                                    description=f"cell {r.cell}: {r.status}"))
+            if r.lat is not None and r.lon is not None:
+                wpts.append(GpxWaypoint(
+                    lat_deg=r.lat, lon_deg=r.lon, name=r.sample_id, kind="sampled",
+                    time_utc=r.time_utc, description=f"cell {r.cell}: {r.status}, "
+                    f"{r.offset_m} m from the planned point"))
+        return waypoints_gpx(wpts, name=f"samples {self.job_date}")
+
     def write(self) -> None:
-        pts = self._points()
-        cols = [c for c in COLUMNS if c not in ("lat", "lon")
-                and (c != "in_soil" or self.world is not None)]
-        _atomic(self.run_dir / "samples.geojson",
-                lambda p: p.write_text(json.dumps(points_geojson(pts), indent=1) + "\n"))
-        _atomic(self.run_dir / "samples.csv", lambda p: write_points_csv(p, pts, cols))
+        rows = self.rows()
+        cols = self._columns()
+        pts = [PointRecord(lat_deg=r.lat, lon_deg=r.lon, properties={
+            "label": r.sample_id, **self._props(r)}) for r in rows
+            if r.lat is not None and r.lon is not None]
+
+        def csv_file(p: Path) -> None:
+            with p.open("w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(cols)
+                for r in rows:
+                    props = self._props(r)
+                    w.writerow(["" if props[c] is None else props[c] for c in cols])
+
+        _atomic(self.run_dir / "samples.csv", csv_file)
+        _atomic(self.run_dir / "samples.geojson", lambda p: p.write_text(
+            json.dumps(self._samples_geojson(), indent=1) + "\n"))
         _atomic(self.run_dir / "samples.kml",
-                lambda p: p.write_text(points_kml(pts, "samples", label="cell")))
+                lambda p: p.write_text(points_kml(pts, "samples", label="label")))
+        _atomic(self.run_dir / "samples.gpx", lambda p: p.write_text(self._gpx()))
         _atomic(self.run_dir / "cells.geojson",
                 lambda p: p.write_text(json.dumps(self._cells_geojson(), indent=1) + "\n"))
 
@@ -269,23 +431,21 @@ async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.
 
 
 def _not_found_record(flight: _Flight, cell: Cell, caps: list[dict[str, float]],
-                      world: SimWorld | None, height_m: float) -> SampleRecord:
+                      _world: SimWorld | None, height_m: float) -> SampleRecord:
     """A cell whose budget ran out: where its best image was, and why there is no sample."""
-    m, frame = flight.m, flight.v.frame
-    assert frame is not None
+    m = flight.m
     best = max(caps, key=lambda c: c["soil_fraction"], default=None)
-    n, e = (best["north_m"], best["east_m"]) if best else (cell.north_m, cell.east_m)
-    g = frame.to_geodetic(n, e)
     text = (f"truncated: no image with > {100 * m.found.soil_fraction:.0f} % soil at level "
             f"<= {m.found.max_level} in {len(caps)} steps (sampling.max_steps_per_sample)")
     if best is not None:
-        text += f"; best {100 * best['soil_fraction']:.0f} % soil at level {best['level']:.0f}"
+        text += (f"; best {100 * best['soil_fraction']:.0f} % soil at level "
+                 f"{best['level']:.0f}, {best['north_m']:.1f} m N {best['east_m']:.1f} m E")
+    # no sample was taken: no sampled position (the record keeps the planned point only)
     return SampleRecord(
-        id=cell.id, cell=cell.label, status="not_found", lat=g.lat_deg, lon=g.lon_deg,
+        id=cell.id, cell=cell.label, status="not_found", lat=None, lon=None,
         time_utc=_utc_now(), height_m=round(best["height_m"], 3) if best else height_m,
         soil_fraction=round(best["soil_fraction"], 4) if best else 0.0, steps=len(caps),
-        in_soil=world.is_soil_ne(n, e) if world else None, north_m=round(n, 3),
-        east_m=round(e, 3), reason=text)
+        in_soil=None, north_m=None, east_m=None, reason=text)
 
 
 async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
@@ -297,7 +457,7 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
     await flight.take_off()
     v = flight.v
     assert v.frame is not None
-    log = SampleLog(run_dir, plan, v.frame, world)
+    log = SampleLog(run_dir, plan, v.frame, world, mission=m)
     flight.sampling = log
     band = m.altitude
     transit_h = band.altitude(band.start_level)

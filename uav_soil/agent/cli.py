@@ -108,6 +108,9 @@ def register(sub: Any) -> None:
                         "which defaults to [area] home")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="simulator flavour (default px4)")
+    p.add_argument("--operator", default=None, metavar="NAME",
+                   help="who flies, written in the sample record (default: the mission's "
+                        "[mission] operator)")
     p.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
                    help="with --sim: the simulator also talks to this ground station "
                         "(repeatable; QGroundControl, MAVProxy), which may take over")
@@ -259,6 +262,11 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.search.policy import MethodSpec
 
     mission = load_mission(_resolve_mission(args.mission))
+    if getattr(args, "operator", None) is not None:
+        who = str(args.operator).strip()
+        if not who or len(who) > 200 or any(ord(ch) < 32 for ch in who):
+            raise ConfigError(f"--operator must be 1-200 printable characters, got {who!r}")
+        mission = dataclasses.replace(mission, operator=who)
     if args.method:
         try:
             MethodSpec.parse(args.method)

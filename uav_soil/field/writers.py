@@ -28,10 +28,26 @@ from uav_soil.field.geometry import FenceRings, polygon_parts
 from uav_soil.field.sampling import SamplingPlan
 from uav_soil.frames import LocalFrame
 
-__all__ = ["KML_NS", "MAV_CMD_NAV_RETURN_TO_LAUNCH", "MAV_CMD_NAV_TAKEOFF",
-           "MAV_CMD_NAV_WAYPOINT", "PointRecord", "geometry_lonlat", "plan_geojson", "plan_kml",
-           "plan_schema", "points_geojson", "points_kml", "qgc_plan", "sample_points", "write_json",
-           "write_points_csv"]
+__all__ = [
+    "GPX_NS",
+    "KML_NS",
+    "MAV_CMD_NAV_RETURN_TO_LAUNCH",
+    "MAV_CMD_NAV_TAKEOFF",
+    "MAV_CMD_NAV_WAYPOINT",
+    "GpxWaypoint",
+    "PointRecord",
+    "geometry_lonlat",
+    "plan_geojson",
+    "plan_kml",
+    "plan_schema",
+    "points_geojson",
+    "points_kml",
+    "qgc_plan",
+    "sample_points",
+    "waypoints_gpx",
+    "write_json",
+    "write_points_csv",
+]
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 MAV_CMD_NAV_WAYPOINT = 16
@@ -51,6 +67,54 @@ class PointRecord:
     """WGS84 longitude, degrees."""
     properties: dict[str, Any] = field(default_factory=dict)
     """Column → value (str, int, float, bool or None); written in this order."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class GpxWaypoint:
+    """One GPX waypoint (``wpt``)."""
+
+    lat_deg: float
+    """WGS84 latitude, degrees."""
+    lon_deg: float
+    """WGS84 longitude, degrees."""
+    name: str
+    """What a handheld shows (the sample id)."""
+    kind: str = ""
+    """GPX ``type``: ``planned`` or ``sampled``."""
+    description: str = ""
+    """GPX ``desc``."""
+    time_utc: str = ""
+    """ISO 8601 UTC (GPX ``time``), '' for none."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lat_deg) and -90 <= self.lat_deg <= 90
+                and math.isfinite(self.lon_deg) and -180 <= self.lon_deg <= 180):
+            raise ValueError(f"waypoint {self.name!r}: bad position {self.lat_deg}, "
+                             f"{self.lon_deg}")
+
+
+GPX_NS = "http://www.topografix.com/GPX/1/1"
+"""The GPX 1.1 namespace."""
+
+
+def waypoints_gpx(waypoints: Iterable[GpxWaypoint], *, name: str) -> str:
+    """A GPX 1.1 document of waypoints (the planned and sampled points, for a handheld GPS or
+    a phone to walk to)."""
+    root = ET.Element("gpx", {"version": "1.1", "creator": "uav-soil", "xmlns": GPX_NS})
+    meta = ET.SubElement(root, "metadata")
+    ET.SubElement(meta, "name").text = name
+    for w in waypoints:
+        el = ET.SubElement(root, "wpt", {"lat": f"{w.lat_deg:.{_DIGITS}f}",
+                                         "lon": f"{w.lon_deg:.{_DIGITS}f}"})
+        if w.time_utc:  # the schema's order: time, name, desc, ..., type
+            ET.SubElement(el, "time").text = w.time_utc
+        ET.SubElement(el, "name").text = w.name
+        if w.description:
+            ET.SubElement(el, "desc").text = w.description
+        if w.kind:
+            ET.SubElement(el, "type").text = w.kind
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, "unicode") + "\n"
 
 
 def geometry_lonlat(geom: BaseGeometry, frame: LocalFrame) -> BaseGeometry:
