@@ -282,7 +282,7 @@ def test_sim_flies_a_field_of_ones_own_where_it_is(tmp_path: Path) -> None:
                 timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     field = _polygon_ne({"type": "Polygon", "coordinates": [_ring_lonlat(FIELD_NE)]})
-    feats = _samples(out)
+    feats = [f for f in _samples(out) if f["geometry"] is not None]  # the samples taken
     assert feats
     for f in feats:
         lon, lat = f["geometry"]["coordinates"]

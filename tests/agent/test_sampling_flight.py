@@ -97,7 +97,7 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     # PX4: with the field (and its pond) uploaded as the simulator's fence, which it enforces
     fence = ("--upload-fence",) if autopilot == "px4" else ()
     r = run_fly("--sim", "--autopilot", autopilot, *fence, "--mission", str(mission_path),
-                "--out", str(out), timeout=240)
+                "--out", str(out), "--operator", "A. Pilot", timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["status"] == "sampled" and s["autopilot"] == autopilot
@@ -125,6 +125,7 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     for f in feats:
         p = f["properties"]
         assert p["sample_id"] == f"grid-sampling-{today}-{p['cell']}"
+        assert p["operator"] == "A. Pilot" and p["field"] == "grid-sampling"
         assert shape.contains(*_local(p["planned_lat"], p["planned_lon"]))
         assert {"cell", "status", "time_utc", "camera_height_m", "soil_fraction", "steps",
                 "in_soil", "notes", "planned_lat", "planned_lon", "offset_m", "cores",

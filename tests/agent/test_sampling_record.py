@@ -24,6 +24,7 @@ from uav_soil.agent._sampling import (
     SampleRecord,
     _not_found_record,
     job_date_of,
+    load_records,
     sample_id,
 )
 from uav_soil.errors import MissionError
@@ -115,10 +116,18 @@ def test_ids_continue_across_a_resume_and_differ_across_days(tmp_path: Path) -> 
     first.add(_sampled(plan.cells[0]))
     ids = [r["sample_id"] for r in _rows(tmp_path)]
     assert job_date_of(tmp_path) == "2026-05-04"
-    # a resume the next day (a new log over the same run folder) keeps the job's date
-    again = SampleLog(tmp_path, plan, FRAME, None, mission=m)
-    assert again.job_date == "2026-05-04"
-    assert [r["sample_id"] for r in _rows(tmp_path)] == ids
+    # a resume the next day (a new log over the same run folder, with the records so far
+    # read back) keeps the job's date and the rows as they were
+    before = (tmp_path / "samples.csv").read_text()
+    kept = load_records(tmp_path)
+    assert [r.sample_id for r in kept] == [ids[0]]
+    resumed = SampleLog(tmp_path, plan, FRAME, None, mission=m, records=kept)
+    assert resumed.job_date == "2026-05-04"
+    assert (tmp_path / "samples.csv").read_text() == before
+    resumed.add(_sampled(plan.cells[1]))
+    rows = _rows(tmp_path)
+    assert [r["sample_id"] for r in rows] == ids and rows[1]["status"] == "sampled"
+    assert before.splitlines()[1] == (tmp_path / "samples.csv").read_text().splitlines()[1]
     other = tmp_path / "next-day"
     other.mkdir()
     SampleLog(other, plan, FRAME, None, mission=m, job_date="2026-05-05")

@@ -53,15 +53,15 @@ def test_zones_over_max_zone_ha_are_refused_saying_the_count_that_fits(tmp_path:
         sampling_plan(load_mission(p))
 
 
-def _zones_file(tmp_path: Path) -> Path:
+def _zones_file(tmp_path: Path, cuts: tuple[float, float] = (-60.0, 60.0)) -> Path:
     """Three management zones over the west, middle and east of the demo farm (bands of
     east_m), one of them reaching outside the field, and one wholly outside it."""
     def band(e0: float, e1: float) -> list[tuple[float, float]]:
         return [(-400.0, e0), (-400.0, e1), (400.0, e1), (400.0, e0)]
     feats = [{"type": "Feature", "properties": {"name": name},
               "geometry": {"type": "Polygon", "coordinates": [lonlat_ring(r)]}}
-             for name, r in (("low EC", band(-400, -60)), ("mid EC", band(-60, 60)),
-                             ("high EC", band(60, 400)), ("neighbour", band(2000, 2100)))]
+             for name, r in (("low EC", band(-400, cuts[0])), ("mid EC", band(*cuts)),
+                             ("high EC", band(cuts[1], 400)), ("neighbour", band(2000, 2100)))]
     p = tmp_path / "zones.geojson"
     p.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
     return p
@@ -77,9 +77,12 @@ def _zone_mission(tmp_path: Path, zones_line: str) -> Path:
     return p
 
 
-def test_zones_from_a_file_get_one_sample_each_with_the_zone_name(tmp_path: Path,
-                                                                   capsys) -> None:
-    _zones_file(tmp_path)
+# (-80, 40) and (-50, 70) put a zone's sample point on the inset's edge, where a rounding
+# made it "not reachable"
+@pytest.mark.parametrize("cuts", [(-60.0, 60.0), (-80.0, 40.0), (-50.0, 70.0)])
+def test_zones_from_a_file_get_one_sample_each_with_the_zone_name(
+        tmp_path: Path, capsys, cuts: tuple[float, float]) -> None:
+    _zones_file(tmp_path, cuts)
     m = load_mission(_zone_mission(tmp_path, 'zones = "zones.geojson"'))
     plan = sampling_plan(m)
     names = sorted(c.zone for c in plan.cells)

@@ -27,12 +27,14 @@ plan's ``skipped`` pieces).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as dt
 import json
 import math
 import os
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,6 +43,7 @@ import numpy as np
 
 from uav_soil.agent._planner import FlightPlanner, Setpoint
 from uav_soil.agent._route import in_field_path, split_path
+from uav_soil.errors import ConfigError
 from uav_soil.field.sampling import Cell, SamplingPlan
 from uav_soil.field.writers import (
     GpxWaypoint,
@@ -57,7 +60,7 @@ if TYPE_CHECKING:
     from uav_soil.agent._sim import SimWorld
 
 __all__ = ["COLUMNS", "FILES", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling",
-           "job_date_of", "sample_id"]
+           "job_date_of", "load_records", "sample_id"]
 
 HOVER_S = 3.0
 """``on_found = "hover"``: vehicle-clock seconds held over a sample before the next cell."""
@@ -166,12 +169,39 @@ def job_date_of(run_dir: Path) -> str | None:
     return None
 
 
+def load_records(run_dir: Path) -> list[SampleRecord]:
+    """The visited cells' records of a run folder's ``samples.geojson``, as written (what a
+    resumed job continues with: pass them to :class:`SampleLog` as ``records``)."""
+    try:
+        feats = json.loads((run_dir / "samples.geojson").read_text())["features"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{run_dir}: no readable samples.geojson ({exc})") from exc
+    names = {f.name for f in dataclasses.fields(SampleRecord)}
+    out = []
+    for f in feats:
+        p = dict(f.get("properties") or {})
+        if p.get("status") in ("pending", "not_visited", None):
+            continue
+        p["height_m"] = p.pop("camera_height_m", math.nan)
+        p["reason"] = p.pop("notes", "")
+        p.setdefault("in_soil", None)
+        for k in ("height_m", "soil_fraction"):
+            p[k] = math.nan if p.get(k) is None else p[k]
+        try:
+            out.append(SampleRecord(**{k: v for k, v in p.items() if k in names}))
+        except TypeError as exc:
+            raise ConfigError(f"{run_dir}/samples.geojson: a record without {exc}") from exc
+    return out
+
+
 class SampleLog:
-    """The record of a sampling flight, on disk after every change."""
+    """The record of a sampling flight, on disk after every change. ``records``: those of
+    the job so far (:func:`load_records`, a resume), kept as they are; ``job_date`` defaults
+    to the run folder's, else today (UTC)."""
 
     def __init__(self, run_dir: Path, plan: SamplingPlan, frame: LocalFrame,
                  world: SimWorld | None, *, mission: Mission | None = None,
-                 job_date: str | None = None) -> None:
+                 job_date: str | None = None, records: Sequence[SampleRecord] = ()) -> None:
         self.run_dir = run_dir
         self.plan = plan
         self.frame = frame
@@ -179,9 +209,13 @@ class SampleLog:
         self.mission = mission
         self.job_date = job_date or job_date_of(run_dir) or dt.datetime.now(dt.UTC).date(
             ).isoformat()
-        self.records: list[SampleRecord] = []
-        self.status: dict[int, str] = {c.id: "pending" for c in plan.cells}
         self._cells = {c.id: c for c in plan.cells}
+        unknown = [r.cell for r in records if r.id not in self._cells]
+        if unknown:
+            raise ConfigError(f"records of cells the plan does not have: {unknown}")
+        self.records: list[SampleRecord] = list(records)
+        self.status: dict[int, str] = {c.id: "pending" for c in plan.cells}
+        self.status.update({r.id: r.status for r in records})
         self.write()
 
     def add(self, rec: SampleRecord) -> SampleRecord:

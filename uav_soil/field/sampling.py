@@ -407,8 +407,12 @@ def plan_sampling(shape: FieldShape, spec: SamplingSpec, *, margin_m: float,
     # passage narrower than twice the margin) could not be flown to
     home_pt = Point(start[1], start[0])
     main = min(polygon_parts(region), key=lambda q: q.distance(home_pt), default=region)
-    deep = main.buffer(-0.25)  # a point on the inset's edge may fail the path's covers test
-    main = deep if not deep.is_empty else main
+    if spec.scheme == "zones":
+        # a zone's point on the inset's very edge can fail the path's covers test by a
+        # rounding and be skipped as unreachable: take it a little deeper. (Grid points keep
+        # today's placement: the flown tracks near the margin were measured with it.)
+        deep = main.buffer(-0.25)
+        main = deep if not deep.is_empty else main
     for p, n, frac in polys:
         pt = start if spec.scheme == "single" else (_sample_point(p, main)
                                                     or _sample_point(p, region))
