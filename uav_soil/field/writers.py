@@ -24,14 +24,30 @@ import shapely
 from shapely import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from uav_soil.field.geometry import polygon_parts
+from uav_soil.field.geometry import FenceRings, polygon_parts
 from uav_soil.field.sampling import SamplingPlan
 from uav_soil.frames import LocalFrame
 
-__all__ = ["KML_NS", "MAV_CMD_NAV_RETURN_TO_LAUNCH", "MAV_CMD_NAV_TAKEOFF",
-           "MAV_CMD_NAV_WAYPOINT", "PointRecord", "geometry_lonlat", "plan_geojson", "plan_kml",
-           "plan_schema", "points_geojson", "points_kml", "qgc_plan", "sample_points", "write_json",
-           "write_points_csv"]
+__all__ = [
+    "GPX_NS",
+    "KML_NS",
+    "MAV_CMD_NAV_RETURN_TO_LAUNCH",
+    "MAV_CMD_NAV_TAKEOFF",
+    "MAV_CMD_NAV_WAYPOINT",
+    "GpxWaypoint",
+    "PointRecord",
+    "geometry_lonlat",
+    "plan_geojson",
+    "plan_kml",
+    "plan_schema",
+    "points_geojson",
+    "points_kml",
+    "qgc_plan",
+    "sample_points",
+    "waypoints_gpx",
+    "write_json",
+    "write_points_csv",
+]
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 MAV_CMD_NAV_WAYPOINT = 16
@@ -51,6 +67,54 @@ class PointRecord:
     """WGS84 longitude, degrees."""
     properties: dict[str, Any] = field(default_factory=dict)
     """Column → value (str, int, float, bool or None); written in this order."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class GpxWaypoint:
+    """One GPX waypoint (``wpt``)."""
+
+    lat_deg: float
+    """WGS84 latitude, degrees."""
+    lon_deg: float
+    """WGS84 longitude, degrees."""
+    name: str
+    """What a handheld shows (the sample id)."""
+    kind: str = ""
+    """GPX ``type``: ``planned`` or ``sampled``."""
+    description: str = ""
+    """GPX ``desc``."""
+    time_utc: str = ""
+    """ISO 8601 UTC (GPX ``time``), '' for none."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lat_deg) and -90 <= self.lat_deg <= 90
+                and math.isfinite(self.lon_deg) and -180 <= self.lon_deg <= 180):
+            raise ValueError(f"waypoint {self.name!r}: bad position {self.lat_deg}, "
+                             f"{self.lon_deg}")
+
+
+GPX_NS = "http://www.topografix.com/GPX/1/1"
+"""The GPX 1.1 namespace."""
+
+
+def waypoints_gpx(waypoints: Iterable[GpxWaypoint], *, name: str) -> str:
+    """A GPX 1.1 document of waypoints (the planned and sampled points, for a handheld GPS or
+    a phone to walk to)."""
+    root = ET.Element("gpx", {"version": "1.1", "creator": "uav-soil", "xmlns": GPX_NS})
+    meta = ET.SubElement(root, "metadata")
+    ET.SubElement(meta, "name").text = name
+    for w in waypoints:
+        el = ET.SubElement(root, "wpt", {"lat": f"{w.lat_deg:.{_DIGITS}f}",
+                                         "lon": f"{w.lon_deg:.{_DIGITS}f}"})
+        if w.time_utc:  # the schema's order: time, name, desc, ..., type
+            ET.SubElement(el, "time").text = w.time_utc
+        ET.SubElement(el, "name").text = w.name
+        if w.description:
+            ET.SubElement(el, "desc").text = w.description
+        if w.kind:
+            ET.SubElement(el, "type").text = w.kind
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, "unicode") + "\n"
 
 
 def geometry_lonlat(geom: BaseGeometry, frame: LocalFrame) -> BaseGeometry:
@@ -262,16 +326,24 @@ def _item(seq: int, command: int, lat: float, lon: float, alt_m: float,
 
 
 def qgc_plan(plan: SamplingPlan, frame: LocalFrame, *, height_m: float, hover_speed_m_s: float,
-             firmware_type: int = 12, vehicle_type: int = 2) -> dict[str, Any]:
+             firmware_type: int = 12, vehicle_type: int = 2,
+             fence: FenceRings | None = None) -> dict[str, Any]:
     """A QGroundControl Plan: the field as the inclusion fence and each hole as an exclusion
     fence; take-off, then a waypoint at every sample point (and at the in-field turns between
     them, so the route QGroundControl draws stays inside the fence), then return to launch.
     ``firmware_type`` is MAV_AUTOPILOT (12 PX4, 3 ArduPilot), ``vehicle_type`` MAV_TYPE
-    (2 quadrotor)."""
-    field_ll = geometry_lonlat(plan.shape.polygon, frame)
-    assert isinstance(field_ll, Polygon)
-    fences = [_fence_polygon(field_ll.exterior, True)]
-    fences += [_fence_polygon(h, False) for h in field_ll.interiors]
+    (2 quadrotor). ``fence``: the field as simplified to the autopilot's vertex limit
+    (:func:`~uav_soil.field.geometry.fence_rings`), else the field as it is."""
+    if fence is not None:
+        def ring_ll(ring_ne: Any) -> Any:
+            return geometry_lonlat(Polygon([(e, n) for n, e in ring_ne]), frame).exterior
+        fences = [_fence_polygon(ring_ll(fence.inclusion_ne), True)]
+        fences += [_fence_polygon(ring_ll(r), False) for r in fence.exclusions_ne]
+    else:
+        field_ll = geometry_lonlat(plan.shape.polygon, frame)
+        assert isinstance(field_ll, Polygon)
+        fences = [_fence_polygon(field_ll.exterior, True)]
+        fences += [_fence_polygon(h, False) for h in field_ll.interiors]
     h = frame.home
     alt = round(float(height_m), 3)
     items = [_item(1, MAV_CMD_NAV_TAKEOFF, h.lat_deg, h.lon_deg, alt)]
