@@ -129,6 +129,13 @@ class Autopilot:
         self._bat_low_latched = False
         self._bat_crit_latched = False
         self._accel_ned = (0.0, 0.0, 0.0)
+        self.report_offset_ne_m = (0.0, 0.0)
+        """Reported minus estimated horizontal position this tick (the estimate's white
+        noise; set by the vehicle's realism pipeline)."""
+        self.report_vel_ne_m_s = (0.0, 0.0)
+        """Ground velocity the wind adds beyond the controlled one (reported with it)."""
+        self.disturbance_accel_ne_m_s2 = (0.0, 0.0)
+        """Drag the thrust leans against (wind): it tilts the body."""
         self._last_cmd: tuple[int, int, int, int] | None = None
         self.mode_changes = 0
         """Mode changes so far (heartbeats are re-sent when it moves)."""
@@ -356,6 +363,9 @@ class Autopilot:
     def attitude_rad(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) of a multicopter tilting into its acceleration."""
         an, ae, _ = self._accel_ned
+        # holding against drag takes a thrust component opposite to it: tilt into the wind
+        an -= self.disturbance_accel_ne_m_s2[0]
+        ae -= self.disturbance_accel_ne_m_s2[1]
         psi = math.radians(self.state.yaw_deg)
         fwd = an * math.cos(psi) + ae * math.sin(psi)
         right = -an * math.sin(psi) + ae * math.cos(psi)

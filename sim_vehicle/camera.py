@@ -68,11 +68,17 @@ class CameraComponent:
 
     def __init__(self, *, sysid: int, world: World, clock: SimClock,
                  pose: Callable[[], Pose | None], store: ImageStore, base_url: str,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, latency_s: float = 0.0,
+                 reported_pose: Callable[[], Pose | None] | None = None) -> None:
         self.sysid = sysid
         self.world = world
         self.clock = clock
         self._pose = pose
+        self._reported_pose = reported_pose or pose
+        self.latency_s = latency_s
+        """From a capture request to its exposure, sim seconds: the image and the pose sent
+        with it are the vehicle's then (the capture message follows, unasked)."""
+        self._exposure: float | None = None
         self.store = store
         self.base_url = base_url
         self._rng = rng
@@ -176,11 +182,16 @@ class CameraComponent:
             return [ack(M.MAV_RESULT_DENIED)]
         if count == 1 and math.isfinite(seq) and seq > 0 and seq == self._last_seq:
             # A retransmission (our ACK was lost): re-ACK and re-send, do not shoot twice.
+            if self._exposure is not None:
+                return [ack(M.MAV_RESULT_ACCEPTED)]  # still exposing: its capture follows
             last = [c.msg for c in self._recent][-1:]
             return [ack(M.MAV_RESULT_ACCEPTED), *last]
         if self._pose() is None:
             return [ack(M.MAV_RESULT_TEMPORARILY_REJECTED)]
         self._last_seq = seq if math.isfinite(seq) else None
+        if count == 1 and self.latency_s > 0.0:
+            self._exposure = self.clock.time_s + self.latency_s
+            return [ack(M.MAV_RESULT_ACCEPTED)]
         captured = self.capture()
         if captured is None:
             return [ack(M.MAV_RESULT_FAILED)]
@@ -190,7 +201,12 @@ class CameraComponent:
         return [ack(M.MAV_RESULT_ACCEPTED), captured]
 
     def step(self) -> None:
-        """Interval shooting, on sim time."""
+        """A pending exposure, and interval shooting, on sim time."""
+        if self._exposure is not None and self.clock.time_s + 1e-9 >= self._exposure:
+            self._exposure = None
+            msg = self.capture()
+            if msg is not None:
+                self.outbox.append(msg)
         if self._interval is None:
             return
         period, next_t, remaining = self._interval
@@ -203,9 +219,11 @@ class CameraComponent:
         self._interval = None if remaining == 0 else (period, next_t + period, remaining)
 
     def capture(self) -> Msg | None:
-        """Render the world at the current pose, store the PNG, return CAMERA_IMAGE_CAPTURED."""
+        """Render the world at the current (true) pose, store the PNG, return
+        CAMERA_IMAGE_CAPTURED with the pose as the autopilot estimates it then."""
         pose = self._pose()
-        if pose is None:
+        said = self._reported_pose()
+        if pose is None or said is None:
             self.capture_failures += 1
             return None
         image = self.world.render(pose.north_m, pose.east_m, pose.height_m, pose.yaw_deg,
@@ -217,8 +235,8 @@ class CameraComponent:
         url = f"{self.base_url}{self.sysid}/{index}.png".encode()[:205]
         msg = M.MAVLink_camera_image_captured_message(
             self.clock.time_boot_ms, int(time.time() * 1e6), 0,
-            int(round(pose.lat_deg * 1e7)), int(round(pose.lon_deg * 1e7)),
-            int(round(pose.alt_amsl_m * 1000)), int(round(pose.relative_alt_m * 1000)),
-            list(pose.q), index, 1, url)
+            int(round(said.lat_deg * 1e7)), int(round(said.lon_deg * 1e7)),
+            int(round(said.alt_amsl_m * 1000)), int(round(said.relative_alt_m * 1000)),
+            list(said.q), index, 1, url)
         self._recent.append(_Capture(index, msg))
         return msg

@@ -21,6 +21,7 @@ from typing import Any, NoReturn
 from sim_vehicle.config import LinkConfig, SimConfig, VehicleConfig, parse_host_port
 from sim_vehicle.errors import ConfigError, SimVehicleError
 from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
+from sim_vehicle.realism import PRESETS, RealismConfig
 from sim_vehicle.world import WorldConfig
 from uav_soil._args import (
     DEFAULT_SEED,
@@ -182,6 +183,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--max-stream-hz", type=_float, default=100.0, metavar="HZ",
                    help="wall-time cap on each telemetry stream; rates are in sim time, so "
                         "they grow with --speedup up to this (default 100)")
+    v.add_argument("--lockstep", action="store_true",
+                   help="let the client pace sim time: after its first NAMED_VALUE_INT "
+                        "'sim_until' (a time_boot_ms) the physics runs no further than the "
+                        "latest one, so its thinking time is not vehicle time; --speedup is "
+                        "then a ceiling (free running again after 2 s of wall without one)")
     v.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
                    help="set a parameter at boot (repeatable), e.g. COM_OF_LOSS_T=0.5")
     v.add_argument("--px4-quirks", default=None, metavar="LIST",
@@ -194,9 +200,39 @@ def build_parser() -> argparse.ArgumentParser:
                         "double-ack: DO_SET_MODE acknowledged twice")
     v.add_argument("--duplicate-camera", action="store_true",
                    help="the same as adding duplicate-camera to --px4-quirks")
+    _add_realism_flags(p)
     _add_world_flags(p)
     _add_link_flags(p, default_bind="127.0.0.1:18570")
     return p
+
+
+def _add_realism_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("a field as it is (seeded by --seed; all off by default)")
+    g.add_argument("--realism", choices=sorted(PRESETS), default="off",
+                   help="a preset: off [default], or field (consumer GNSS without RTK, 5 m/s "
+                        "wind gusting 8, 50 ms capture latency; docs/sim_vehicle.md); the "
+                        "flags below override its values")
+    g.add_argument("--gps-noise", type=float_in(0.0, 50.0), default=None, metavar="M",
+                   help="white noise on each reported horizontal position, σ per axis (m)")
+    g.add_argument("--gps-bias-walk", type=float_in(0.0, 10.0), default=None, metavar="M_S",
+                   help="random walk of the estimate's bias, m/√s (it moves the true vehicle "
+                        "away from where it reports; mean-reverting over 60 s)")
+    g.add_argument("--wind", type=float_in(0.0, 40.0), default=None, metavar="M_S",
+                   help="mean wind speed, m/s")
+    g.add_argument("--wind-from", type=_float, default=None, metavar="DEG",
+                   help="where the wind blows from, degrees clockwise from north (default 270)")
+    g.add_argument("--gust", type=float_in(0.0, 60.0), default=None, metavar="M_S",
+                   help="gust peaks, m/s (0: none; else at least --wind)")
+    g.add_argument("--capture-latency-ms", type=float_in(0.0, 5000.0), default=None,
+                   metavar="MS", help="from a capture request to its exposure, ms")
+
+
+def realism_from_args(args: argparse.Namespace) -> RealismConfig:
+    """The preset with the explicit flags over it."""
+    over = {"gps_noise_m": args.gps_noise, "gps_bias_walk_m_s": args.gps_bias_walk,
+            "wind_m_s": args.wind, "wind_from_deg": args.wind_from, "gust_m_s": args.gust,
+            "capture_latency_ms": args.capture_latency_ms}
+    return replace(PRESETS[args.realism], **{k: v for k, v in over.items() if v is not None})
 
 
 def build_camera_parser() -> argparse.ArgumentParser:
@@ -335,7 +371,8 @@ def sim_config_from_args(args: argparse.Namespace) -> SimConfig:
                             camera=not args.no_camera, physics_hz=args.physics_hz,
                             ekf_ready_s=args.ekf_ready_s, seed=world.seed + args.instance,
                             params=tuple(args.param), max_stream_hz=args.max_stream_hz,
-                            quirks=_quirks(args))
+                            quirks=_quirks(args), lockstep=args.lockstep,
+                            realism=realism_from_args(args))
     link = _link_config(args, instance=args.instance)
     return SimConfig(world=world, vehicle=vehicle, link=link, count=args.count,
                      speedup=args.speedup, http_host=args.http_host, http_port=args.http_port,

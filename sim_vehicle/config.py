@@ -14,12 +14,14 @@ from typing import Literal
 from sim_vehicle.dynamics import DynamicsConfig
 from sim_vehicle.errors import ConfigError
 from sim_vehicle.px4 import DEFAULT_QUIRKS, QUIRKS
+from sim_vehicle.realism import RealismConfig
 from sim_vehicle.world import WorldConfig
 
 __all__ = [
     "AutopilotKind",
     "DynamicsConfig",
     "LinkConfig",
+    "RealismConfig",
     "SimConfig",
     "VehicleConfig",
     "WorldConfig",
@@ -74,6 +76,15 @@ class VehicleConfig:
     max_stream_hz: float = 100.0
     """Wall-time cap on any one telemetry stream: rates are sim-time rates (10 Hz position at
     10x is 100 Hz of wall), capped so a fast sim cannot flood a client."""
+    realism: RealismConfig = field(default_factory=RealismConfig)
+    """Field effects (position error, wind, capture latency), seeded from ``seed``; off by
+    default."""
+    lockstep: bool = False
+    """Let a client pace sim time (``--lockstep``): once it sends a NAMED_VALUE_INT
+    ``sim_until`` (a ``time_boot_ms``), the physics runs no further than that until the
+    next one, so the time the client spends thinking is not vehicle time; streams then
+    follow sim time alone (the client's pace is their cap). Without a permit for
+    ``LOCKSTEP_IDLE_WALL_S`` (2 s) of wall time the simulator runs free again."""
     quirks: frozenset[str] = DEFAULT_QUIRKS
     """Opt-in real-PX4 behaviour (:data:`sim_vehicle.px4.QUIRKS`): ``home-drift`` and
     ``manual-mode`` act on the PX4 flavour only, ``duplicate-camera`` on both."""

@@ -66,6 +66,8 @@ class Link(asyncio.DatagramProtocol):
         self.send_errors = 0
         self.handler_errors = 0
         """Messages whose handling raised (a bug; the tests require 0)."""
+        self.wake: asyncio.Event | None = None
+        """Set after every datagram handled (the tick loop's lockstep wake-up)."""
 
     # asyncio protocol
 
@@ -117,6 +119,8 @@ class Link(asyncio.DatagramProtocol):
                 for dest in self.destinations():
                     if dest != addr:
                         self._sendto(raw, dest)
+        if self.wake is not None:
+            self.wake.set()
 
     def _remember(self, addr: Addr) -> None:
         if addr in self.peers:
@@ -250,6 +254,8 @@ class Simulation:
         self.wall_elapsed_s = 0.0
         self.lag_events = 0
         self.steps = 0
+        self._wake = asyncio.Event()
+        """Set by every datagram a link handles: a held lockstep loop wakes on a permit."""
 
     async def start(self) -> dict[str, object]:
         """Open the image server and sockets; returns the ready record (also printed)."""
@@ -270,6 +276,7 @@ class Simulation:
                         r: np.random.Generator = link_rng) -> Link:
                 return Link(vehicle=v, endpoint=e, config=c, rng=r, tlog=self.tlog)
             link = await open_link(self.loop, factory, lcfg.bind)
+            link.wake = self._wake
             self.vehicles.append(vehicle)
             self.links.append(link)
         del rng
@@ -316,25 +323,41 @@ class Simulation:
         if self.loop is not None and self._stop is not None:
             self.loop.call_soon_threadsafe(self._stop.set)
 
+    def _permit_steps(self, wall_s: float) -> int | None:
+        """Lockstep: the fewest steps any pacing vehicle allows (None: none paces)."""
+        limits = [p for v in self.vehicles if (p := v.permit_steps(wall_s)) is not None]
+        return min(limits) if limits else None
+
     async def run(self) -> None:
-        """The tick loop, until :meth:`request_stop`."""
+        """The tick loop, until :meth:`request_stop`. Sim time follows the wall clock times
+        the speed-up, and in lockstep also no further than the client's permit; held there,
+        the pacing restarts from the moment the permit moves on."""
         assert self._stop is not None
         hz = self.config.vehicle.physics_hz
         rate = self.config.speedup * hz  # steps per wall second
+        # In lockstep every step may end on a sample a client paces on: flush each one.
+        flush_every = 1 if self.config.vehicle.lockstep else 10
         wall0 = self.wall.now()
         base_wall, base_steps = wall0, 0
         try:
             while not self._stop.is_set():
                 now = self.wall.now()
                 target = base_steps + int((now - base_wall) * rate)
+                limit = self._permit_steps(now)
+                held = limit is not None and limit <= target
+                if held:
+                    assert limit is not None
+                    target = limit
                 n = min(target - self.steps, _MAX_STEPS_PER_ITERATION)
                 for _ in range(max(n, 0)):
                     for v in self.vehicles:
                         v.step()
                     self.steps += 1
-                    if self.steps % 10 == 0:
+                    if self.steps % flush_every == 0:
                         self._flush(self.wall.now())
-                if target - self.steps > rate * _MAX_LAG_S:
+                if held:
+                    base_wall, base_steps = now, self.steps
+                elif target - self.steps > rate * _MAX_LAG_S:
                     # The host cannot keep up: slow sim time down rather than spiral.
                     self.lag_events += 1
                     base_wall, base_steps = now, self.steps
@@ -342,8 +365,14 @@ class Simulation:
                 self.sim_time_s = self.steps / hz
                 self.wall_elapsed_s = self.wall.now() - wall0
                 next_due = base_wall + (self.steps + 1 - base_steps) / rate
-                delay = next_due - self.wall.now()
-                await asyncio.sleep(min(max(delay, 0.0), 0.01))
+                delay = min(max(next_due - self.wall.now(), 0.0), 0.01)
+                if held and self.steps >= target:
+                    # Wait for the next permit (a datagram wakes us), flushing heartbeats.
+                    self._wake.clear()
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self._wake.wait(), 0.01)
+                else:
+                    await asyncio.sleep(delay)
         finally:
             self.sim_time_s = self.steps / hz
             self.wall_elapsed_s = self.wall.now() - wall0

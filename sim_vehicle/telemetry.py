@@ -45,6 +45,9 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
     s = ap.state
     n, e, d = s.pos_ned_m
     vn, ve, vd = s.vel_ned_m_s
+    # what the estimate reports: its jitter on the position, the wind's push in the velocity
+    n, e = n + ap.report_offset_ne_m[0], e + ap.report_offset_ne_m[1]
+    vn, ve = vn + ap.report_vel_ne_m_s[0], ve + ap.report_vel_ne_m_s[1]
     tb = ap.clock.time_boot_ms
     if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
         return ap.heartbeat()

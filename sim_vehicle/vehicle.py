@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.http import ImageStore
 from sim_vehicle.mav import COMPID_AUTOPILOT, COMPID_CAMERA, Msg, euler_to_quaternion, mavlink
+from sim_vehicle.realism import PositionError, Wind
 from sim_vehicle.world import World
 
 __all__ = ["StreamScheduler", "Vehicle"]
@@ -31,6 +33,15 @@ _HEARTBEAT_WALL_S = 0.5
 _MIN_WALL_INTERVAL_S = 0.02
 """Heartbeats no closer than 50 Hz of wall time."""
 _DEFAULT_REQUESTED_HZ = 4.0
+LOCKSTEP_IDLE_WALL_S = 2.0
+"""Wall seconds without a fresh ``sim_until`` permit after which a lockstep vehicle runs
+free again (a client that died or stopped pacing must not freeze the physics, and with it
+the failsafes; the offboard-loss failsafe is judged in wall time, 3 s by default)."""
+LOCKSTEP_START_WALL_S = 5.0
+"""Wall seconds a lockstep vehicle waits at boot (sim time 0, its first samples sent) for the
+client's first permit, so the client paces from the first sample on; then it runs free."""
+PERMIT_NAME = "sim_until"
+"""NAMED_VALUE_INT name of a lockstep permit; its value is a ``time_boot_ms``."""
 
 
 class StreamScheduler:
@@ -93,18 +104,32 @@ class Vehicle:
         self.wall = wall
         self.clock = SimClock(rate_hz=config.physics_hz)
         self.autopilot = Autopilot(config=config, world=world, clock=self.clock, wall=wall)
+        # In lockstep the client's permits pace the streams: a wall cap would drop samples
+        # by speed-up and so make what the client sees depend on it.
         self.streams = StreamScheduler(self.autopilot.flavour.default_streams,
-                                       max_wall_hz=config.max_stream_hz)
+                                       max_wall_hz=1e9 if config.lockstep
+                                       else config.max_stream_hz)
+        r = config.realism
+        self.position_error = PositionError(
+            r, np.random.default_rng([config.seed, config.sysid, 200]))
+        self.wind = Wind(r, np.random.default_rng([config.seed, config.sysid, 201]))
         self.camera: CameraComponent | None = None
         if config.camera:
             self.camera = CameraComponent(
                 sysid=config.sysid, world=world, clock=self.clock, pose=self.pose, store=store,
-                base_url=base_url, rng=np.random.default_rng([config.seed, config.sysid, 100]))
+                base_url=base_url, rng=np.random.default_rng([config.seed, config.sysid, 100]),
+                latency_s=r.capture_latency_ms / 1000.0, reported_pose=self.reported_pose)
         self._beat_ap = _Beat()
         self._beat_cam = _Beat()
         self.bad_packets = 0
         self._duplicate_camera = "duplicate-camera" in config.quirks
         self._forward = self._duplicate_camera and self.camera is None
+        self.permit_ms: int | None = 0 if config.lockstep else None
+        """Lockstep: the ``time_boot_ms`` the physics may run to (held at 0 until the first
+        permit); None when not in lockstep."""
+        self.permit_wall_s = wall.now()
+        """Wall time the last permit arrived (boot, before the first)."""
+        self._permits = 0
 
     def forwards(self, msg: Msg) -> bool:
         """With ``duplicate-camera`` and no camera of its own (a follower camera beside it):
@@ -133,11 +158,22 @@ class Vehicle:
         return out
 
     def pose(self) -> Pose:
-        """The camera pose: the vehicle's position and heading. The camera hangs in a nadir
-        gimbal that cancels roll and pitch, so its orientation (the quaternion reported with each
-        capture) is the heading alone - the same pose the image is rendered from."""
+        """The camera pose: where the vehicle truly is (its estimate minus the estimate's
+        bias) and its heading. The camera hangs in a nadir gimbal that cancels roll and
+        pitch, so its orientation (the quaternion reported with each capture) is the heading
+        alone - the same pose the image is rendered from."""
+        bn, be = self.position_error.bias_ne_m
+        return self._pose_at(-bn, -be)
+
+    def reported_pose(self) -> Pose:
+        """The pose as the autopilot reports it (its estimate, with this tick's jitter): what
+        a capture message carries."""
+        return self._pose_at(*self.autopilot.report_offset_ne_m)
+
+    def _pose_at(self, dn: float, de: float) -> Pose:
         ap = self.autopilot
         n, e, d = ap.state.pos_ned_m
+        n, e = n + dn, e + de
         lat, lon, alt = self.world.ned_to_geodetic(n, e, d)
         _, _, yaw = ap.attitude_rad()
         return Pose(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, height_m=-d,
@@ -147,6 +183,12 @@ class Vehicle:
     def handle(self, msg: Msg) -> list[tuple[int, Msg]]:
         """Replies to one message as (compid, message), for the sender's link."""
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if msg.get_msgId() == M.MAVLINK_MSG_ID_NAMED_VALUE_INT and _name(msg) == PERMIT_NAME:
+            if self.config.lockstep:
+                self.permit_ms = int(msg.value)
+                self.permit_wall_s = self.wall.now()
+                self._permits += 1
+            return []
         if src_sys == self.sysid and (src_comp == COMPID_AUTOPILOT or (
                 src_comp == COMPID_CAMERA and self.camera is not None)):
             return []  # our own packets echoed back by a router (an external camera is not)
@@ -164,11 +206,38 @@ class Vehicle:
             req.clear()
         return out
 
+    def permit_steps(self, wall_s: float) -> int | None:
+        """Lockstep: the physics step count the vehicle may run to, or None (free running:
+        not in lockstep, no permit yet, or none for ``LOCKSTEP_IDLE_WALL_S``)."""
+        idle_s = LOCKSTEP_IDLE_WALL_S if self._permits else LOCKSTEP_START_WALL_S
+        if self.permit_ms is None or wall_s - self.permit_wall_s > idle_s:
+            return None
+        return int(self.permit_ms * self.clock.rate_hz // 1000)
+
     def step(self) -> None:
-        """One physics tick."""
+        """One physics tick: the autopilot (control and dynamics of its estimate), then the
+        field (the wind's push, the estimate's error), then the camera."""
         self.autopilot.step()
+        if self.config.realism.any:
+            self._field(self.clock.dt_s)
         if self.camera is not None:
             self.camera.step()
+
+    def _field(self, dt_s: float) -> None:
+        ap = self.autopilot
+        s = ap.state
+        airborne = s.motors_on and not s.on_ground
+        dn, de = self.wind.step(dt_s, airborne)
+        if airborne and (dn or de):
+            n, e, d = s.pos_ned_m
+            ap.state = replace(s, pos_ned_m=(n + dn * dt_s, e + de * dt_s, d))
+        ap.report_vel_ne_m_s = (dn, de)
+        ap.disturbance_accel_ne_m_s2 = (self.wind.drag_accel_ne_m_s2(s.vel_ned_m_s[:2])
+                                        if airborne else (0.0, 0.0))
+        pe = self.position_error
+        pe.step(dt_s)
+        # The autopilot controls its estimate: the bias moves the truth, the jitter the report.
+        ap.report_offset_ne_m = pe.noise_ne_m
 
     def due(self, wall_s: float) -> list[tuple[int, Msg]]:
         """Broadcast messages due now: heartbeats, events, then telemetry streams."""
@@ -195,7 +264,16 @@ class Vehicle:
         st = self.autopilot.status()
         st["bad_packets"] = self.bad_packets
         st["images"] = self.camera.image_count if self.camera else 0
+        if self.config.lockstep:
+            st["lockstep_permits"] = self._permits
         return st
+
+
+def _name(msg: Msg) -> str:
+    name = msg.name
+    if isinstance(name, bytes):
+        name = name.decode(errors="replace")
+    return str(name).rstrip("\x00")
 
 
 def _to_camera(msg: Msg) -> bool:

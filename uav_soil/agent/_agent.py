@@ -118,6 +118,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     sim = await stack.enter_async_context(sim_factory(link.local_port))
                     url = f"udpin://127.0.0.1:{link.local_port}"
                     sim_context.update(pid=sim.pid, seed=sim.seed, speedup=sim.speedup,
+                                       lockstep=sim.lockstep,
                                        autopilot=sim.autopilot, loss=sim.loss,
                                        ready=sim.ready, world=sim.world(), process=sim)
                     w = sim_context["world"]
@@ -131,6 +132,9 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
                             allow_arm=allow_arm, sysid=sysid, field_anchor=mission.home))
                 vehicle.interrupt = control.interrupt
+                if sim_context is not None and sim_context.get("lockstep"):
+                    vehicle.lockstep = True
+                    vehicle.sim_speedup = float(sim_context["speedup"])
                 vehicle.abort = control.abort
                 camera: MavlinkCamera | OpenCvCamera
                 if camera_source:

@@ -194,7 +194,10 @@ class MavlinkCamera:
                 await v.command(mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1, seq,
                                 target_comp=self.compid, retries=3,
                                 timeout_s=self.capture_timeout_s)
-                msg = await v.wait_msg(waiter, self.capture_timeout_s * 1.5)
+                # the exposure takes vehicle time (the camera's latency): a paced simulator
+                # is let run to it, no further than the timeout in vehicle time
+                msg = await v.wait_msg(waiter, self.capture_timeout_s * 1.5,
+                                       pace=bool(getattr(v, "lockstep", False)))
             except (CommandError, TimeoutError) as exc:
                 if waiter.done() and not waiter.cancelled():
                     msg = waiter.result()  # the capture came, only its ACK was lost

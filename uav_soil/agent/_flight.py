@@ -9,6 +9,7 @@ beside the link, the streamer and the recorders and writes the artefacts.
 from __future__ import annotations
 
 import asyncio
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -18,7 +19,13 @@ from uav_soil.agent._camera import MavlinkCamera, OpenCvCamera
 from uav_soil.agent._events import EventLog, ImageArchive, TrackWriter
 from uav_soil.agent._mission import Mission
 from uav_soil.agent._planner import Capture, Decision, FlightPlanner, Setpoint
-from uav_soil.agent._record import FlightRecorder, Settling, asks_to_move, same_place
+from uav_soil.agent._record import (
+    FlightRecorder,
+    Settling,
+    asks_to_move,
+    pixel_tolerance_m,
+    same_place,
+)
 from uav_soil.agent._route import move_legs, split_path
 from uav_soil.agent._takeoff import TakeoffPoint, check_takeoff_point
 from uav_soil.agent._vehicle import AbortRequested, InterruptRequested, Vehicle
@@ -145,32 +152,44 @@ class _Flight:
         return await self._settle(sp)
 
     async def _settle(self, sp: Setpoint) -> bool:
-        """Send ``sp`` (already clamped and routed) and wait until settled on it."""
-        self.v.set_target(sp)
-        streamer = self.v.streamer
+        """Send ``sp`` (already clamped and routed) and wait until settled on it, judging
+        each position sample as it comes. The step timeout is vehicle time when the
+        simulator is paced (lockstep), wall time otherwise."""
+        v = self.v
+        v.set_target(sp)
+        streamer = v.streamer
         sent_before = streamer.sent
         sent_at: float | None = None
-        end = time.monotonic() + self.m.safety.step_timeout_s
-        tel = self.v.tel
-        settle = Settling(sp, tol_m=self.m.speeds.arrive_tolerance_m)
+        timeout_s = self.m.safety.step_timeout_s
+        end = time.monotonic() + timeout_s
+        t0 = v.vehicle_s()
+        tel = v.tel
+        settle = self._settling(sp)
         while True:
-            await self.v.guard()
+            await v.guard()
             self._check_control()
             if self.control.paused:  # hold where it is now (mid-move, in a transit too)
                 await self._paused()
-                self.v.set_target(sp)  # resumed: on to the same setpoint, a fresh wait
+                v.set_target(sp)  # resumed: on to the same setpoint, a fresh wait
                 sent_before, sent_at = streamer.sent, None
-                end = time.monotonic() + self.m.safety.step_timeout_s
-                settle = Settling(sp, tol_m=self.m.speeds.arrive_tolerance_m)
+                end, t0 = time.monotonic() + timeout_s, v.vehicle_s()
+                settle = self._settling(sp)
                 continue
             if sent_at is None and streamer.sent > sent_before:
                 sent_at = time.monotonic()
             if settle.settled(tel, sent_at):
                 return True
-            if time.monotonic() > end:
+            if (v.vehicle_s() - t0 > timeout_s if v.lockstep and math.isfinite(t0)
+                    else time.monotonic() > end):
                 self.events.emit("arrive_timeout", error_m=settle.error_m, setpoint=_sp(sp))
                 return False
-            await asyncio.sleep(0.02)
+            # Vehicle time runs only once the setpoint is out (paced simulator).
+            await v.next_sample(0.02, pace=sent_at is not None)
+
+    def _settling(self, sp: Setpoint) -> Settling:
+        """The arrival rule for ``sp``: within a pixel of the camera's footprint there."""
+        cam = self.m.camera
+        return Settling(sp, tol_m=pixel_tolerance_m(-sp.down_m, cam.hfov_deg, cam.image_px))
 
     def _check_control(self) -> None:
         if self.control.interrupt.is_set():

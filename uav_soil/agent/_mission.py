@@ -188,6 +188,12 @@ class SafetySpec:
     """Attempts per command before it counts as failed."""
 
 
+SIM_EFFECT_KEYS = {"gps_noise_m": 50.0, "gps_bias_walk_m_s": 10.0, "wind_m_s": 40.0,
+                   "wind_from_deg": 360.0, "gust_m_s": 60.0, "capture_latency_ms": 5000.0}
+"""``[sim]`` keys of single field effects (each sim-vehicle's flag of that name), and their
+upper bounds."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimSpec:
     """The simulated world for ``fly --sim`` (passed to sim-vehicle)."""
@@ -218,6 +224,11 @@ class SimSpec:
     map_png: str = ""
     """A soil mask PNG (>= 128 is soil, home at its centre pixel) instead of a generated
     map; relative paths are relative to the mission file. Empty = generated from --seed."""
+    realism: Literal["off", "field"] = "off"
+    """The simulator's field effects preset (sim-vehicle ``--realism``): ``field`` is
+    consumer GNSS, 5 m/s wind gusting 8 and 50 ms capture latency (docs/sim_vehicle.md)."""
+    effects: tuple[tuple[str, float], ...] = ()
+    """Field effects set one by one (:data:`SIM_EFFECT_KEYS`), over the preset."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -441,7 +452,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
-                             "speedup", "map", "image_mode"))
+                             "speedup", "map", "image_mode", "realism", *SIM_EFFECT_KEYS))
     map_png = r.str_("sim", si, "map", "")
     if map_png:
         mp = Path(map_png)
@@ -468,7 +479,10 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
         home_alt_m=float(sim_home[2]), home_from=home_from,  # type: ignore[arg-type]
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
-        image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
+        image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")),  # type: ignore[arg-type]
+        realism=r.str_("sim", si, "realism", "off", ("off", "field")),  # type: ignore[arg-type]
+        effects=tuple((k, r.num("sim", si, k, None, lo=0.0, hi=hi))
+                      for k, hi in SIM_EFFECT_KEYS.items() if k in si))
 
     sampling = parse_sampling(r, search.max_steps)
     if area.boundary_path:  # the simulated world is sized to the field (fly --sim)

@@ -1,7 +1,7 @@
 """What the flight records beside the decision loop, and how a step is judged.
 
 :class:`Settling` decides when the vehicle has settled on a setpoint, so the image is taken
-of where it stopped.
+of where it stopped, within a pixel of the image asked for (:func:`pixel_tolerance_m`).
 
 :class:`FlightRecorder` is a link listener: every position message of the vehicle becomes a
 row of ``track.csv`` timed by the vehicle's own clock, and the path length is summed from
@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
+from itertools import pairwise
 from typing import TYPE_CHECKING, Any
 
 from uav_soil.agent._dialect import describe_event
@@ -29,60 +31,100 @@ from uav_soil.world.camera import LEVELS
 if TYPE_CHECKING:
     from uav_soil.agent._vehicle import Telemetry, Vehicle
 
-__all__ = ["EXACT_M", "SETTLE_S", "FlightRecorder", "Settling", "asks_to_move", "same_place"]
+__all__ = ["EXACT_M", "SETTLE_WINDOW_S", "FlightRecorder", "Settling", "asks_to_move",
+           "pixel_tolerance_m", "same_place"]
 
 _MAX_EVENT_SEQS = 4096
 
-SETTLE_S = 2.0
-"""Vehicle-clock seconds the vehicle must stay on its setpoint (within the arrival tolerance,
-slower than ``SETTLE_SPEED_M_S``, on heading) before the capture, unless it is exactly on it
-and at rest (``EXACT_M``) sooner: the image is taken of where the vehicle has settled, not
-of a point it passes on the way. Judged from the autopilot's ``time_boot_ms`` and only on
-position samples that arrived after the setpoint was sent, so it is the same time at any
-simulator speed-up."""
-SETTLE_SPEED_M_S = 0.5
-"""Speed below which a vehicle within the tolerance counts as holding its setpoint."""
+SETTLE_WINDOW_S = 0.6
+"""Vehicle-clock seconds of reported positions the arrival is judged on: their mean, so the
+estimate's jitter averages out instead of having to stay inside the tolerance sample by
+sample (a real vehicle on consumer GNSS never does: issue 21). Judged from the autopilot's
+``time_boot_ms`` and only on samples that arrived after the setpoint was sent, so it is the
+same time at any simulator speed-up."""
+MIN_SAMPLES = 5
+"""Fewest samples in the window (a 10 Hz stream gives 7)."""
 EXACT_M = 1e-4
 """A vehicle this close to its setpoint and at rest (below ``EXACT_SPEED_M_S``) has arrived
-(the simulator's kinematics stop exactly on a target; float32 positions keep ~1e-5 m)."""
+at once (the simulator without field effects stops exactly on a target; float32 positions
+keep ~1e-5 m)."""
 EXACT_SPEED_M_S = 1e-3
 """Speed of a vehicle at rest, for ``EXACT_M``."""
+MIN_TOL_M = 0.02
+"""The smallest arrival tolerance (a footprint pixel below it is past any GNSS)."""
+
+
+def pixel_tolerance_m(height_m: float, hfov_deg: float, image_px: int) -> float:
+    """The arrival tolerance at a height: the ground size of one image pixel there (the
+    footprint ``2 h tan(hfov/2)`` over the image's pixels), so an arrived vehicle's image is
+    within a pixel of the one the policy asked for; at least ``MIN_TOL_M``."""
+    footprint_m = 2.0 * max(height_m, 0.0) * math.tan(math.radians(hfov_deg) / 2.0)
+    px = footprint_m / max(image_px, 1)
+    return max(px, MIN_TOL_M) if math.isfinite(px) else MIN_TOL_M
 
 
 class Settling:
-    """Whether the vehicle has settled on one setpoint: exactly on it and at rest
-    (``EXACT_M``), or within the arrival tolerance, slower than ``SETTLE_SPEED_M_S`` and on
-    heading for ``SETTLE_S`` of the vehicle's clock. Only position samples that arrived
-    after the setpoint was first sent (``sent_at``, time.monotonic) count, so a sample taken
-    before the autopilot had the setpoint never starts the wait."""
+    """Whether the vehicle has settled on one setpoint, judged on the reported positions of
+    the last ``SETTLE_WINDOW_S`` of the vehicle's clock: their mean lies within ``tol_m``
+    (a footprint pixel, :func:`pixel_tolerance_m`) of the setpoint, widened by twice the
+    mean's standard error (the sample-to-sample jitter a mean of that many samples cannot
+    resolve, so the
+    rule never waits for a stillness the vehicle cannot reach: no speed threshold, a vehicle
+    that wanders in gusts is judged where it wanders about); and the heading is within 3°;
+    a vehicle still on its way has a mean that lags behind the setpoint. Horizontal and
+    vertical are judged apart, each with its own jitter. A vehicle
+    exactly on it and at rest (``EXACT_M``) has settled at once. Only samples that arrived
+    after the setpoint was first sent (``sent_at``, time.monotonic) count."""
 
     def __init__(self, sp: Setpoint, *, tol_m: float) -> None:
         self.sp = sp
         self.tol_m = tol_m
         self.error_m = math.nan
-        """Distance to the setpoint at the last check."""
-        self._since_ms: int | None = None
+        """Distance of the window's mean position to the setpoint at the last check (of
+        the last sample while the window fills)."""
+        self._window: deque[tuple[int, float, float, float]] = deque()
+        self._last_ms: int | None = None
 
     def settled(self, tel: Telemetry, sent_at: float | None) -> bool:
         sp = self.sp
-        err = math.dist((tel.north_m, tel.east_m, tel.down_m),
-                        (sp.north_m, sp.east_m, sp.down_m))
+        p = (tel.north_m, tel.east_m, tel.down_m)
+        err = math.dist(p, (sp.north_m, sp.east_m, sp.down_m))
         self.error_m = err
         speed = math.hypot(tel.vn_m_s, tel.ve_m_s, tel.vd_m_s)
         yaw_err = abs((tel.yaw_deg - sp.yaw_deg + 180.0) % 360.0 - 180.0)
-        # NaN position or speed: not arrived; NaN yaw: heading not known, not required
-        on_target = err <= self.tol_m and speed < SETTLE_SPEED_M_S and not yaw_err > 3.0
         fresh = sent_at is not None and tel.updated > sent_at
-        if not (on_target and fresh):
-            self._since_ms = None
+        # NaN position or speed: not arrived; NaN yaw: heading not known, not required
+        if not (fresh and math.isfinite(err) and math.isfinite(speed)) or yaw_err > 3.0:
+            self._window.clear()
             return False
         if err <= EXACT_M and speed <= EXACT_SPEED_M_S:
             return True
-        if self._since_ms is None:
-            self._since_ms = tel.time_boot_ms
+        ms = int(tel.time_boot_ms)
+        if ms == self._last_ms:
+            return False  # the same sample again: nothing new to judge
+        self._last_ms = ms
+        w = self._window
+        w.append((ms, *p))
+        while w and (ms - w[0][0]) & 0xFFFFFFFF > SETTLE_WINDOW_S * 1000.0 + 1.0:
+            w.popleft()
+        if len(w) < MIN_SAMPLES or (ms - w[0][0]) & 0xFFFFFFFF < SETTLE_WINDOW_S * 1000.0 - 1.0:
             return False
-        return bool((tel.time_boot_ms - self._since_ms) & 0xFFFFFFFF >= SETTLE_S * 1000.0)
+        n = len(w)
+        mean = [sum(x[i] for x in w) / n for i in (1, 2, 3)]
+        # The jitter from successive differences (von Neumann): a vehicle still on its way
+        # moves smoothly and does not widen its own tolerance, as a plain variance would.
+        # Horizontal and vertical apart: GNSS jitters across, the height (baro) hardly.
+        pts = list(w)
 
+        def jitter_var(i: int) -> float:
+            return sum((b[i] - a[i]) ** 2 for a, b in pairwise(pts)) / (
+                2.0 * (n - 1))
+        se_h = math.sqrt((jitter_var(1) + jitter_var(2)) / n)
+        se_v = math.sqrt(jitter_var(3) / n)
+        err_h = math.hypot(mean[0] - sp.north_m, mean[1] - sp.east_m)
+        err_v = abs(mean[2] - sp.down_m)
+        self.error_m = math.hypot(err_h, err_v)
+        return err_h <= self.tol_m + 2.0 * se_h and err_v <= self.tol_m + 2.0 * se_v
 
 
 class FlightRecorder:

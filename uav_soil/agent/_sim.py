@@ -38,6 +38,11 @@ from uav_soil.world import MapConfig, SoilMap, generate_map, load_map_png
 
 __all__ = ["SimProcess", "SimWorld"]
 
+_EFFECT_FLAGS = {"gps_noise_m": "--gps-noise", "gps_bias_walk_m_s": "--gps-bias-walk",
+                 "wind_m_s": "--wind", "wind_from_deg": "--wind-from", "gust_m_s": "--gust",
+                 "capture_latency_ms": "--capture-latency-ms"}
+"""sim-vehicle's flag of each ``[sim]`` field-effect key."""
+
 
 @dataclass(frozen=True)
 class SimWorld:
@@ -106,7 +111,8 @@ class SimProcess:
     def __init__(self, mission: Mission, *, out_port: int, seed: int, speedup: float,
                  autopilot: str = "px4", loss: float = 0.0, log_dir: Path | None = None,
                  extra_args: tuple[str, ...] = (), ready_timeout_s: float = 30.0,
-                 gcs: tuple[str, ...] = (), takeoff: tuple[float, float] | None = None) -> None:
+                 gcs: tuple[str, ...] = (), takeoff: tuple[float, float] | None = None,
+                 lockstep: bool = True) -> None:
         self.mission = mission
         self.takeoff_override = takeoff
         """``--sim-takeoff``: rehearse a take-off at this lat/lon instead of ``[sim] home``."""
@@ -119,6 +125,9 @@ class SimProcess:
         self.extra_args = extra_args
         self.gcs = gcs  # ground stations the simulator also talks to (sim-vehicle --gcs)
         self.ready_timeout_s = ready_timeout_s
+        self.lockstep = lockstep
+        """``sim-vehicle --lockstep``: the agent paces vehicle time (the same vehicle time at
+        any speed-up: the agent's own time is not the vehicle's)."""
         self.proc: asyncio.subprocess.Process | None = None
         self.ready: dict[str, Any] = {}
         self.final: dict[str, Any] | None = None
@@ -179,6 +188,13 @@ class SimProcess:
                 "--home", f"{c.lat_deg!r},{c.lon_deg!r},{c.alt_m!r}",
                 # the simulated battery lasts the mission vehicle's endurance in hover
                 "--param", f"SIM_BAT_DRAIN={1.0 / m.vehicle.endurance_s!r}"]
+        if self.lockstep:
+            args += ["--lockstep"]
+        if s.realism != "off":
+            args += ["--realism", s.realism]
+        for key, value in s.effects:  # [sim] gps_noise_m = 0.5 -> --gps-noise 0.5
+            flag = _EFFECT_FLAGS[key]
+            args += [flag, repr(value)]
         if (t.lat_deg, t.lon_deg) != (c.lat_deg, c.lon_deg):
             args += ["--takeoff", f"{t.lat_deg!r},{t.lon_deg!r}"]
         if s.image_mode != "gray":

@@ -68,7 +68,7 @@ class Vehicle(VehicleLink):
                          if self.other_sysids else "")
                 raise LinkLostError(f"no {which} heartbeat on {self.link.url} within "
                                     f"{self.safety.connect_timeout_s:.0f} s{heard}")
-            await asyncio.sleep(0.05)
+            await self.next_sample(0.05)
         self.last_autopilot_rx = time.monotonic()
         if self.autopilot not in ("px4", "ardupilot"):
             raise VehicleError(f"autopilot {self.autopilot} on {self.link.url}: only PX4 and "
@@ -107,7 +107,7 @@ class Vehicle(VehicleLink):
                 self.link.send(self.link.mav.command_long_encode(
                     self.sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                     mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0))
-            await asyncio.sleep(0.05)
+            await self.next_sample(0.05)
         self._set_state(VehicleState.READY)
         self.events.emit("ready", autopilot=self.autopilot,
                          local_offset=self.decoder.local_offset)
@@ -136,7 +136,9 @@ class Vehicle(VehicleLink):
                     raise CommandError(f"mode {mode.value} acknowledged but not reported by "
                                        f"the vehicle within {timeout_s:.1f} s")
                 self.streamer.kick()
-                await asyncio.sleep(0.02)
+                # paced only once the command is through: the change is the vehicle's from
+                # the moment it has it, at any speed-up
+                await self.next_sample(0.02, pace=cmd.done())
         finally:
             cmd.cancel()
             with contextlib.suppress(BaseException):
@@ -169,7 +171,7 @@ class Vehicle(VehicleLink):
             self.check()
             if time.monotonic() > end:
                 raise CommandError("arm acknowledged but the vehicle does not report armed")
-            await asyncio.sleep(0.02)
+            await self.next_sample(0.02)
         self._set_state(VehicleState.ARMED)
         self.events.emit("armed")
         self.authority.armed_by_agent()
@@ -193,7 +195,7 @@ class Vehicle(VehicleLink):
                                    f"{timeout_s:.0f} s (at "
                                    + (f"{h:.1f} m)" if math.isfinite(h) else "an unknown height)"))
             await self.guard()
-            await asyncio.sleep(0.05)
+            await self.next_sample(0.05)
         self._set_state(VehicleState.AIRBORNE)
 
     async def start_setpoints(self, first: Setpoint) -> None:
@@ -202,7 +204,12 @@ class Vehicle(VehicleLink):
         self.authority.doing("starting the setpoint stream")
         self.streamer.start(first)
         if self.autopilot == "px4":
-            # PX4 refuses OFFBOARD without a recent setpoint stream: prime it first.
+            # PX4 refuses OFFBOARD without a recent setpoint stream: prime it first (paced,
+            # the simulator holds until two setpoints are out, then 0.3 s of its time).
+            sent, end = self.streamer.sent, time.monotonic() + 1.0
+            while self.streamer.sent < sent + 2 and time.monotonic() < end:
+                await self.next_sample(0.02, pace=False)
+                self.alive()
             await self.sleep(0.3)
         if self.autopilot == "px4" or self.tel.mode is not FlightMode.OFFBOARD:
             await self.set_mode(FlightMode.OFFBOARD)
@@ -211,8 +218,14 @@ class Vehicle(VehicleLink):
         self._set_state(VehicleState.COMMANDING)
 
     def set_target(self, sp: Setpoint) -> None:
+        """The stream's new target, sent at once (not at the stream's next period)."""
         self.check_authority()
         self.streamer.set_target(sp)
+        if self.streamer.active:
+            try:
+                self.streamer.tick()
+            except VehicleError as exc:  # as the stream's own loop: the stream ends
+                self.streamer.stop(f"send failed: {exc}")
 
     def _begin_ending(self, step: str, plan: tuple[FlightMode, ...]) -> None:
         self._ending = True
@@ -250,7 +263,7 @@ class Vehicle(VehicleLink):
                                       and abs(self.tel.vd_m_s) < 0.1):
                 self.events.emit("landed", height_m=h, armed=self.tel.armed)
                 return True
-            await asyncio.sleep(0.05)
+            await self.next_sample(0.05)
         self.events.emit("land_timeout", height_m=self.tel.height_m)
         return False
 
@@ -273,7 +286,7 @@ class Vehicle(VehicleLink):
                                    + (f"{h:.1f} m)" if math.isfinite(h) else "an unknown "
                                       "height)"))
             await self.guard()
-            await asyncio.sleep(0.05)
+            await self.next_sample(0.05)
         self._set_state(VehicleState.READY)
         self.events.emit("landed_to_sample", height_m=self.tel.height_m)
 

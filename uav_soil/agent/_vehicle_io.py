@@ -66,6 +66,13 @@ class AbortRequested(Exception):
 _TYPE_MASK_POS_YAW = 0x9F8
 """SET_POSITION_TARGET_LOCAL_NED: position + yaw (velocity, acceleration, yaw rate ignored)."""
 
+PACE_AHEAD_MS = 100
+"""Lockstep: how far past the newest sample the simulator may run while the decision loop
+waits on the vehicle (one period of the 10 Hz position stream: it stops on the next sample)."""
+
+_PACE_AFTER_WALL_S = 0.05
+"""Wall seconds a paced wait for a reply waits before it lets the simulator run."""
+
 _STREAM_FAULTS = ("stall", "send failed")
 """Stream stops that are the agent's own fault: the decision loop is told."""
 
@@ -124,6 +131,18 @@ class VehicleLink:
         """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self.override_event = asyncio.Event()
         self._ending = False
+        self.lockstep = False
+        """Pace a lockstep simulator (``fly --sim``): vehicle time runs only while the
+        decision loop waits on the vehicle (:meth:`pace`), so the agent's own time - image
+        fetch, decision, the asyncio loop's latency - is not vehicle time at any speed-up."""
+        self._sample: asyncio.Future[None] | None = None
+        self._sample_ms = -1
+        self._clock_asked = -math.inf
+        self._paced_at = -1
+        self._paced_until = -1
+        self._paced_wall = 0.0
+        self.sim_speedup = 1.0
+        """The paced simulator's speed-up (sim seconds per wall second, at most)."""
         link.add_listener(self._on_msg)
 
     @property
@@ -210,12 +229,24 @@ class VehicleLink:
             self.last_autopilot_rx = now
         if t == "STATUSTEXT":
             self._on_statustext(m, now)
-        elif self.decoder.feed(m, now) and self.frame is not None:
+        elif self._fed(m, now) and self.frame is not None:
             h, o = self.vehicle_home, self.frame.home
             assert h is not None
             self.events.emit("home", lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_m,
                              frame={"lat_deg": o.lat_deg, "lon_deg": o.lon_deg,
                                     "alt_m": o.alt_m})
+
+    def _fed(self, m: Msg, now: float) -> bool:
+        """Feed the decoder; a message of a newer vehicle time (``time_boot_ms``: position,
+        attitude, ...) wakes :meth:`next_sample`'s waiters."""
+        fixed = self.decoder.feed(m, now)
+        ms = getattr(m, "time_boot_ms", None)
+        if isinstance(ms, int) and ms > self._sample_ms:
+            self._sample_ms = ms
+            if self._sample is not None and not self._sample.done():
+                self._sample.set_result(None)
+            self._sample = None
+        return fixed
 
     def _on_statustext(self, m: Msg, now: float) -> None:
         for st in self._joiner.feed(source=(m.get_srcSystem(), m.get_srcComponent()),
@@ -335,29 +366,107 @@ class VehicleLink:
         self._set_state(VehicleState.COMMANDING if self.streamer.active
                         else VehicleState.CONNECTED)
 
-    async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float) -> Msg:
+    # -- time: the vehicle's when the simulator is paced ---------------------------------
+
+    def pace(self) -> None:
+        """Lockstep: let the simulator run one stream period past the newest sample. Only
+        waits on the vehicle call this; nothing is sent before the first sample, nor to a
+        vehicle that is not paced (a real one)."""
+        if not self.lockstep:
+            return
+        if self._sample_ms < 0:
+            # The simulator holds at boot for the first permit; its first samples may have
+            # come before we listened: ask for its clock.
+            now = time.monotonic()
+            if self.sysid and now - self._clock_asked > 0.2:
+                self._clock_asked = now
+                with contextlib.suppress(VehicleError):
+                    self.link.send(self.link.mav.command_long_encode(
+                        self.sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0))
+            return
+        ms = self._sample_ms
+        until = ms + PACE_AHEAD_MS
+        now = time.monotonic()
+        if ms == self._paced_at:
+            until = self._paced_until
+            # No sample for three periods of wall time since the permit (lost, on a lossy
+            # link): let it run on to the next, or it would wait for a permit we never send.
+            if now - self._paced_wall > 3.0 * PACE_AHEAD_MS / 1000.0 / self.sim_speedup:
+                until += PACE_AHEAD_MS
+                self._paced_wall = now
+        else:
+            self._paced_wall = now
+        self._paced_at, self._paced_until = ms, until
+        with contextlib.suppress(VehicleError):
+            self.link.send(self.link.mav.named_value_int_encode(
+                ms & 0xFFFFFFFF, b"sim_until", until & 0x7FFFFFFF))
+
+    def vehicle_s(self) -> float:
+        """The vehicle's clock (its newest sample's ``time_boot_ms``), seconds; NaN before."""
+        return self._sample_ms / 1000.0 if self._sample_ms >= 0 else math.nan
+
+    async def next_sample(self, timeout_s: float, *, pace: bool = True) -> None:
+        """Wait for the vehicle's next position sample, or ``timeout_s`` of wall time; with
+        ``pace``, a lockstep simulator is let run to it. The waits on the vehicle use this
+        instead of a fixed sleep, so they react on the sample that decides them."""
+        if pace:
+            self.pace()
+        if self._sample is None or self._sample.done():
+            self._sample = asyncio.get_running_loop().create_future()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.shield(self._sample), timeout_s)
+
+    async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float, *,
+                       pace: bool = False) -> Msg:
         """Wait for a message future in short slices, kicking the streamer and checking the
         guards: a bounded wait of the decision loop is not a stall. TimeoutError after
-        ``timeout_s``."""
+        ``timeout_s``. With ``pace`` (a reply that takes vehicle time, as a capture's
+        exposure does) a lockstep simulator is let run, for at most ``timeout_s`` of
+        vehicle time, so a lost reply costs the same vehicle time at any speed-up."""
         end = time.monotonic() + timeout_s
+        t0 = self.vehicle_s()
+        # A reply that needs no vehicle time (a capture without latency) comes at once: only
+        # after a short wall wait for it is the simulator let run, so that it has not run on
+        # before a reply that was already on its way.
+        hold_until = time.monotonic() + _PACE_AFTER_WALL_S
         while True:
             self.alive()
             left = end - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"no reply within {timeout_s:.2f} s")
-            done, _ = await asyncio.wait({fut}, timeout=min(0.1, left))
-            if done:
+            if time.monotonic() < hold_until:
+                await asyncio.wait({fut}, timeout=min(hold_until - time.monotonic(), left))
+            elif pace and not self.vehicle_s() - t0 >= timeout_s:
+                self.pace()
+                if self._sample is None or self._sample.done():
+                    self._sample = asyncio.get_running_loop().create_future()
+                await asyncio.wait({fut, self._sample}, timeout=min(0.1, left),
+                                   return_when=asyncio.FIRST_COMPLETED)
+            else:
+                await asyncio.wait({fut}, timeout=min(0.1, left))
+            if fut.done():
                 return fut.result()
 
     async def sleep(self, seconds: float) -> None:
-        """Sleep in small slices, kicking the streamer and checking the guards."""
+        """Sleep in small slices, kicking the streamer and checking the guards. Paced
+        (lockstep), the sleep is ``seconds`` of vehicle time (bounded by ``seconds`` + 2 s
+        of wall); otherwise of wall time."""
         end = time.monotonic() + seconds
+        t0 = self.vehicle_s()
+        if self.lockstep and math.isfinite(t0):
+            end += 2.0
         while True:
             await self.guard()
             left = end - time.monotonic()
             if left <= 0:
                 return
-            await asyncio.sleep(min(0.05, left))
+            if self.lockstep and math.isfinite(t0):
+                if self.vehicle_s() - t0 >= seconds:
+                    return
+                await self.next_sample(min(0.05, left))
+            else:
+                await asyncio.sleep(min(0.05, left))
 
     # -- commands --------------------------------------------------------------------------
 
