@@ -133,8 +133,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                             allow_arm=allow_arm, sysid=sysid, field_anchor=mission.home))
                 vehicle.interrupt = control.interrupt
                 if sim_context is not None and sim_context.get("lockstep"):
-                    vehicle.lockstep = True
-                    vehicle.sim_speedup = float(sim_context["speedup"])
+                    vehicle.pacer.lockstep = True
+                    vehicle.pacer.speedup = float(sim_context["speedup"])
                 vehicle.abort = control.abort
                 camera: MavlinkCamera | OpenCvCamera
                 if camera_source:

@@ -38,6 +38,7 @@ from uav_soil.agent._modes import (
     decode_mode,
     result_name,
 )
+from uav_soil.agent._pace import Pacer
 from uav_soil.agent._planner import Setpoint
 from uav_soil.agent._stream import SetpointStreamer
 from uav_soil.agent._telemetry import TelemetryDecoder
@@ -65,10 +66,6 @@ class AbortRequested(Exception):
 
 _TYPE_MASK_POS_YAW = 0x9F8
 """SET_POSITION_TARGET_LOCAL_NED: position + yaw (velocity, acceleration, yaw rate ignored)."""
-
-PACE_AHEAD_MS = 100
-"""Lockstep: how far past the newest sample the simulator may run while the decision loop
-waits on the vehicle (one period of the 10 Hz position stream: it stops on the next sample)."""
 
 _PACE_AFTER_WALL_S = 0.05
 """Wall seconds a paced wait for a reply waits before it lets the simulator run."""
@@ -131,18 +128,11 @@ class VehicleLink:
         """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self.override_event = asyncio.Event()
         self._ending = False
-        self.lockstep = False
-        """Pace a lockstep simulator (``fly --sim``): vehicle time runs only while the
-        decision loop waits on the vehicle (:meth:`pace`), so the agent's own time - image
-        fetch, decision, the asyncio loop's latency - is not vehicle time at any speed-up."""
-        self._sample: asyncio.Future[None] | None = None
-        self._sample_ms = -1
-        self._clock_asked = -math.inf
-        self._paced_at = -1
-        self._paced_until = -1
-        self._paced_wall = 0.0
-        self.sim_speedup = 1.0
-        """The paced simulator's speed-up (sim seconds per wall second, at most)."""
+        self.pacer = Pacer()
+        """The vehicle's clock; with ``pacer.lockstep`` (``fly --sim``) vehicle time runs only
+        while the decision loop waits on the vehicle (:meth:`pace`), so the agent's own time -
+        image fetch, decision, the asyncio loop's latency - is not vehicle time at any
+        speed-up."""
         link.add_listener(self._on_msg)
 
     @property
@@ -237,15 +227,9 @@ class VehicleLink:
                                     "alt_m": o.alt_m})
 
     def _fed(self, m: Msg, now: float) -> bool:
-        """Feed the decoder; a message of a newer vehicle time (``time_boot_ms``: position,
-        attitude, ...) wakes :meth:`next_sample`'s waiters."""
+        """Feed the decoder and the vehicle's clock."""
         fixed = self.decoder.feed(m, now)
-        ms = getattr(m, "time_boot_ms", None)
-        if isinstance(ms, int) and ms > self._sample_ms:
-            self._sample_ms = ms
-            if self._sample is not None and not self._sample.done():
-                self._sample.set_result(None)
-            self._sample = None
+        self.pacer.heard(getattr(m, "time_boot_ms", None))
         return fixed
 
     def _on_statustext(self, m: Msg, now: float) -> None:
@@ -368,54 +352,39 @@ class VehicleLink:
 
     # -- time: the vehicle's when the simulator is paced ---------------------------------
 
+    @property
+    def lockstep(self) -> bool:
+        """Whether a lockstep simulator is paced (:class:`~._pace.Pacer`)."""
+        return self.pacer.lockstep
+
     def pace(self) -> None:
         """Lockstep: let the simulator run one stream period past the newest sample. Only
-        waits on the vehicle call this; nothing is sent before the first sample, nor to a
-        vehicle that is not paced (a real one)."""
-        if not self.lockstep:
-            return
-        if self._sample_ms < 0:
-            # The simulator holds at boot for the first permit; its first samples may have
-            # come before we listened: ask for its clock.
-            now = time.monotonic()
-            if self.sysid and now - self._clock_asked > 0.2:
-                self._clock_asked = now
-                with contextlib.suppress(VehicleError):
-                    self.link.send(self.link.mav.command_long_encode(
-                        self.sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0))
-            return
-        ms = self._sample_ms
-        until = ms + PACE_AHEAD_MS
+        waits on the vehicle call this; nothing is sent to a vehicle that is not paced."""
         now = time.monotonic()
-        if ms == self._paced_at:
-            until = self._paced_until
-            # No sample for three periods of wall time since the permit (lost, on a lossy
-            # link): let it run on to the next, or it would wait for a permit we never send.
-            if now - self._paced_wall > 3.0 * PACE_AHEAD_MS / 1000.0 / self.sim_speedup:
-                until += PACE_AHEAD_MS
-                self._paced_wall = now
-        else:
-            self._paced_wall = now
-        self._paced_at, self._paced_until = ms, until
+        if self.sysid and self.pacer.ask_clock(now):
+            with contextlib.suppress(VehicleError):
+                self.link.send(self.link.mav.command_long_encode(
+                    self.sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0))
+        until = self.pacer.permit(now)
+        if until is None:
+            return
         with contextlib.suppress(VehicleError):
             self.link.send(self.link.mav.named_value_int_encode(
-                ms & 0xFFFFFFFF, b"sim_until", until & 0x7FFFFFFF))
+                self.pacer.sample_ms & 0xFFFFFFFF, b"sim_until", until & 0x7FFFFFFF))
 
     def vehicle_s(self) -> float:
-        """The vehicle's clock (its newest sample's ``time_boot_ms``), seconds; NaN before."""
-        return self._sample_ms / 1000.0 if self._sample_ms >= 0 else math.nan
+        """The vehicle's clock (its newest ``time_boot_ms``), seconds; NaN before."""
+        return self.pacer.vehicle_s
 
     async def next_sample(self, timeout_s: float, *, pace: bool = True) -> None:
-        """Wait for the vehicle's next position sample, or ``timeout_s`` of wall time; with
-        ``pace``, a lockstep simulator is let run to it. The waits on the vehicle use this
-        instead of a fixed sleep, so they react on the sample that decides them."""
+        """Wait for the vehicle's next sample, or ``timeout_s`` of wall time; with ``pace``,
+        a lockstep simulator is let run to it. The waits on the vehicle use this instead of
+        a fixed sleep, so they react on the sample that decides them."""
         if pace:
             self.pace()
-        if self._sample is None or self._sample.done():
-            self._sample = asyncio.get_running_loop().create_future()
         with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(asyncio.shield(self._sample), timeout_s)
+            await asyncio.wait_for(asyncio.shield(self.pacer.next_sample()), timeout_s)
 
     async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float, *,
                        pace: bool = False) -> Msg:
@@ -439,9 +408,7 @@ class VehicleLink:
                 await asyncio.wait({fut}, timeout=min(hold_until - time.monotonic(), left))
             elif pace and not self.vehicle_s() - t0 >= timeout_s:
                 self.pace()
-                if self._sample is None or self._sample.done():
-                    self._sample = asyncio.get_running_loop().create_future()
-                await asyncio.wait({fut, self._sample}, timeout=min(0.1, left),
+                await asyncio.wait({fut, self.pacer.next_sample()}, timeout=min(0.1, left),
                                    return_when=asyncio.FIRST_COMPLETED)
             else:
                 await asyncio.wait({fut}, timeout=min(0.1, left))
