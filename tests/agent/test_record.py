@@ -104,9 +104,10 @@ def test_same_place_is_within_the_tolerance_at_the_same_heading() -> None:
 def test_settling_counts_only_samples_after_the_setpoint_went_out() -> None:
     """A vehicle already within the tolerance of a new, nearby setpoint has not arrived: only
     samples that arrived after the setpoint was sent count; exactly on it and at rest is
-    arrival at once; near it, SETTLE_S of the vehicle's clock."""
+    arrival at once; near it, a window of SETTLE_WINDOW_S of the vehicle's clock whose mean
+    is within the tolerance (a push off it keeps the mean off until the window is clean)."""
     from uav_soil.agent._planner import Setpoint
-    from uav_soil.agent._record import SETTLE_S, Settling
+    from uav_soil.agent._record import SETTLE_WINDOW_S, Settling
 
     sp = Setpoint(1.0, 2.0, -3.0, 0.0)
     tel = Telemetry(north_m=1.09, east_m=2.0, down_m=-3.0, vn_m_s=0.0, ve_m_s=0.0,
@@ -115,16 +116,23 @@ def test_settling_counts_only_samples_after_the_setpoint_went_out() -> None:
     assert not s.settled(tel, None)  # not sent yet
     tel.time_boot_ms += 5000
     assert not s.settled(tel, 100.5)  # a sample from before the send, however long ago
-    tel.updated, tel.time_boot_ms = 101.0, 16_000
-    assert not s.settled(tel, 100.5)  # fresh and near: the wait starts
-    tel.time_boot_ms += int(SETTLE_S * 1000) - 100
-    assert not s.settled(tel, 100.5)
-    tel.north_m = 1.5  # pushed off: the wait starts again
-    assert not s.settled(tel, 100.5)
-    tel.north_m = 1.09
-    assert not s.settled(tel, 100.5)
-    tel.time_boot_ms += int(SETTLE_S * 1000)
-    assert s.settled(tel, 100.5) and s.error_m == pytest.approx(0.09)
+
+    def samples(n: int, north_m: float) -> list[bool]:
+        out = []
+        for _ in range(n):
+            tel.updated += 0.1
+            tel.time_boot_ms += 100
+            tel.north_m = north_m
+            out.append(s.settled(tel, 100.5))
+        return out
+    window = int(round(SETTLE_WINDOW_S * 10))
+    tel.updated = 100.6  # from here on, samples that came after the send
+    assert samples(window, 1.09) == [False] * window  # fresh and near: the window fills
+    assert samples(1, 1.09) == [True] and s.error_m == pytest.approx(0.09)
+    s = Settling(sp, tol_m=0.25)
+    assert samples(window - 2, 1.09) == [False] * (window - 2)
+    assert samples(3, 2.5) == [False] * 3  # pushed off: the mean is off
+    assert samples(window + 1, 1.09)[-1]  # settled once the window is clean again
     exact = Settling(sp, tol_m=0.25)
     tel.north_m = 1.0 + 1e-6
     assert exact.settled(tel, 100.5)  # exactly there and at rest: at once
