@@ -51,6 +51,7 @@ from uav_soil.vehicle._modes import (
     decode_mode,
     result_name,
 )
+from uav_soil.vehicle._pace import Pacer
 from uav_soil.vehicle._stream import SetpointStreamer
 from uav_soil.vehicle._targets import Setpoint
 from uav_soil.vehicle._telemetry import TelemetryDecoder
@@ -68,6 +69,9 @@ class AbortRequested(Exception):
 
 _TYPE_MASK_POS_YAW = 0x9F8
 """SET_POSITION_TARGET_LOCAL_NED: position + yaw (velocity, acceleration, yaw rate ignored)."""
+
+_PACE_AFTER_WALL_S = 0.05
+"""Wall seconds a paced wait for a reply waits before it lets the simulator run."""
 
 _STREAM_FAULTS = ("stall", "send failed")
 """Stream stops that are the agent's own fault: the decision loop is told."""
@@ -132,6 +136,11 @@ class VehicleLink:
         self.override_event = asyncio.Event()
         self._ending = False
         self._landed_state_heard = False
+        self.pacer = Pacer()
+        """The vehicle's clock; with ``pacer.lockstep`` (``fly --sim``) vehicle time runs only
+        while the decision loop waits on the vehicle (:meth:`pace`), so the agent's own time -
+        image fetch, decision, the asyncio loop's latency - is not vehicle time at any
+        speed-up."""
         link.add_listener(self._on_msg)
 
     @property
@@ -218,7 +227,7 @@ class VehicleLink:
             self.last_autopilot_rx = now
         if t == "STATUSTEXT":
             self._on_statustext(m, now)
-        elif self.decoder.feed(m, now) and self.frame is not None:
+        elif self._fed(m, now) and self.frame is not None:
             h, o = self.vehicle_home, self.frame.home
             assert h is not None
             self.events.emit("home", lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_m,
@@ -241,6 +250,12 @@ class VehicleLink:
         y = self.authority.ground(on_ground=on_ground, now_s=now)
         if y is not None:
             self._yielded(y)
+
+    def _fed(self, m: Msg, now: float) -> bool:
+        """Feed the decoder and the vehicle's clock."""
+        fixed = self.decoder.feed(m, now)
+        self.pacer.heard(getattr(m, "time_boot_ms", None))
+        return fixed
 
     def _on_statustext(self, m: Msg, now: float) -> None:
         for st in self._joiner.feed(source=(m.get_srcSystem(), m.get_srcComponent()),
@@ -363,29 +378,90 @@ class VehicleLink:
         self._set_state(VehicleState.COMMANDING if self.streamer.active
                         else VehicleState.CONNECTED)
 
-    async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float) -> Msg:
+    # -- time: the vehicle's when the simulator is paced ---------------------------------
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether a lockstep simulator is paced (:class:`~._pace.Pacer`)."""
+        return self.pacer.lockstep
+
+    def pace(self) -> None:
+        """Lockstep: let the simulator run one stream period past the newest sample. Only
+        waits on the vehicle call this; nothing is sent to a vehicle that is not paced."""
+        now = time.monotonic()
+        if self.sysid and self.pacer.ask_clock(now):
+            with contextlib.suppress(VehicleError):
+                self.link.send(self.link.mav.command_long_encode(
+                    self.sysid, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0))
+        until = self.pacer.permit(now)
+        if until is None:
+            return
+        with contextlib.suppress(VehicleError):
+            self.link.send(self.link.mav.named_value_int_encode(
+                self.pacer.sample_ms & 0xFFFFFFFF, b"sim_until", until & 0x7FFFFFFF))
+
+    def vehicle_s(self) -> float:
+        """The vehicle's clock (its newest ``time_boot_ms``), seconds; NaN before."""
+        return self.pacer.vehicle_s
+
+    async def next_sample(self, timeout_s: float, *, pace: bool = True) -> None:
+        """Wait for the vehicle's next sample, or ``timeout_s`` of wall time; with ``pace``,
+        a lockstep simulator is let run to it. The waits on the vehicle use this instead of
+        a fixed sleep, so they react on the sample that decides them."""
+        if pace:
+            self.pace()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.shield(self.pacer.next_sample()), timeout_s)
+
+    async def wait_msg(self, fut: asyncio.Future[Msg], timeout_s: float, *,
+                       pace: bool = False) -> Msg:
         """Wait for a message future in short slices, kicking the streamer and checking the
         guards: a bounded wait of the decision loop is not a stall. TimeoutError after
-        ``timeout_s``."""
+        ``timeout_s``. With ``pace`` (a reply that takes vehicle time, as a capture's
+        exposure does) a lockstep simulator is let run, for at most ``timeout_s`` of
+        vehicle time, so a lost reply costs the same vehicle time at any speed-up."""
         end = time.monotonic() + timeout_s
+        t0 = self.vehicle_s()
+        # A reply that needs no vehicle time (a capture without latency) comes at once: only
+        # after a short wall wait for it is the simulator let run, so that it has not run on
+        # before a reply that was already on its way.
+        hold_until = time.monotonic() + _PACE_AFTER_WALL_S
         while True:
             self.alive()
             left = end - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"no reply within {timeout_s:.2f} s")
-            done, _ = await asyncio.wait({fut}, timeout=min(0.1, left))
-            if done:
+            if time.monotonic() < hold_until:
+                await asyncio.wait({fut}, timeout=min(hold_until - time.monotonic(), left))
+            elif pace and not self.vehicle_s() - t0 >= timeout_s:
+                self.pace()
+                await asyncio.wait({fut, self.pacer.next_sample()}, timeout=min(0.1, left),
+                                   return_when=asyncio.FIRST_COMPLETED)
+            else:
+                await asyncio.wait({fut}, timeout=min(0.1, left))
+            if fut.done():
                 return fut.result()
 
     async def sleep(self, seconds: float) -> None:
-        """Sleep in small slices, kicking the streamer and checking the guards."""
+        """Sleep in small slices, kicking the streamer and checking the guards. Paced
+        (lockstep), the sleep is ``seconds`` of vehicle time (bounded by ``seconds`` + 2 s
+        of wall); otherwise of wall time."""
         end = time.monotonic() + seconds
+        t0 = self.vehicle_s()
+        if self.lockstep and math.isfinite(t0):
+            end += 2.0
         while True:
             await self.guard()
             left = end - time.monotonic()
             if left <= 0:
                 return
-            await asyncio.sleep(min(0.05, left))
+            if self.lockstep and math.isfinite(t0):
+                if self.vehicle_s() - t0 >= seconds:
+                    return
+                await self.next_sample(min(0.05, left))
+            else:
+                await asyncio.sleep(min(0.05, left))
 
     # -- commands --------------------------------------------------------------------------
 
