@@ -34,15 +34,16 @@ from typing import TYPE_CHECKING, Any
 
 import shapely
 
-from uav_soil.errors import ConfigError, FenceError
+from uav_soil.errors import ConfigError, FenceError, VehicleError
 from uav_soil.field.geometry import FenceRings, FieldShape, fence_rings
 from uav_soil.frames import LocalFrame
 from uav_soil.vehicle._link import MavLink, Msg, mavlink
+from uav_soil.vehicle.flavours import all_flavours
 
 if TYPE_CHECKING:
     from uav_soil.vehicle._vehicle import Vehicle
 
-__all__ = ["FENCE_VERTEX_LIMITS", "FenceDownload", "FenceItem", "FenceUpload", "compare_items",
+__all__ = ["FenceDownload", "FenceItem", "FenceUpload", "compare_items",
            "describe_preview", "fence_items", "fence_preview", "run_transfer", "upload_fence",
            "upload_mission_fence"]
 
@@ -51,9 +52,6 @@ PointNE = tuple[float, float]
 FENCE = M.MAV_MISSION_TYPE_FENCE
 INCLUSION = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 EXCLUSION = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
-FENCE_VERTEX_LIMITS = {"px4": 64, "ardupilot": 60}
-"""Fence vertices (items) an autopilot stores: PX4 64; ArduCopter 4.7 SITL accepted 60 and
-refused 70 (measured)."""
 _MISSION_TYPES = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK",
                             "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"})
 
@@ -356,9 +354,11 @@ async def upload_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
     """Simplify the field to the autopilot's limit, upload it, read it back and compare; on
     ArduPilot then set FENCE_ENABLE = 1 (it enforces nothing until then). Returns what was
     done (for the events and the summary); any failure is one FenceError."""
-    limit = FENCE_VERTEX_LIMITS.get(vehicle.autopilot)
-    if limit is None:
-        raise FenceError(f"no known fence vertex limit for autopilot {vehicle.autopilot!r}")
+    try:
+        fl = vehicle.flavour
+    except VehicleError as exc:
+        raise FenceError(f"no known fence vertex limit: {exc}") from exc
+    limit = fl.fence_vertex_limit
     try:
         rings = fence_rings(shape, margin_m=margin_m, max_vertices=limit)
     except ConfigError as exc:
@@ -380,8 +380,9 @@ async def upload_fence(vehicle: Vehicle, shape: FieldShape, margin_m: float,
     if diff:
         raise FenceError(f"fence read-back differs: {diff}")
     enabled = False
-    if vehicle.autopilot == "ardupilot":
-        await _set_param(vehicle, "FENCE_ENABLE", 1, timeout_s=timeout_s, retries=retries)
+    if fl.fence_enable_param is not None:
+        await _set_param(vehicle, fl.fence_enable_param, 1, timeout_s=timeout_s,
+                         retries=retries)
         enabled = True
     return {"vertices": len(items), "limit": limit, "polygons": 1 + len(rings.exclusions_ne),
             "tolerance_m": rings.tolerance_m, "outside_field_m": rings.outside_field_m,
@@ -429,7 +430,8 @@ def fence_preview(shape: FieldShape, margin_m: float) -> dict[str, dict[str, Any
     """What ``--upload-fence`` would upload on each autopilot (``fly --dry-run``): vertices,
     tolerance and reach outside the field, or why it cannot be made."""
     out: dict[str, dict[str, Any]] = {}
-    for name, limit in FENCE_VERTEX_LIMITS.items():
+    for fl in all_flavours():
+        name, limit = fl.name, fl.fence_vertex_limit
         try:
             r = fence_rings(shape, margin_m=margin_m, max_vertices=limit)
         except ConfigError as exc:
@@ -443,8 +445,9 @@ def fence_preview(shape: FieldShape, margin_m: float) -> dict[str, dict[str, Any
 def describe_preview(preview: dict[str, dict[str, Any]], field_vertices: int) -> str:
     """One line of :func:`fence_preview` for the dry-run plan."""
     parts = []
+    labels = {f.name: f.label for f in all_flavours()}
     for name, p in preview.items():
-        label = {"px4": "PX4", "ardupilot": "ArduPilot"}.get(name, name)
+        label = labels.get(name, name)
         if "error" in p:
             parts.append(f"{label} (limit {p['limit']}): CANNOT: {p['error']}")
         elif p["tolerance_m"] == 0:

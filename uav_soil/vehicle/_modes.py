@@ -1,8 +1,7 @@
 """What the autopilot says, decoded without I/O: flight modes, telemetry and STATUSTEXT.
 
-* PX4 ``custom_mode`` is ``main << 16 | sub << 24``; ArduCopter numbers its modes. Both map onto
-  the flavour-independent :class:`FlightMode`; :func:`set_mode_args` is the reverse for
-  MAV_CMD_DO_SET_MODE.
+* Each flavour (:mod:`.flavours`) maps its ``custom_mode`` onto the flavour-independent
+  :class:`FlightMode`, and back for MAV_CMD_DO_SET_MODE.
 * PX4 splits a text longer than 50 characters into STATUSTEXT chunks sharing an ``id`` with a
   rising ``chunk_seq`` (the last chunk is shorter than 50 characters or NUL-padded) and pads
   each chunk with NULs: :class:`StatusTextJoiner` joins and strips them.
@@ -15,11 +14,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from uav_soil.errors import CommandError
 from uav_soil.vehicle._link import mavlink
 
 __all__ = ["FlightMode", "StatusText", "StatusTextJoiner", "Telemetry", "VehicleState",
-           "command_name", "decode_mode", "result_name", "set_mode_args"]
+           "command_name", "result_name"]
 
 
 class FlightMode(enum.Enum):
@@ -48,43 +46,6 @@ class VehicleState(enum.Enum):
     OVERRIDDEN = "overridden"
     LINK_LOST = "link_lost"
     CLOSED = "closed"
-
-
-# PX4 custom_mode = main << 16 | sub << 24.
-_PX4_MAIN = {1: FlightMode.MANUAL, 2: FlightMode.MANUAL, 3: FlightMode.MANUAL,
-             5: FlightMode.MANUAL, 6: FlightMode.OFFBOARD, 7: FlightMode.MANUAL}
-_PX4_AUTO_SUB = {2: FlightMode.TAKEOFF, 3: FlightMode.HOLD, 5: FlightMode.RTL,
-                 6: FlightMode.LAND}
-_PX4_SET = {FlightMode.HOLD: (4, 3), FlightMode.RTL: (4, 5), FlightMode.LAND: (4, 6),
-            FlightMode.OFFBOARD: (6, 0), FlightMode.TAKEOFF: (4, 2)}
-# ArduCopter mode numbers.
-_APM = {0: FlightMode.MANUAL, 2: FlightMode.MANUAL, 4: FlightMode.OFFBOARD, 5: FlightMode.HOLD,
-        6: FlightMode.RTL, 9: FlightMode.LAND, 16: FlightMode.HOLD, 17: FlightMode.HOLD}
-_APM_SET = {FlightMode.OFFBOARD: 4, FlightMode.HOLD: 5, FlightMode.RTL: 6, FlightMode.LAND: 9}
-
-
-def decode_mode(autopilot: str, custom_mode: int) -> FlightMode:
-    """The flight mode of a HEARTBEAT's ``custom_mode``."""
-    if autopilot == "px4":
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        if main == 4:
-            return _PX4_AUTO_SUB.get(sub, FlightMode.OTHER)
-        return _PX4_MAIN.get(main, FlightMode.OTHER)
-    return _APM.get(custom_mode, FlightMode.OTHER)
-
-
-def set_mode_args(autopilot: str, mode: FlightMode, *, armed: bool) -> tuple[float, ...]:
-    """MAV_CMD_DO_SET_MODE params 1..3 for a mode; CommandError for a mode the flavour lacks."""
-    if autopilot == "px4":
-        if mode not in _PX4_SET:
-            raise CommandError(f"PX4 has no mode for {mode.value}")
-        main, sub = _PX4_SET[mode]
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-        return (float(base), float(main), float(sub))
-    if mode not in _APM_SET:
-        raise CommandError(f"ArduPilot has no mode for {mode.value}")
-    return (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(_APM_SET[mode]), 0.0)
 
 
 def result_name(result: int) -> str:

@@ -7,8 +7,8 @@ the take-off point. A mission without a geodetic anchor (a north/east box) is fl
 vehicle's home. The frame is fixed by the first HOME_POSITION and never moves after (PX4
 re-sets and re-estimates home; the field does not move with it). GLOBAL_POSITION_INT is placed
 in it with pymap3d until LOCAL_POSITION_NED arrives, then LOCAL_POSITION_NED (about the
-vehicle's EKF origin) minus an offset fixed once from the first pair of both. Readiness is per
-flavour:
+vehicle's EKF origin) minus an offset fixed once from the first pair of both. Readiness is
+gathered here and judged by the flavour (:mod:`.flavours`):
 
 * PX4: SYS_STATUS health of gyro, accelerometer and GPS, and MAV_SYS_STATUS_PREARM_CHECK in
   ``onboard_control_sensors_health`` (PX4 sets that bit only in *health*, never in *present*);
@@ -23,13 +23,12 @@ import math
 from dataclasses import dataclass
 
 from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.vehicle import flavours
 from uav_soil.vehicle._link import Msg, mavlink
 from uav_soil.vehicle._modes import Telemetry
+from uav_soil.vehicle.flavours import HEALTH_NEEDED, Flavour
 
 __all__ = ["Readiness", "TelemetryDecoder"]
-
-_NEED = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-         | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
 
 
 @dataclass
@@ -49,11 +48,6 @@ class Readiness:
     gps: bool = False
     """ArduPilot: a 3D GPS fix."""
 
-    def ok(self, autopilot: str) -> bool:
-        if autopilot == "ardupilot":
-            return self.ekf and self.gps and self.home and self.local_pos and self.global_pos
-        return self.sys_status and self.home and self.global_pos and self.local_pos
-
     def missing(self) -> list[str]:
         return [k for k, v in vars(self).items() if v is False]
 
@@ -61,10 +55,13 @@ class Readiness:
 class TelemetryDecoder:
     """Messages of the selected autopilot in, :class:`Telemetry` and :class:`Readiness` out.
 
-    ``anchor`` is the field's reference point (None: the vehicle's home is the origin)."""
+    ``flavour`` (or its registered name) judges SYS_STATUS health (None: not known yet, the
+    health bits every flavour needs); ``anchor`` is the field's reference point (None: the
+    vehicle's home is the origin)."""
 
-    def __init__(self, autopilot: str = "", *, anchor: GeoPoint | None = None) -> None:
-        self.autopilot = autopilot
+    def __init__(self, flavour: Flavour | str | None = None, *,
+                 anchor: GeoPoint | None = None) -> None:
+        self.flavour = flavours.named(flavour) if isinstance(flavour, str) else flavour
         self.anchor = anchor
         self.tel = Telemetry()
         self.ready = Readiness()
@@ -118,11 +115,8 @@ class TelemetryDecoder:
                 return True
         elif t == "SYS_STATUS":
             health = m.onboard_control_sensors_health
-            ok = (health & _NEED) == _NEED
-            if self.autopilot == "px4":
-                # PX4 reports its pre-arm result in health only (never in present).
-                ok = ok and bool(health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
-            self.ready.sys_status = ok
+            self.ready.sys_status = (self.flavour.sys_status_ok(health) if self.flavour
+                                     else (health & HEALTH_NEEDED) == HEALTH_NEEDED)
             if m.battery_remaining >= 0:
                 tel.battery_pct = float(m.battery_remaining)
         elif t == "EKF_STATUS_REPORT":

@@ -26,26 +26,13 @@ from uav_soil.errors import (
     VehicleError,
 )
 from uav_soil.vehicle._link import mavlink
-from uav_soil.vehicle._modes import FlightMode, Telemetry, VehicleState, decode_mode, set_mode_args
+from uav_soil.vehicle._modes import FlightMode, Telemetry, VehicleState
 from uav_soil.vehicle._stream import SetpointStreamer
 from uav_soil.vehicle._targets import Setpoint
 from uav_soil.vehicle._vehicle_io import AbortRequested, InterruptRequested, VehicleLink
 
 __all__ = ["AbortRequested", "FlightMode", "InterruptRequested", "SetpointStreamer",
-           "Telemetry", "Vehicle", "VehicleState", "decode_mode"]
-
-_ARDUPILOT_STREAMS = (
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE,
-    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
-    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,  # the landed state, for the authority
-)
+           "Telemetry", "Vehicle", "VehicleState"]
 
 _END_MODES = {"hover": FlightMode.HOLD, "land": FlightMode.LAND, "rtl": FlightMode.RTL}
 
@@ -71,9 +58,7 @@ class Vehicle(VehicleLink):
                                     f"{self.safety.connect_timeout_s:.0f} s{heard}")
             await asyncio.sleep(0.05)
         self.last_autopilot_rx = time.monotonic()
-        if self.autopilot not in ("px4", "ardupilot"):
-            raise VehicleError(f"autopilot {self.autopilot} on {self.link.url}: only PX4 and "
-                               "ArduPilot are supported")
+        _ = self.flavour  # VehicleError for an autopilot without a flavour
         self._set_state(VehicleState.CONNECTED)
         self.authority.doing("preflight")
         self.events.emit("connected", autopilot=self.autopilot, sysid=self.sysid,
@@ -83,23 +68,18 @@ class Vehicle(VehicleLink):
     async def wait_ready(self) -> None:
         """Health, position estimate, GPS and home, flavour by flavour."""
         deadline = time.monotonic() + self.safety.connect_timeout_s
-        if self.autopilot == "ardupilot":
-            # ArduPilot sends only what is asked for; MAVSDK asks for nothing
-            # (docs/mavlink-notes.md).
-            for msg_id in _ARDUPILOT_STREAMS:
-                with contextlib.suppress(CommandError):
-                    await self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
-                                       100_000 if msg_id != 0 else 1_000_000)
+        fl = self.flavour
+        for msg_id, interval_us in fl.streams:
+            with contextlib.suppress(CommandError):
+                await self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
         requested_home = 0.0
         r = self.decoder.ready
         while True:
             self.check()
-            if r.ok(self.autopilot) and self.decoder.local_offset_set:
+            if fl.ready(r) and self.decoder.local_offset_set:
                 break
             if time.monotonic() > deadline:
-                missing = r.missing()
-                if "sys_status" in missing and self.autopilot == "px4":
-                    missing[missing.index("sys_status")] = "sys_status (health or pre-arm)"
+                missing = fl.missing(r)
                 raise VehicleError(f"vehicle not ready within {self.safety.connect_timeout_s:.0f}"
                                    f" s (not ok: {', '.join(missing) or 'local frame'})"
                                    f"{self._words_since(0.0)}")
@@ -118,7 +98,7 @@ class Vehicle(VehicleLink):
         is not the agent's."""
         if not self.authority.request_mode(mode):
             self.check_authority()
-        args = set_mode_args(self.autopilot, mode, armed=self.tel.armed)
+        args = self.flavour.set_mode_args(mode, armed=self.tel.armed)
         # The heartbeat is the confirmation: a lost ACK must not hold us up when the
         # vehicle already reports the new mode.
         cmd = asyncio.ensure_future(self.command(mavlink.MAV_CMD_DO_SET_MODE, *args))
@@ -161,9 +141,9 @@ class Vehicle(VehicleLink):
             self._set_state(VehicleState.AIRBORNE)
             return
         self.authority.doing("arming")
-        # A mode that arms without RC first: PX4 Hold (a manual mode without RC is refused),
-        # ArduPilot GUIDED.
-        await self.set_mode(FlightMode.HOLD if self.autopilot == "px4" else FlightMode.OFFBOARD)
+        # A mode that arms without RC first (PX4 Hold, ArduPilot GUIDED).
+        fl = self.flavour
+        await self.set_mode(fl.pre_arm_mode)
         # No target streams during the take-off (a take-off after a landing to sample finds
         # the stream running): ArduCopter replaces a GUIDED take-off by a position target
         # that arrives before it leaves the ground, and then never lifts (issue 19).
@@ -181,12 +161,8 @@ class Vehicle(VehicleLink):
         self.events.emit("armed")
         self.authority.armed_by_agent()
         self.authority.doing("taking off")
-        if self.autopilot == "px4":
-            self.authority.expect(frozenset({FlightMode.HOLD, FlightMode.TAKEOFF}))
-            alt = self.vehicle_home.alt_m + height_m  # PX4: param7 is AMSL
-        else:
-            self.authority.expect(frozenset({FlightMode.OFFBOARD}))
-            alt = height_m  # ArduPilot: relative to home
+        self.authority.expect(fl.takeoff_modes)
+        alt = fl.takeoff_alt_m(home_alt_m=self.vehicle_home.alt_m, height_m=height_m)
         await self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                            alt)
         self.events.emit("takeoff", height_m=height_m)
@@ -208,10 +184,10 @@ class Vehicle(VehicleLink):
         when it is not in GUIDED already)."""
         self.authority.doing("starting the setpoint stream")
         self.streamer.start(first)
-        if self.autopilot == "px4":
-            # PX4 refuses OFFBOARD without a recent setpoint stream: prime it first.
-            await self.sleep(0.3)
-        if self.autopilot == "px4" or self.tel.mode is not FlightMode.OFFBOARD:
+        fl = self.flavour
+        if fl.offboard_prime_s > 0:
+            await self.sleep(fl.offboard_prime_s)
+        if fl.offboard_reset or self.tel.mode is not FlightMode.OFFBOARD:
             await self.set_mode(FlightMode.OFFBOARD)
         self.authority.expect(frozenset({FlightMode.OFFBOARD}))
         self.authority.doing("searching")

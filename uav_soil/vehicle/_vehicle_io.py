@@ -41,19 +41,21 @@ from uav_soil.errors import (
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.mission._mission import SafetySpec
 from uav_soil.records._events import EventLog
+from uav_soil.vehicle import flavours
 from uav_soil.vehicle._authority import Authority, Yield
 from uav_soil.vehicle._link import MavLink, Msg, mavlink
 from uav_soil.vehicle._modes import (
+    FlightMode,
     StatusTextJoiner,
     Telemetry,
     VehicleState,
     command_name,
-    decode_mode,
     result_name,
 )
 from uav_soil.vehicle._stream import SetpointStreamer
 from uav_soil.vehicle._targets import Setpoint
 from uav_soil.vehicle._telemetry import TelemetryDecoder
+from uav_soil.vehicle.flavours import Flavour
 
 __all__ = ["AbortRequested", "InterruptRequested", "VehicleLink", "yield_error"]
 
@@ -105,6 +107,8 @@ class VehicleLink:
         """Whole autopilot texts (time, severity, words), newest last."""
         self.state = VehicleState.DISCONNECTED
         self.autopilot = ""
+        """The flavour's name once an autopilot is selected (``unsupported (N)`` without one)."""
+        self._flavour: Flavour | None = None
         self.sysid = 0
         self.other_sysids: set[int] = set()
         """Autopilots heard that are not the selected one."""
@@ -133,6 +137,17 @@ class VehicleLink:
         self._ending = False
         self._landed_state_heard = False
         link.add_listener(self._on_msg)
+
+    @property
+    def flavour(self) -> Flavour:
+        """The selected autopilot's flavour; VehicleError before one is heard, or when its
+        HEARTBEAT.autopilot has none."""
+        if self._flavour is None:
+            raise VehicleError(f"autopilot {self.autopilot or '(none heard)'} on "
+                               f"{self.link.url}: only "
+                               f"{' and '.join(f.label for f in flavours.all_flavours())} "
+                               "are supported")
+        return self._flavour
 
     @property
     def tel(self) -> Telemetry:
@@ -201,10 +216,11 @@ class VehicleLink:
             src = m.get_srcSystem()
             if self.sysid == 0 and self.wanted_sysid in (0, src):
                 self.sysid = src
-                self.autopilot = {mavlink.MAV_AUTOPILOT_PX4: "px4",
-                                  mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(
-                                      m.autopilot, f"unsupported ({m.autopilot})")
-                self.decoder.autopilot = self.autopilot
+                # The flavour is chosen here, once.
+                self._flavour = flavours.for_heartbeat(m.autopilot)
+                self.autopilot = (self._flavour.name if self._flavour is not None
+                                  else f"unsupported ({m.autopilot})")
+                self.decoder.flavour = self._flavour
             if src != self.sysid:
                 if src not in self.other_sysids:
                     self.other_sysids.add(src)
@@ -260,7 +276,8 @@ class VehicleLink:
     def _on_heartbeat(self, m: Msg, now: float) -> None:
         tel = self.tel
         armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        mode = decode_mode(self.autopilot, m.custom_mode)
+        f = self._flavour
+        mode = f.decode_mode(m.custom_mode) if f is not None else FlightMode.OTHER
         changed = mode != tel.mode or armed != tel.armed
         tel.armed, tel.mode, tel.custom_mode = armed, mode, m.custom_mode
         if changed:
