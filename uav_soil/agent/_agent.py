@@ -129,9 +129,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                     events.emit("sim_started", pid=sim.pid, ready=sim.ready)
                 vehicle = await stack.enter_async_context(
                     Vehicle(link, mission.safety, events, started_by_us=started_by_us,
-                            allow_arm=allow_arm, sysid=sysid, field_anchor=mission.home))
-                vehicle.interrupt = control.interrupt
-                vehicle.abort = control.abort
+                            allow_arm=allow_arm, sysid=sysid, field_anchor=mission.home,
+                            interrupt=control.interrupt, abort=control.abort))
                 camera: MavlinkCamera | OpenCvCamera
                 if camera_source:
                     camera = OpenCvCamera(vehicle, camera_source, segmenter=ColourSegmenter())

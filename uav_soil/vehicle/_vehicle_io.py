@@ -90,7 +90,8 @@ class VehicleLink:
 
     def __init__(self, link: MavLink, safety: SafetySpec, events: EventLog, *,
                  started_by_us: bool = False, allow_arm: bool = False, sysid: int = 0,
-                 field_anchor: GeoPoint | None = None) -> None:
+                 field_anchor: GeoPoint | None = None, interrupt: asyncio.Event | None = None,
+                 abort: asyncio.Event | None = None) -> None:
         if not 0 <= sysid <= 255:
             raise ConfigError(f"--sysid must be in 1..255 (0: the first heard), got {sysid}")
         self.link = link
@@ -129,9 +130,9 @@ class VehicleLink:
         self.command_retries_used = 0
         self.end_failures: list[str] = []
         """End actions that failed (mode: error), for the screen and the summary."""
-        self.interrupt: asyncio.Event | None = None
+        self.interrupt = interrupt
         """Set by the agent's signal handler; :meth:`check` raises InterruptRequested."""
-        self.abort: asyncio.Event | None = None
+        self.abort = abort
         """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self.override_event = asyncio.Event()
         self._ending = False
