@@ -31,20 +31,20 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sim_vehicle import dynamics, failsafes, inbound, telemetry
+from sim_vehicle import dynamics, inbound, telemetry
 from sim_vehicle.clock import SimClock, WallClock
 from sim_vehicle.config import VehicleConfig
 from sim_vehicle.dynamics import Command, DynamicsConfig, State
-from sim_vehicle.failsafes import Action
+from sim_vehicle.failsafes import Action, Failsafes
 from sim_vehicle.fence import FENCE_LIMITS, GeoFence
 from sim_vehicle.flavours import Flavour, Mode, flavour_for
 from sim_vehicle.mav import Msg, mavlink
 from sim_vehicle.params import ParamStore
 from sim_vehicle.px4 import EventLog, HomeEstimator, statustext_chunks
-from sim_vehicle.setpoints import Setpoint
+from sim_vehicle.setpoints import Setpoint, SetpointHandler
 from sim_vehicle.world import World
 
-__all__ = ["Action", "Autopilot", "Counters", "Setpoint"]
+__all__ = ["Action", "Autopilot", "Counters", "Guidance", "Setpoint"]
 
 M = mavlink
 
@@ -80,6 +80,31 @@ class Counters:
 
     def as_dict(self) -> dict[str, object]:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in vars(self).items()}
+
+
+@dataclass
+class Guidance:
+    """What the autopilot's own modes fly to, set by the mode changes and the commands."""
+
+    hold_ned_m: tuple[float, float, float]
+    """Where HOLD (and the climb of TAKEOFF, the descent of LAND) keeps the vehicle, world NED."""
+    hold_yaw_deg: float | None = None
+    """Heading held (None: keep the current one)."""
+    takeoff_down_m: float = 0.0
+    """The take-off's target down, world NED."""
+    taking_off: bool = False
+    """A take-off is under way (ArduPilot: GUIDED until airborne)."""
+    liftoff_s: float = 0.0
+    """ArduPilot: sim time the GUIDED take-off leaves the ground (spooled up)."""
+    rtl_phase: str = "climb"
+    """RTL: climb, return, then land."""
+    rtl_down_m: float = 0.0
+    """RTL's return altitude, world NED down."""
+    speed_limit_m_s: float | None = None
+    """Horizontal speed limit (DO_CHANGE_SPEED, DO_REPOSITION; None: the airframe's)."""
+    ground_since_s: float | None = 0.0
+    """Sim time the armed vehicle came to rest on the ground (None: airborne or disarmed):
+    the disarm delays count from it."""
 
 
 class Autopilot:
@@ -124,29 +149,19 @@ class Autopilot:
         self.armed = False
         self.ekf_ready_s = (config.ekf_ready_s if config.ekf_ready_s is not None
                             else self.flavour.ekf_ready_s)
-        self.setpoint: Setpoint | None = None
+        self.setpoints = SetpointHandler(self.counters)
+        """The offboard/guided target and the checks a new one passes."""
         self.outbox: list[Msg] = []
         """Broadcast messages (STATUSTEXT, heartbeats on failsafe) for the vehicle to send."""
         self._base_dyn = config.dynamics
         self._dyn = self._dynamics_config()
-        self._hold_ned: tuple[float, float, float] = self.ekf_origin_ned_m
-        self._hold_yaw: float | None = None
-        self._takeoff_down_m = 0.0
-        self._taking_off = False
-        self._liftoff_s = 0.0
-        """ArduPilot: sim time the GUIDED take-off leaves the ground (spooled up)."""
+        self.guidance = Guidance(hold_ned_m=self.ekf_origin_ned_m)
+        """What the autopilot's own modes fly to; the commands (:mod:`.inbound`) set it."""
+        self.failsafes = Failsafes()
+        """The failsafes' latches and the action they delay."""
         self._flown = False
         """Airborne since arming (PX4's disarm delay is COM_DISARM_LAND then)."""
-        self._rtl_phase = "climb"
-        self._rtl_down_m = 0.0
-        self._speed_limit: float | None = None
-        self._ground_since: float | None = 0.0
-        self._pending: tuple[Action, float, str] | None = None
-        self._fence_latched = False
-        self._bat_low_latched = False
-        self._bat_crit_latched = False
         self._accel_ned = (0.0, 0.0, 0.0)
-        self._last_cmd: tuple[int, int, int, int] | None = None
         self.mode_changes = 0
         """Mode changes so far (heartbeats are re-sent when it moves)."""
         self.requested_intervals: dict[int, float] = {}
@@ -157,6 +172,19 @@ class Autopilot:
 
     def p(self, key: str, default: float = math.nan) -> float:
         return self.params.get(key) if self.params.has(key) else default
+
+    @property
+    def setpoint(self) -> Setpoint | None:
+        """The current offboard/guided target (None: hold where it is)."""
+        return self.setpoints.current
+
+    @setpoint.setter
+    def setpoint(self, sp: Setpoint | None) -> None:
+        self.setpoints.current = sp
+
+    def params_changed(self) -> None:
+        """A parameter was set: the dynamics limits follow it."""
+        self._dyn = self._dynamics_config()
 
     def _dynamics_config(self) -> DynamicsConfig:
         return replace(self._base_dyn,
@@ -208,7 +236,8 @@ class Autopilot:
         """Height above the current home: GLOBAL_POSITION_INT and the camera's relative_alt."""
         return -self.state.pos_ned_m[2] - self.home.alt_offset_m
 
-    def _text(self, severity: int, text: str) -> None:
+    def text(self, severity: int, text: str) -> None:
+        """Say ``text`` in a STATUSTEXT (PX4: chunked as PX4 does)."""
         if self.flavour.name == "px4":
             self.outbox.extend(statustext_chunks(severity, text, self._text_id))
             self._text_id += 1
@@ -217,24 +246,26 @@ class Autopilot:
 
     # --- mode changes --------------------------------------------------------------------------
 
-    def _set_mode(self, mode: Mode) -> None:
+    def set_mode(self, mode: Mode) -> None:
+        """Enter ``mode`` from where the vehicle is (a delayed failsafe action is dropped)."""
         if mode != self.mode:
             self.mode_changes += 1
         self.mode = mode
-        self._pending = None
+        self.failsafes.cancel()
         s = self.state
         # Every mode starts from where the vehicle is: hold, the climb of RTL and takeoff, the
         # descent of land all keep this horizontal position until told otherwise.
-        self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], s.pos_ned_m[2] if self.in_air else 0.0)
-        self._hold_yaw = s.yaw_deg
+        g = self.guidance
+        g.hold_ned_m = (s.pos_ned_m[0], s.pos_ned_m[1], s.pos_ned_m[2] if self.in_air else 0.0)
+        g.hold_yaw_deg = s.yaw_deg
         if mode == Mode.RTL:
-            self._rtl_phase = "climb"
+            g.rtl_phase = "climb"
             cap = max(self.fence_alt_m - 0.5, 1.0)
-            self._rtl_down_m = -min(max(s.height_m, self.p("rtl_alt_m", 10.0)), cap)
+            g.rtl_down_m = -min(max(s.height_m, self.p("rtl_alt_m", 10.0)), cap)
         if mode == Mode.LAND:
-            self._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+            g.hold_ned_m = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
         if mode != Mode.OFFBOARD:
-            self._taking_off = mode == Mode.TAKEOFF
+            g.taking_off = mode == Mode.TAKEOFF
         if mode == Mode.OFFBOARD and self.flavour.name == "ardupilot":
             self.setpoint = None  # GUIDED starts by holding where it is
 
@@ -248,20 +279,20 @@ class Autopilot:
         """Disarm (commanded or by the autopilot itself); PX4 then takes its after-disarm
         mode, the heartbeat says so at once."""
         self.armed = False
-        self._ground_since = None
-        self._taking_off = False
+        self.guidance.ground_since_s = None
+        self.guidance.taking_off = False
         self._flown = False
         if self.flavour.name == "px4" and self.mode != self.mode_after_disarm:
-            self._set_mode(self.mode_after_disarm)
+            self.set_mode(self.mode_after_disarm)
         if text:
-            self._text(M.MAV_SEVERITY_INFO, text)
+            self.text(M.MAV_SEVERITY_INFO, text)
         self.outbox.append(self.heartbeat())
 
     # --- the tick ------------------------------------------------------------------------------
 
     def step(self) -> None:
         """One physics tick: failsafes -> control -> dynamics -> mode transitions."""
-        failsafes.check(self)
+        self.failsafes.check(self)
         cmd = self._control()
         before = self.state.vel_ned_m_s
         dt = self.clock.dt_s
@@ -281,32 +312,33 @@ class Autopilot:
         if not self.armed:
             return Command(motors_on=False)
         s = self.state
-        lim = self._speed_limit
-        hn, he, hd = self._hold_ned
+        g = self.guidance
+        lim = g.speed_limit_m_s
+        hn, he, hd = g.hold_ned_m
         if self.mode in (Mode.HOLD, Mode.MANUAL):
-            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=self._hold_yaw,
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=g.hold_yaw_deg,
                            max_speed_h_m_s=lim)
         if self.mode == Mode.TAKEOFF:
-            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._takeoff_down_m,
-                           yaw_deg=self._hold_yaw)
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=g.takeoff_down_m,
+                           yaw_deg=g.hold_yaw_deg)
         if self.mode == Mode.LAND:
             return Command(motors_on=True, pos_ne_m=(hn, he), down_m=None,
                            vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)),
-                           yaw_deg=self._hold_yaw)
+                           yaw_deg=g.hold_yaw_deg)
         if self.mode == Mode.RTL:
-            if self._rtl_phase == "climb":
-                return Command(motors_on=True, pos_ne_m=(hn, he), down_m=self._rtl_down_m)
-            if self._rtl_phase == "return":
+            if g.rtl_phase == "climb":
+                return Command(motors_on=True, pos_ne_m=(hn, he), down_m=g.rtl_down_m)
+            if g.rtl_phase == "return":
                 return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2],
-                               down_m=self._rtl_down_m,
+                               down_m=g.rtl_down_m,
                                max_speed_h_m_s=lim)
             return Command(motors_on=True, pos_ne_m=self.home.home_ned_m[:2], down_m=None,
                            vel_ned_m_s=(0.0, 0.0, self.p("land_speed_m_s", 0.7)))
         # OFFBOARD / GUIDED
         if self.flavour.name == "ardupilot" and s.on_ground and (
-                not self._taking_off or self.clock.time_s < self._liftoff_s):
+                not g.taking_off or self.clock.time_s < g.liftoff_s):
             # Landed in GUIDED: ground idle, whatever the target, until a take-off spooled up.
-            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=0.0, yaw_deg=self._hold_yaw)
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=0.0, yaw_deg=g.hold_yaw_deg)
         sp = self.setpoint
         if (sp is not None and sp.vel_ned_m_s is not None and sp.pos_ned_m is None
                 and self.wall.now() - sp.wall_s > self.p("of_loss_t_s", 3.0)):
@@ -314,53 +346,54 @@ class Autopilot:
             self.setpoint = sp = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], s.pos_ned_m[2]),
                                           None, None, math.inf)
         if sp is None:
-            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=self._hold_yaw)
+            return Command(motors_on=True, pos_ne_m=(hn, he), down_m=hd, yaw_deg=g.hold_yaw_deg)
         pos, vel = sp.pos_ned_m, sp.vel_ned_m_s or (0.0, 0.0, 0.0)
         return Command(motors_on=True, pos_ne_m=(pos[0], pos[1]) if pos else None,
                        down_m=pos[2] if pos else None, vel_ned_m_s=vel,
-                       yaw_deg=sp.yaw_deg if sp.yaw_deg is not None else self._hold_yaw,
+                       yaw_deg=sp.yaw_deg if sp.yaw_deg is not None else g.hold_yaw_deg,
                        max_speed_h_m_s=lim)
 
     def _transitions(self) -> None:
         s = self.state
+        g = self.guidance
         now = self.clock.time_s
-        if self.mode == Mode.TAKEOFF and abs(s.pos_ned_m[2] - self._takeoff_down_m) < 0.15:
-            hn, he, _ = self._hold_ned
-            self._set_mode(Mode.HOLD)
+        if self.mode == Mode.TAKEOFF and abs(s.pos_ned_m[2] - g.takeoff_down_m) < 0.15:
+            hn, he, _ = g.hold_ned_m
+            self.set_mode(Mode.HOLD)
             self.user_mode()  # PX4's commander selects Hold as the user's mode
-            self._hold_ned = (hn, he, self._takeoff_down_m)  # hold the takeoff altitude
+            g.hold_ned_m = (hn, he, g.takeoff_down_m)  # hold the takeoff altitude
             self.outbox.append(self.heartbeat())
-        if self._taking_off and self.mode == Mode.OFFBOARD and self.in_air:
-            self._taking_off = False
+        if g.taking_off and self.mode == Mode.OFFBOARD and self.in_air:
+            g.taking_off = False
         if self.mode == Mode.RTL:
-            if self._rtl_phase == "climb" and abs(s.pos_ned_m[2] - self._rtl_down_m) < 0.3:
-                self._rtl_phase = "return"
-            elif self._rtl_phase == "return" and math.hypot(
+            if g.rtl_phase == "climb" and abs(s.pos_ned_m[2] - g.rtl_down_m) < 0.3:
+                g.rtl_phase = "return"
+            elif g.rtl_phase == "return" and math.hypot(
                     s.pos_ned_m[0] - self.home.home_ned_m[0],
                     s.pos_ned_m[1] - self.home.home_ned_m[1]) < max(
                     self.p("acc_rad_m", 1.0), 0.3) and s.speed_h_m_s < 0.5:
-                self._rtl_phase = "land"
+                g.rtl_phase = "land"
         if not self.armed:
-            self._ground_since = None
+            g.ground_since_s = None
             return
         if s.battery_frac <= 0.0 and not s.on_ground:
             return
         if not s.on_ground:
-            self._ground_since = None
+            g.ground_since_s = None
             return
-        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and self._rtl_phase == "land")
+        landing = self.mode == Mode.LAND or (self.mode == Mode.RTL and g.rtl_phase == "land")
         px4 = self.flavour.name == "px4"
-        if self._ground_since is None:
-            self._ground_since = now
+        if g.ground_since_s is None:
+            g.ground_since_s = now
             if px4 and self._flown:
-                self._text(M.MAV_SEVERITY_INFO, "Landing detected")
+                self.text(M.MAV_SEVERITY_INFO, "Landing detected")
         # PX4: COM_DISARM_LAND once it has flown, in any mode; ArduPilot: LAND disarms on
         # touchdown, any other mode after DISARM_DELAY.
         by_landing = self._flown if px4 else landing
         delay = self.p("disarm_land_s", 1.5) if by_landing else self.p("disarm_prflt_s", 10.0)
-        if self.mode == Mode.TAKEOFF or self._taking_off:
-            self._ground_since = now
-        elif delay > 0 and now - self._ground_since >= delay:
+        if self.mode == Mode.TAKEOFF or g.taking_off:
+            g.ground_since_s = now
+        elif delay > 0 and now - g.ground_since_s >= delay:
             if not px4:
                 text = "Disarming motors"
             else:

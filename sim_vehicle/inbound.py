@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from sim_vehicle import failsafes, protocol, setpoints
+from sim_vehicle import protocol
 from sim_vehicle.failsafes import Action
 from sim_vehicle.flavours import Mode
 from sim_vehicle.mav import COMPID_AUTOPILOT, Msg, mavlink
@@ -58,9 +58,9 @@ def handle(ap: Autopilot, msg: Msg, src_sys: int, src_comp: int) -> list[Msg]:
             return []
         return _on_command(ap, msg, src_sys, src_comp, tgt_comp)
     if t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-        setpoints.on_local_setpoint(ap, msg)
+        ap.setpoints.on_local(ap, msg)
     elif t == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-        setpoints.on_global_setpoint(ap, msg)
+        ap.setpoints.on_global(ap, msg)
     elif t == M.MAVLINK_MSG_ID_SET_MODE:
         return _on_set_mode_msg(ap, msg, src_sys, src_comp)
     elif t in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
@@ -138,7 +138,7 @@ def _execute(ap: Autopilot, cmd: int, p: list[float], is_int: bool, m: Msg
     if cmd == M.MAV_CMD_NAV_LAND:
         if not ap.armed:
             return refuse, []
-        ap._set_mode(Mode.LAND)
+        ap.set_mode(Mode.LAND)
         return ok, []
     if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return _request_mode(ap, Mode.RTL), []
@@ -156,7 +156,7 @@ def _execute(ap: Autopilot, cmd: int, p: list[float], is_int: bool, m: Msg
     if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
         if not (math.isfinite(p[1])):
             return M.MAV_RESULT_DENIED, []
-        ap._speed_limit = None if p[1] <= 0 else min(p[1], 50.0)
+        ap.guidance.speed_limit_m_s = None if p[1] <= 0 else min(p[1], 50.0)
         return ok, []
     if cmd == M.MAV_CMD_REQUEST_MESSAGE:
         if not math.isfinite(p[0]):
@@ -182,32 +182,32 @@ def _arm(ap: Autopilot) -> int:
         return M.MAV_RESULT_ACCEPTED
     refuse = ap.flavour.refuse_result
     if not ap.ekf_ready:
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: position estimate not ready")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Arming denied: position estimate not ready")
         return M.MAV_RESULT_TEMPORARILY_REJECTED if ap.flavour.name == "px4" else refuse
     if ap.state.battery_frac <= ap.p("bat_low_frac", 0.15):
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Arming denied: battery low")
         return refuse
     if not ap.fence.inside(*ap.state.pos_ned_m, ap.fence_alt_m):
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Arming denied: outside geofence")
         return refuse
     if ap.mode == Mode.MANUAL and ap.flavour.name == "px4":
         # PX4 without RC: a manual mode fails the health checks; Hold/Loiter arms.
         text = "Arming denied: Resolve system health failures first\t"  # PX4's own tab
-        ap._text(M.MAV_SEVERITY_CRITICAL, text)
+        ap.text(M.MAV_SEVERITY_CRITICAL, text)
         ap.outbox.append(ap.events.event("commander_arm_denied_resolve_failures",
                                          ap.clock.time_boot_ms))
         return M.MAV_RESULT_TEMPORARILY_REJECTED
     if ap.mode in (Mode.LAND, Mode.RTL):
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Arming denied: mode not armable")
         return refuse
     ap.armed = True
     if ap.home.on_arm():
         ap.outbox.append(ap.message(M.MAVLINK_MSG_ID_HOME_POSITION))
-    ap._ground_since = ap.clock.time_s
-    ap._bat_low_latched = ap._bat_crit_latched = False
+    ap.guidance.ground_since_s = ap.clock.time_s
+    ap.failsafes.armed()
     s = ap.state
-    ap._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
-    ap._hold_yaw = s.yaw_deg
+    ap.guidance.hold_ned_m = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+    ap.guidance.hold_yaw_deg = s.yaw_deg
     return M.MAV_RESULT_ACCEPTED
 
 
@@ -215,7 +215,7 @@ def _disarm(ap: Autopilot, *, force: bool) -> int:
     if not ap.armed:
         return M.MAV_RESULT_ACCEPTED
     if ap.in_air and not force:
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
         return ap.flavour.refuse_result
     ap.disarm("Disarmed by external command" if ap.flavour.name == "px4"
               else "Disarming motors")
@@ -227,7 +227,7 @@ def _takeoff(ap: Autopilot, p7: float) -> int:
     if not ap.armed:
         return refuse
     if ap.flavour.takeoff_in_mode is not None and ap.mode != ap.flavour.takeoff_in_mode:
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: switch to GUIDED first")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: switch to GUIDED first")
         return refuse
     if math.isfinite(p7):
         alt = p7 - ap.world.home[2] if ap.flavour.takeoff_alt_amsl else p7
@@ -238,19 +238,19 @@ def _takeoff(ap: Autopilot, p7: float) -> int:
         if not alt >= 0.5:
             return refuse
     if alt >= ap.fence_alt_m:
-        ap._text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: above the fence")
+        ap.text(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: above the fence")
         return refuse
     s = ap.state
-    ap._takeoff_down_m = -alt
+    ap.guidance.takeoff_down_m = -alt
     if ap.flavour.takeoff_in_mode is None:
-        ap._set_mode(Mode.TAKEOFF)
-        ap._hold_ned = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
+        ap.set_mode(Mode.TAKEOFF)
+        ap.guidance.hold_ned_m = (s.pos_ned_m[0], s.pos_ned_m[1], 0.0)
     else:
         if ap.in_air:
             return refuse  # ArduPilot: takeoff only from the ground
-        ap._taking_off = True
-        ap._ground_since = ap.clock.time_s  # spooling up: DISARM_DELAY starts again
-        ap._liftoff_s = ap.clock.time_s + ap.p("spool_s", 0.5) + (
+        ap.guidance.taking_off = True
+        ap.guidance.ground_since_s = ap.clock.time_s  # spooling up: DISARM_DELAY starts again
+        ap.guidance.liftoff_s = ap.clock.time_s + ap.p("spool_s", 0.5) + (
             ap.p("tkoff_slew_s", 2.0) * ap.p("thst_hover", 0.35))
         ap.setpoint = Setpoint((s.pos_ned_m[0], s.pos_ned_m[1], -alt), None, None, math.inf)
     return M.MAV_RESULT_ACCEPTED
@@ -263,20 +263,20 @@ def _request_mode(ap: Autopilot, mode: Mode) -> int:
     px4 = ap.flavour.name == "px4"
     if mode == Mode.MANUAL:
         if px4 and ap.armed:
-            ap._text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
+            ap.text(M.MAV_SEVERITY_CRITICAL, "Mode denied: no RC")
             return refuse  # on the ground PX4 takes Position/Manual (and cannot arm there)
         if ap.in_air:
             # STABILIZE without RC: the RC failsafe lands at once.
-            failsafes.fire(ap, Action.LAND, "no_rc")
+            ap.failsafes.fire(ap, Action.LAND, "no_rc")
             return M.MAV_RESULT_ACCEPTED
     if mode == Mode.OFFBOARD:
         if px4:
             sp = ap.setpoint
             if sp is None or ap.wall.now() - sp.wall_s > ap.p("of_loss_t_s", 1.0):
-                ap._text(M.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoints")
+                ap.text(M.MAV_SEVERITY_CRITICAL, "Offboard denied: no setpoints")
                 return refuse
         elif not ap.ekf_ready:
-            ap._text(M.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position")
+            ap.text(M.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position")
             return refuse
     if mode in (Mode.HOLD, Mode.RTL, Mode.LAND, Mode.TAKEOFF) and not ap.ekf_ready:
         return refuse
@@ -285,8 +285,8 @@ def _request_mode(ap: Autopilot, mode: Mode) -> int:
     if mode == Mode.TAKEOFF:
         if not ap.armed:
             return refuse
-        ap._takeoff_down_m = -ap.p("takeoff_alt_m", 2.5)
-    ap._set_mode(mode)
+        ap.guidance.takeoff_down_m = -ap.p("takeoff_alt_m", 2.5)
+    ap.set_mode(mode)
     return M.MAV_RESULT_ACCEPTED
 
 
@@ -313,18 +313,19 @@ def _reposition(ap: Autopilot, p: list[float], is_int: bool, m: Msg) -> int:
     else:
         alt = z
     if not (_finite(lat, lon, alt) and abs(lat) <= 90 and abs(lon) <= 180):
-        setpoints.reject(ap, "nonfinite")
+        ap.setpoints.reject("nonfinite")
         return M.MAV_RESULT_DENIED
     target = ap.world.geodetic_to_ned(lat, lon, alt)
     if not ap.fence.inside(*target, ap.fence_alt_m):
-        setpoints.reject(ap, "fence")
+        ap.setpoints.reject("fence")
         return M.MAV_RESULT_DENIED
     speed = p[0]
-    ap._speed_limit = speed if math.isfinite(speed) and speed > 0 else ap._speed_limit
-    ap._set_mode(Mode.HOLD)
-    ap._hold_ned = (target[0], target[1], min(target[2], 0.0))
+    if math.isfinite(speed) and speed > 0:
+        ap.guidance.speed_limit_m_s = speed
+    ap.set_mode(Mode.HOLD)
+    ap.guidance.hold_ned_m = (target[0], target[1], min(target[2], 0.0))
     if math.isfinite(p[3]):
-        ap._hold_yaw = math.degrees(p[3]) % 360.0
+        ap.guidance.hold_yaw_deg = math.degrees(p[3]) % 360.0
     return M.MAV_RESULT_ACCEPTED
 
 

@@ -37,7 +37,7 @@ def on_param(ap: Autopilot, m: Msg) -> list[Msg]:
     value = ap.params.decode_value(name, float(m.param_value), int(m.param_type))
     if not ap.params.set(name, value):
         ap.counters.params_rejected += 1
-    ap._dyn = ap._dynamics_config()
+    ap.params_changed()
     return [ap.params.param_value_msg(name)]  # echo the value now in force
 
 def on_mission(m: Msg, src_sys: int, src_comp: int) -> list[Msg]:

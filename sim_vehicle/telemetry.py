@@ -67,9 +67,9 @@ def build_message(ap: Autopilot, msg_id: int) -> Msg | None:
     if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         if s.on_ground:
             landed = M.MAV_LANDED_STATE_ON_GROUND
-        elif ap.mode == Mode.TAKEOFF or ap._taking_off:
+        elif ap.mode == Mode.TAKEOFF or ap.guidance.taking_off:
             landed = M.MAV_LANDED_STATE_TAKEOFF
-        elif ap.mode == Mode.LAND or (ap.mode == Mode.RTL and ap._rtl_phase == "land"):
+        elif ap.mode == Mode.LAND or (ap.mode == Mode.RTL and ap.guidance.rtl_phase == "land"):
             landed = M.MAV_LANDED_STATE_LANDING
         else:
             landed = M.MAV_LANDED_STATE_IN_AIR

@@ -126,7 +126,7 @@ def test_a_breach_of_the_uploaded_fence_fires_the_fence_failsafe() -> None:
     ap, wall = make()
     assert upload(ap, items([(INCL, SQUARE)])) == 0
     airborne(ap, wall)
-    ap._set_mode(Mode.OFFBOARD)
+    ap.set_mode(Mode.OFFBOARD)
     for _ in range(400):  # fly north on a velocity target: nothing refuses it until the fence
         ap.handle(M.MAVLink_set_position_target_local_ned_message(
             0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0xDC7, 0, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0), 255, 190)
