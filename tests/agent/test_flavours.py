@@ -113,6 +113,7 @@ def test_a_third_flavour_registered_in_one_file_is_selected_and_flies(
     assert modes[0] == (4, 3) and modes[-1] == (6, 0)  # pre-arm HOLD, then OFFBOARD
     preview = fence_preview(FieldShape.box(north_min_m=0, north_max_m=50, east_min_m=0,
                                             east_max_m=50), 2.0)
+    assert list(preview) == ["px4", "ardupilot", "toy"]  # the built-in ones first
     assert preview["toy"]["limit"] == 12
 
 

@@ -102,6 +102,7 @@ _loaded = False
 
 def register(flavour: Flavour) -> None:
     """Make ``flavour`` the one selected by its HEARTBEAT.autopilot value."""
+    _load()  # the built-in ones first, whenever another is added
     taken = [f.name for f in _FLAVOURS.values()]
     if flavour.mav_autopilot in _FLAVOURS or flavour.name in taken:
         raise ValueError(f"flavour {flavour.name!r} (MAV_AUTOPILOT {flavour.mav_autopilot}) "
