@@ -136,12 +136,12 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.field.writers import plan_geojson, plan_kml, qgc_plan, write_json
     from uav_soil.mission._mission import load_mission
     from uav_soil.shipped import resolve_mission
-    from uav_soil.vehicle._fence import FENCE_VERTEX_LIMITS
+    from uav_soil.vehicle.flavours import named
 
     mission = load_mission(resolve_mission(args.mission))
     plan = sampling_plan(mission)
     frame, home_from = _frame(mission)
-    limit = FENCE_VERTEX_LIMITS[args.autopilot]
+    limit = named(args.autopilot).fence_vertex_limit
     try:  # the fence the autopilot takes: the field simplified to its vertex limit
         rings = fence_rings(mission.area.shape, margin_m=mission.area.geofence_margin_m,
                             max_vertices=limit)

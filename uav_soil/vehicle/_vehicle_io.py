@@ -41,20 +41,22 @@ from uav_soil.errors import (
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.mission._mission import SafetySpec
 from uav_soil.records._events import EventLog
+from uav_soil.vehicle import flavours
 from uav_soil.vehicle._authority import Authority, Yield
 from uav_soil.vehicle._link import MavLink, Msg, mavlink
 from uav_soil.vehicle._modes import (
+    FlightMode,
     StatusTextJoiner,
     Telemetry,
     VehicleState,
     command_name,
-    decode_mode,
     result_name,
 )
 from uav_soil.vehicle._pace import Pacer
 from uav_soil.vehicle._stream import SetpointStreamer
 from uav_soil.vehicle._targets import Setpoint
 from uav_soil.vehicle._telemetry import TelemetryDecoder
+from uav_soil.vehicle.flavours import Flavour
 
 __all__ = ["AbortRequested", "InterruptRequested", "VehicleLink", "yield_error"]
 
@@ -92,7 +94,8 @@ class VehicleLink:
 
     def __init__(self, link: MavLink, safety: SafetySpec, events: EventLog, *,
                  started_by_us: bool = False, allow_arm: bool = False, sysid: int = 0,
-                 field_anchor: GeoPoint | None = None) -> None:
+                 field_anchor: GeoPoint | None = None, interrupt: asyncio.Event | None = None,
+                 abort: asyncio.Event | None = None) -> None:
         if not 0 <= sysid <= 255:
             raise ConfigError(f"--sysid must be in 1..255 (0: the first heard), got {sysid}")
         self.link = link
@@ -109,6 +112,8 @@ class VehicleLink:
         """Whole autopilot texts (time, severity, words), newest last."""
         self.state = VehicleState.DISCONNECTED
         self.autopilot = ""
+        """The flavour's name once an autopilot is selected (``unsupported (N)`` without one)."""
+        self._flavour: Flavour | None = None
         self.sysid = 0
         self.other_sysids: set[int] = set()
         """Autopilots heard that are not the selected one."""
@@ -129,9 +134,9 @@ class VehicleLink:
         self.command_retries_used = 0
         self.end_failures: list[str] = []
         """End actions that failed (mode: error), for the screen and the summary."""
-        self.interrupt: asyncio.Event | None = None
+        self.interrupt = interrupt
         """Set by the agent's signal handler; :meth:`check` raises InterruptRequested."""
-        self.abort: asyncio.Event | None = None
+        self.abort = abort
         """Set by an MQTT ``abort``; :meth:`check` raises AbortRequested."""
         self.override_event = asyncio.Event()
         self._ending = False
@@ -142,6 +147,17 @@ class VehicleLink:
         image fetch, decision, the asyncio loop's latency - is not vehicle time at any
         speed-up."""
         link.add_listener(self._on_msg)
+
+    @property
+    def flavour(self) -> Flavour:
+        """The selected autopilot's flavour; VehicleError before one is heard, or when its
+        HEARTBEAT.autopilot has none."""
+        if self._flavour is None:
+            raise VehicleError(f"autopilot {self.autopilot or '(none heard)'} on "
+                               f"{self.link.url}: only "
+                               f"{' and '.join(f.label for f in flavours.all_flavours())} "
+                               "are supported")
+        return self._flavour
 
     @property
     def tel(self) -> Telemetry:
@@ -210,10 +226,11 @@ class VehicleLink:
             src = m.get_srcSystem()
             if self.sysid == 0 and self.wanted_sysid in (0, src):
                 self.sysid = src
-                self.autopilot = {mavlink.MAV_AUTOPILOT_PX4: "px4",
-                                  mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(
-                                      m.autopilot, f"unsupported ({m.autopilot})")
-                self.decoder.autopilot = self.autopilot
+                # The flavour is chosen here, once.
+                self._flavour = flavours.for_heartbeat(m.autopilot)
+                self.autopilot = (self._flavour.name if self._flavour is not None
+                                  else f"unsupported ({m.autopilot})")
+                self.decoder.flavour = self._flavour
             if src != self.sysid:
                 if src not in self.other_sysids:
                     self.other_sysids.add(src)
@@ -275,7 +292,8 @@ class VehicleLink:
     def _on_heartbeat(self, m: Msg, now: float) -> None:
         tel = self.tel
         armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        mode = decode_mode(self.autopilot, m.custom_mode)
+        f = self._flavour
+        mode = f.decode_mode(m.custom_mode) if f is not None else FlightMode.OTHER
         changed = mode != tel.mode or armed != tel.armed
         tel.armed, tel.mode, tel.custom_mode = armed, mode, m.custom_mode
         if changed:
