@@ -47,8 +47,9 @@ def test_the_tolerance_is_a_footprint_pixel() -> None:
 @pytest.mark.parametrize("seed", range(5))
 def test_jitter_of_consumer_gnss_settles_within_a_window(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    samples = [(SP.north_m + float(a), SP.east_m + float(b), SP.down_m, 0.2)
-               for a, b in rng.normal(0.0, 0.3, (100, 2))]  # 10 s at 10 Hz, 0.3 m per axis
+    # 10 s at 10 Hz: 0.3 m per axis on the position, 0.2 m/s on the velocity
+    samples = [(SP.north_m + float(a), SP.east_m + float(b), SP.down_m, float(c))
+               for a, b, c in rng.normal(0.0, [0.3, 0.3, 0.2], (100, 3))]
     t = _settle_time_s(samples)
     assert t is not None and t <= SETTLE_WINDOW_S + 0.5
 
@@ -60,7 +61,7 @@ def test_a_vehicle_on_its_way_is_not_settled_until_it_is_there() -> None:
         dist = max(0.0, 2.0 - 0.05 * i)
         a, b = rng.normal(0.0, 0.3, 2)
         samples.append((SP.north_m + dist + float(a), SP.east_m + float(b), SP.down_m,
-                        0.5 if dist else 0.0))
+                        (-0.5 if dist else 0.0) + float(rng.normal(0.0, 0.2))))
     t = _settle_time_s(samples)
     assert t is not None and t >= 3.5  # it is there at 4.0 s; the mean trails it a little
 
@@ -68,10 +69,18 @@ def test_a_vehicle_on_its_way_is_not_settled_until_it_is_there() -> None:
 def test_a_smooth_climb_is_not_settled_by_its_own_motion() -> None:
     # no jitter at all, still 0.5 m below and climbing: a plain variance would widen the
     # tolerance by the motion; the sample-to-sample jitter does not
-    samples = [(SP.north_m, SP.east_m, SP.down_m + max(0.0, 0.5 - 0.05 * i), 0.5)
-               for i in range(30)]
+    samples = [(SP.north_m, SP.east_m, SP.down_m + max(0.0, 0.5 - 0.05 * i),
+                0.5 if i < 10 else 0.0) for i in range(30)]
     t = _settle_time_s(samples)
     assert t is not None and t >= 0.9
+
+
+def test_a_smooth_vehicle_still_braking_is_waited_for() -> None:
+    # no jitter, within a pixel but still braking at 0.3 m/s: it will stop, so wait
+    s = Settling(SP, tol_m=TOL_M)
+    for i in range(20):
+        tel = _tel(100 * i, SP.north_m + 0.03, SP.east_m, SP.down_m, 0.3)
+        assert not s.settled(tel, sent_at=1.0)
 
 
 def test_exactly_on_it_and_at_rest_settles_at_once() -> None:

@@ -50,6 +50,8 @@ at once (the simulator without field effects stops exactly on a target; float32 
 keep ~1e-5 m)."""
 EXACT_SPEED_M_S = 1e-3
 """Speed of a vehicle at rest, for ``EXACT_M``."""
+SMOOTH_SPEED_M_S = 0.05
+"""Speed below which a vehicle has stopped whatever its velocity's jitter."""
 MIN_TOL_M = 0.02
 """The smallest arrival tolerance (a footprint pixel below it is past any GNSS)."""
 
@@ -69,11 +71,12 @@ class Settling:
     (a footprint pixel, :func:`pixel_tolerance_m`) of the setpoint, widened by twice the
     mean's standard error (the sample-to-sample jitter a mean of that many samples cannot
     resolve, so the
-    rule never waits for a stillness the vehicle cannot reach: no speed threshold, a vehicle
-    that wanders in gusts is judged where it wanders about); and the heading is within 3°;
-    a vehicle still on its way has a mean that lags behind the setpoint. Horizontal and
-    vertical are judged apart, each with its own jitter. A vehicle
-    exactly on it and at rest (``EXACT_M``) has settled at once. Only samples that arrived
+    rule never waits for a stillness the vehicle cannot reach: a vehicle that wanders in
+    gusts is judged where it wanders about); its speed no more than twice its velocity's own
+    jitter (or ``SMOOTH_SPEED_M_S``): a vehicle still braking is waited for; and the heading
+    is within 3°. A vehicle still on its way also has a mean that lags behind the setpoint.
+    Horizontal and vertical are judged apart, each with its own jitter. A vehicle exactly on
+    it and at rest (``EXACT_M``) has settled at once. Only samples that arrived
     after the setpoint was first sent (``sent_at``, time.monotonic) count."""
 
     def __init__(self, sp: Setpoint, *, tol_m: float) -> None:
@@ -82,7 +85,7 @@ class Settling:
         self.error_m = math.nan
         """Distance of the window's mean position to the setpoint at the last check (of
         the last sample while the window fills)."""
-        self._window: deque[tuple[int, float, float, float]] = deque()
+        self._window: deque[tuple[int, float, float, float, float, float, float]] = deque()
         self._last_ms: int | None = None
 
     def settled(self, tel: Telemetry, sent_at: float | None) -> bool:
@@ -104,7 +107,7 @@ class Settling:
             return False  # the same sample again: nothing new to judge
         self._last_ms = ms
         w = self._window
-        w.append((ms, *p))
+        w.append((ms, *p, tel.vn_m_s, tel.ve_m_s, tel.vd_m_s))
         while w and (ms - w[0][0]) & 0xFFFFFFFF > SETTLE_WINDOW_S * 1000.0 + 1.0:
             w.popleft()
         if len(w) < MIN_SAMPLES or (ms - w[0][0]) & 0xFFFFFFFF < SETTLE_WINDOW_S * 1000.0 - 1.0:
@@ -117,13 +120,21 @@ class Settling:
         pts = list(w)
 
         def jitter_var(i: int) -> float:
-            return sum((b[i] - a[i]) ** 2 for a, b in pairwise(pts)) / (
-                2.0 * (n - 1))
+            # differences about their mean: a steady motion is no jitter either
+            d = [b[i] - a[i] for a, b in pairwise(pts)]
+            m = sum(d) / len(d)
+            return sum((x - m) ** 2 for x in d) / (2.0 * max(len(d) - 1, 1))
         se_h = math.sqrt((jitter_var(1) + jitter_var(2)) / n)
         se_v = math.sqrt(jitter_var(3) / n)
         err_h = math.hypot(mean[0] - sp.north_m, mean[1] - sp.east_m)
         err_v = abs(mean[2] - sp.down_m)
         self.error_m = math.hypot(err_h, err_v)
+        # Still braking? A speed above what the velocity's own jitter explains (and above
+        # SMOOTH_SPEED_M_S) is a vehicle on its way: one that stops (the simulator without
+        # field effects) is waited for; one that wanders in gusts jitters as fast as it goes.
+        sigma_v = math.sqrt(sum(jitter_var(i) for i in (4, 5, 6)) * 2.0 / 3.0)
+        if speed > max(SMOOTH_SPEED_M_S, 2.0 * sigma_v):
+            return False
         return err_h <= self.tol_m + 2.0 * se_h and err_v <= self.tol_m + 2.0 * se_v
 
 
