@@ -128,6 +128,9 @@ class Autopilot:
         self._fence_latched = False
         self._bat_low_latched = False
         self._bat_crit_latched = False
+        self._disarmed_since: float | None = None
+        self.battery_swaps = 0
+        """Batteries swapped on the ground (``SIM_BAT_SWAP_S``)."""
         self._accel_ned = (0.0, 0.0, 0.0)
         self._last_cmd: tuple[int, int, int, int] | None = None
         self.mode_changes = 0
@@ -167,7 +170,8 @@ class Autopilot:
         """A snapshot for logs and tests."""
         return {"sysid": self.sysid, "mode": self.flavour.mode_name(self.mode),
                 "armed": self.armed, "pos_ned_m": list(self.state.pos_ned_m),
-                "battery_frac": self.state.battery_frac, "sim_time_s": self.clock.time_s,
+                "battery_frac": self.state.battery_frac, "battery_swaps": self.battery_swaps,
+                "sim_time_s": self.clock.time_s,
                 "counters": self.counters.as_dict()}
 
     @property
@@ -300,7 +304,9 @@ class Autopilot:
                 self._rtl_phase = "land"
         if not self.armed:
             self._ground_since = None
+            self._swap_battery(now)
             return
+        self._disarmed_since = None
         if s.battery_frac <= 0.0 and not s.on_ground:
             return
         if not s.on_ground:
@@ -318,6 +324,22 @@ class Autopilot:
             self._text(M.MAV_SEVERITY_INFO, "Landed, disarmed" if landing
                        else "Disarmed: no takeoff")
             self.outbox.append(self.heartbeat())
+
+    def _swap_battery(self, now: float) -> None:
+        """A person swaps the battery once the vehicle has stood disarmed on the ground for
+        ``SIM_BAT_SWAP_S`` (0: never); a full one resets the battery failsafes."""
+        swap_s = self.p("bat_swap_s", 0.0)
+        if swap_s <= 0.0 or not self.state.on_ground or self.state.battery_frac >= 1.0:
+            self._disarmed_since = None
+            return
+        if self._disarmed_since is None:
+            self._disarmed_since = now
+        elif now - self._disarmed_since >= swap_s:
+            self.state = replace(self.state, battery_frac=1.0)
+            self._bat_low_latched = self._bat_crit_latched = False
+            self._disarmed_since = None
+            self.battery_swaps += 1
+            self._text(M.MAV_SEVERITY_INFO, "Battery swapped: 100 %")
 
     # --- inbound (sim_vehicle.inbound) ---------------------------------------------------------
 

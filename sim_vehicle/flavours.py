@@ -89,6 +89,8 @@ def _px4_params() -> list[ParamSpec]:
         _p("MPC_ACC_HOR", 4.0, "acc_m_s2", lo=0.5, hi=15.0),
         _p("NAV_ACC_RAD", 1.0, "acc_rad_m", lo=0.05, hi=20.0),
         _p("SIM_BAT_DRAIN", 1.0 / 1200.0, "bat_drain_frac_s", lo=0.0, hi=1.0),
+        # seconds disarmed on the ground before the battery is swapped for a full one (0: never)
+        _p("SIM_BAT_SWAP_S", 0.0, "bat_swap_s", lo=0.0, hi=3600.0),
         _p("CAL_ACC0_ID", 1310988, integer=True, readonly=True),
         _p("CAL_GYRO0_ID", 1310988, integer=True, readonly=True),
         _p("CAL_MAG0_ID", 197388, integer=True, readonly=True),
@@ -116,6 +118,8 @@ def _apm_params() -> list[ParamSpec]:
         _p("WPNAV_ACCEL", 400.0, "acc_m_s2", lo=50.0, hi=1500.0, scale=0.01),
         _p("WPNAV_RADIUS", 100.0, "acc_rad_m", lo=5.0, hi=1000.0, scale=0.01),
         _p("SIM_BAT_DRAIN", 1.0 / 1200.0, "bat_drain_frac_s", lo=0.0, hi=1.0),
+        # seconds disarmed on the ground before the battery is swapped for a full one (0: never)
+        _p("SIM_BAT_SWAP_S", 0.0, "bat_swap_s", lo=0.0, hi=3600.0),
         _p("SYSID_THISMAV", 1, "sysid", integer=True, readonly=True, lo=1, hi=254),
     ]
 
