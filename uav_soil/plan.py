@@ -152,9 +152,11 @@ def run(args: argparse.Namespace) -> int:
         firmware_type=12 if args.autopilot == "px4" else 3))
     write_json(out / "plan.geojson", plan_geojson(plan, frame))
     (out / "plan.kml").write_text(plan_kml(plan, frame, mission.name))
-    plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
-              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped", basemap=under)
     doc = summary(mission, plan)
+    sorties = [s["cells"] for s in doc["endurance"]["sorties"]]
+    plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
+              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped, {len(sorties)} "
+              f"batter{'y' if len(sorties) == 1 else 'ies'}", basemap=under, sorties=sorties)
     doc["home"] = {"lat_deg": frame.home.lat_deg, "lon_deg": frame.home.lon_deg,
                    "alt_m": frame.home.alt_m, "from": home_from}
     write_json(out / "plan.json", doc)
@@ -173,8 +175,8 @@ def _print(doc: dict[str, Any], out: Path) -> None:
     f, s, e = doc["field"], doc["sampling"], doc["endurance"]
     what = (f"grid of {s['cell_m']:g} m cells" if s["scheme"] == "grid" else
             f"{s['count']} zones" if s["scheme"] == "zones" else "one search")
-    fit = ("fits" if e["fits_endurance"] else
-           f"DOES NOT FIT: {e['cells_that_fit']} of {e['cells']} cells fit")
+    fit = ("fits one battery" if e["fits_endurance"] else
+           f"over one battery: {e['cells_that_fit']} of {e['cells']} cells fit one")
     lines = [
         f"mission      {doc['mission']}  ({doc['file']})",
         f"field        {f['area_ha']:.2f} ha, {f['vertices']} vertices, {f['holes']} holes, "
@@ -190,6 +192,16 @@ def _print(doc: dict[str, Any], out: Path) -> None:
         f"({e['search_s_per_cell']:.0f} s search + {e['found_s_per_cell']:.0f} s on found "
         f"per cell); usable {e['usable_s']:.0f} s -> {fit}",
     ]
+    n = e["batteries"]
+    lines.append(f"batteries    {n} sortie{'s' if n != 1 else ''}, each from the take-off point "
+                 "and back within the usable endurance")
+    lines += [f"sortie {so['number']:<5} {len(so['labels'])} cells {so['labels'][0]}"
+              + (f"..{so['labels'][-1]}" if len(so["labels"]) > 1 else "")
+              + f", {so['length_m']:.0f} m, worst case {so['worst_case_s']:.0f} s"
+              for so in e["sorties"]]
+    if e["out_of_reach"]:
+        lines.append(f"OUT OF REACH {len(e['out_of_reach'])} cells no battery reaches "
+                     f"(alone over the usable endurance): {', '.join(e['out_of_reach'])}")
     lines += [f"skipped      {sk['label']}: {sk['reason']} ({sk['area_m2']:.0f} m²)"
               for sk in doc["skipped"]]
     lines.append(f"wrote        {out}/plan.plan, plan.geojson, plan.kml, plan.png, plan.json")

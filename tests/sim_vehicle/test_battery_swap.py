@@ -5,8 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim_vehicle.flavours import Mode
-from sim_vehicle.mav import mavlink as M
-from tests.sim_vehicle.test_autopilot import airborne, cmd, make, run
+from tests.sim_vehicle.test_autopilot import airborne, make, run
 
 
 def test_battery_swapped_after_standing_disarmed() -> None:

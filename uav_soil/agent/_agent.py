@@ -77,24 +77,36 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                       mqtt_url: str | None = None, live: bool = False,
                       control: Control | None = None, sysid: int = 0, web: str | None = None,
                       sim_factory: Callable[[int], SimProcess] | None = None,
-                      upload_fence: bool = False, basemap: Any = None) -> FlightResult:
+                      upload_fence: bool = False, basemap: Any = None,
+                      resume: Any = None) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
     the mission view is served (uav_soil.web), over ``basemap`` (a
-    :class:`uav_soil.web._basemap.Basemap`) when given."""
+    :class:`uav_soil.web._basemap.Basemap`) when given. With ``resume`` (a
+    :class:`._sortie.ResumeState` of ``run_dir``) a sampling job goes on from its records:
+    the files are appended to, the mission is the run's own copy."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
     events = EventLog(run_dir / "events.jsonl")
-    track = TrackWriter(run_dir / "track.csv")
+    track = TrackWriter(run_dir / "track.csv", append=resume is not None)
     planner = FlightPlanner(mission)
     status, code, error = "error", EXIT_VEHICLE, ""
     flight: _Flight | None = None
     vehicle: Vehicle | None = None
-    kept = keep_mission(mission, run_dir)  # the run folder replays from anywhere
+    tlog = run_dir / "flight.tlog"
+    if resume is not None:  # the run's own copy is flown; each resume its own tlog
+        kept = {"mission_file": resume.mission_file.relative_to(run_dir).as_posix(),
+                "mission_source": mission.path}
+        tlog = run_dir / f"flight-resume{resume.resumes + 1}.tlog"
+    else:
+        kept = keep_mission(mission, run_dir)  # the run folder replays from anywhere
     events.emit("start", mission=mission.name, file=mission.path, url=url,
                 method=mission.search.spec.name, copy=kept["mission_file"])
+    if resume is not None:
+        events.emit("resumed_run", done=sorted(resume.done), records=len(resume.records),
+                    last_sortie=resume.last_sortie, steps=resume.steps)
     bridge: Any = None
     async with contextlib.AsyncExitStack() as outer:
         if mqtt_url:
@@ -113,7 +125,7 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
         try:
             async with contextlib.AsyncExitStack() as stack:
                 await stack.enter_async_context(_signals(control))
-                link = await stack.enter_async_context(MavLink(url, tlog=run_dir / "flight.tlog"))
+                link = await stack.enter_async_context(MavLink(url, tlog=tlog))
                 if sim_factory is not None and sim_context is not None:
                     sim = await stack.enter_async_context(sim_factory(link.local_port))
                     url = f"udpin://127.0.0.1:{link.local_port}"
@@ -139,7 +151,10 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                 else:
                     camera = MavlinkCamera(vehicle)
                 flight = _Flight(mission, vehicle, camera, planner, events, track, control, live,
-                                 images=ImageArchive(run_dir / "images"))
+                                 images=ImageArchive(run_dir / "images",
+                                                     append=resume is not None))
+                if resume is not None:  # the images' numbering goes on
+                    flight.stats.steps = resume.steps
                 flight.upload_fence = upload_fence
                 if bridge is not None:
                     bridge.vehicle = vehicle
@@ -158,10 +173,17 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                         else:
                             from uav_soil.agent._sampling import fly_sampling
                             from uav_soil.plan import sampling_plan
-                            status = await fly_sampling(flight, sampling_plan(mission), run_dir,
-                                                        (sim_context or {}).get("world"))
+                            status = await fly_sampling(
+                                flight, sampling_plan(mission), run_dir,
+                                (sim_context or {}).get("world"), resume=resume,
+                                confirm_swap=sim_factory is None)
                         flight.phase = "ending"
-                        if status == "found":
+                        if status in ("sampled", "not_found", "swap_timeout") and flight.landed:
+                            # a job of sorties ends landed at the take-off point
+                            code = {"sampled": EXIT_FOUND}.get(status, EXIT_NOT_FOUND)
+                            vehicle.streamer.stop("landed at the take-off point")
+                            events.emit("end_action", action="none (landed)")
+                        elif status == "found":
                             code = EXIT_FOUND
                             await vehicle.end(mission.on_found)
                             if mission.on_found == "land":

@@ -85,14 +85,18 @@ class TrackWriter:
                                         "step": int}
     """How :func:`read_track` reads a column back; any other is a float (empty: NaN)."""
 
-    def __init__(self, path: str | Path | None) -> None:
+    def __init__(self, path: str | Path | None, *, append: bool = False) -> None:
         self._fh: TextIO | None = None
         self._w: Any = None
         if path is not None:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            self._fh = Path(path).open("w", newline="", encoding="utf-8")  # noqa: SIM115
+            p = Path(path)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            header = not (append and p.is_file() and p.stat().st_size > 0)
+            self._fh = p.open("a" if append else "w", newline="",
+                              encoding="utf-8")
             self._w = csv.writer(self._fh)
-            self._w.writerow(self.FIELDS)
+            if header:  # a resumed run's rows follow its earlier ones under one header
+                self._w.writerow(self.FIELDS)
         self.rows: list[tuple[float, float, float]] = []
         """(north, east, height) of every row, for the trajectory plot."""
         self.closed = False
@@ -124,7 +128,7 @@ class ImageArchive:
     """How :func:`read_poses` reads a column back; any other is a float."""
 
     def __init__(self, directory: str | Path, *, max_images: int = 2000,
-                 max_bytes: int = 256 * 1024 * 1024) -> None:
+                 max_bytes: int = 256 * 1024 * 1024, append: bool = False) -> None:
         if max_images < 0 or max_bytes < 0:
             raise ValueError("max_images and max_bytes must be >= 0")
         self.directory = Path(directory)
@@ -138,6 +142,8 @@ class ImageArchive:
         """Images not written because a bound was reached (or the write failed)."""
         self._poses: Any = None
         self._fh: TextIO | None = None
+        self._append = append
+        """A resumed run: poses.csv is continued, not replaced."""
 
     def save(self, *, step: int, index: int, data: bytes | None, time_s: float,
              north_m: float, east_m: float, height_m: float, yaw_deg: float, level: int,
@@ -155,10 +161,13 @@ class ImageArchive:
             self.directory.mkdir(parents=True, exist_ok=True)
             (self.directory / name).write_bytes(data)
             if self._poses is None:
-                self._fh = (self.directory / "poses.csv").open(
-                    "w", newline="", encoding="utf-8")
+                poses = self.directory / "poses.csv"
+                header = not (self._append and poses.is_file() and poses.stat().st_size > 0)
+                self._fh = poses.open("a" if self._append else "w", newline="",
+                                      encoding="utf-8")
                 self._poses = csv.writer(self._fh)
-                self._poses.writerow(self.FIELDS)
+                if header:
+                    self._poses.writerow(self.FIELDS)
             self._poses.writerow([step, index, name, _fmt(time_s), _fmt(north_m),
                                   _fmt(east_m), _fmt(height_m), _fmt(yaw_deg), level,
                                   _fmt(soil_fraction)])

@@ -43,6 +43,9 @@ class Control:
     """Ctrl-C / SIGTERM: hold, then return to launch."""
     paused: bool = False
     """Hold position between steps until resumed."""
+    proceed: asyncio.Event = field(default_factory=asyncio.Event)
+    """The operator's go-ahead for the next sortie (MQTT ``continue``, Enter at the
+    terminal), cleared when a sortie starts."""
 
 
 @dataclass
@@ -89,6 +92,9 @@ class _Flight:
         self.fence: dict[str, Any] | None = None
         self.takeoff_point: TakeoffPoint | None = None
         """Where the vehicle stood before arming, checked against the field."""
+        self.between_steps: Any = None
+        """Called before each search step (a sampling flight's battery check); it may raise
+        to end the search."""
 
     # -- beside the decision loop ----------------------------------------------------------
 
@@ -245,6 +251,8 @@ class _Flight:
         for _ in range(max_steps):
             await self._paused()
             self._check_control()
+            if self.between_steps is not None:
+                self.between_steps()
             cap = await self.cam.capture()
             t0 = time.perf_counter()
             d = self.pl.decide(cap)

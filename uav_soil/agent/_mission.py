@@ -163,6 +163,12 @@ class VehicleSpec:
     """Mean electrical power in flight, watts (energy = time × power)."""
     takeoff_timeout_s: float = 60.0
     """Time allowed from arming to reaching the start height, seconds."""
+    charged_pct: float = 95.0
+    """Between sorties: the battery must read at least this charge (SYS_STATUS /
+    BATTERY_STATUS ``battery_remaining``, percent) before the next take-off."""
+    swap_timeout_s: float = 1800.0
+    """Between sorties: the wall seconds allowed for the battery swap and the operator's
+    go-ahead; then the run ends on the ground (resume it with ``fly --resume``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -215,6 +221,13 @@ class SimSpec:
     image_mode: Literal["gray", "rgb"] = "gray"
     """Simulated camera images: ``gray`` segmentation (the paper's binary view) or ``rgb``
     colour images that the agent segments with its colour segmenter."""
+    battery_swap_s: float = 60.0
+    """Simulated seconds the vehicle stands disarmed on the ground before the simulator swaps
+    its battery for a full one (``SIM_BAT_SWAP_S``; 0: never)."""
+    battery_wear: float = 1.0
+    """The simulated battery drains this many times faster than ``[vehicle] endurance_s``
+    says (an aged battery: the plan's sorties are too long for it, the battery check in
+    flight must bring the vehicle back early)."""
     map_png: str = ""
     """A soil mask PNG (>= 128 is soil, home at its centre pixel) instead of a generated
     map; relative paths are relative to the mission file. Empty = generated from --seed."""
@@ -413,7 +426,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     v = r.section("vehicle")
     r.check_keys("vehicle", v, ("name", "endurance_s", "reserve_fraction", "power_w",
-                                "takeoff_timeout_s"))
+                                "takeoff_timeout_s", "charged_pct", "swap_timeout_s"))
     vname = r.str_("vehicle", v, "name", "uav1")
     if not vname or any(ch in vname for ch in "/#+ ") or len(vname) > 64:
         raise r.fail("vehicle.name", f"must be 1-64 characters without / # + or spaces, "
@@ -423,7 +436,9 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         endurance_s=r.num("vehicle", v, "endurance_s", 1200.0, lo=1.0),
         reserve_fraction=r.num("vehicle", v, "reserve_fraction", 0.2, lo=0.0, hi=0.9),
         power_w=r.num("vehicle", v, "power_w", 250.0, lo=0.0),
-        takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0))
+        takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0),
+        charged_pct=r.num("vehicle", v, "charged_pct", 95.0, lo=1.0, hi=100.0),
+        swap_timeout_s=r.num("vehicle", v, "swap_timeout_s", 1800.0, lo=1.0, hi=86400.0))
 
     sf = r.section("safety")
     r.check_keys("safety", sf, ("setpoint_rate_hz", "stall_timeout_s", "heartbeat_timeout_s",
@@ -441,7 +456,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
-                             "speedup", "map", "image_mode"))
+                             "speedup", "map", "image_mode", "battery_swap_s",
+                             "battery_wear"))
     map_png = r.str_("sim", si, "map", "")
     if map_png:
         mp = Path(map_png)
@@ -468,6 +484,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
         home_alt_m=float(sim_home[2]), home_from=home_from,  # type: ignore[arg-type]
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
+        battery_swap_s=r.num("sim", si, "battery_swap_s", 60.0, lo=0.0, hi=3600.0),
+        battery_wear=r.num("sim", si, "battery_wear", 1.0, lo=0.5, hi=10.0),
         image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")))  # type: ignore[arg-type]
 
     sampling = parse_sampling(r, search.max_steps)

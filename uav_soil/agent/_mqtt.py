@@ -274,6 +274,8 @@ class MqttBridge:
                 self.control.paused = True
             elif cmd == "resume":
                 self.control.paused = False
+            elif cmd == "continue":  # the battery is swapped: fly the next sortie
+                self.control.proceed.set()
             else:
                 ok = False
             self.commands.append(cmd)

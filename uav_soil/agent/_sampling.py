@@ -31,7 +31,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +39,8 @@ import numpy as np
 
 from uav_soil.agent._planner import FlightPlanner, Setpoint
 from uav_soil.agent._route import in_field_path, split_path
+from uav_soil.agent._sortie import BatteryGuard, BatteryLow, ResumeState, SwapTimeout, wait_swap
+from uav_soil.errors import ConfigError
 from uav_soil.field.sampling import Cell, SamplingPlan
 from uav_soil.field.writers import (
     PointRecord,
@@ -60,7 +62,7 @@ HOVER_S = 3.0
 _HOVER_WALL_S = 60.0
 """Upper bound of that hold in wall seconds (a vehicle clock that does not advance)."""
 COLUMNS = ("id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
-           "steps", "in_soil", "north_m", "east_m", "reason")
+           "steps", "sortie", "in_soil", "north_m", "east_m", "reason")
 """The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order."""
 
 
@@ -96,31 +98,45 @@ class SampleRecord:
     """Local position, metres east of home."""
     reason: str
     """``found`` (with the on_found action), or why the cell has no sample."""
+    sortie: int = 1
+    """The battery sortie that visited the cell (numbering goes on across resumes)."""
 
 
 class SampleLog:
     """The record of a sampling flight, on disk after every change."""
 
     def __init__(self, run_dir: Path, plan: SamplingPlan, frame: LocalFrame,
-                 world: SimWorld | None) -> None:
+                 world: SimWorld | None, previous: tuple[SampleRecord, ...] = ()) -> None:
         self.run_dir = run_dir
         self.plan = plan
         self.frame = frame
         self.world = world
-        self.records: list[SampleRecord] = []
+        self.records: list[SampleRecord] = list(previous)
+        """Every record, in the order first written; a resumed run's come first, as they
+        were."""
+        self.sorties: list[dict[str, Any]] | None = None
+        """Each sortie flown: its cells, its battery at the end and the swap after it."""
+        self.battery: dict[str, Any] | None = None
+        """The battery over the flight: lowest charge read while armed, the reserve."""
         self.status: dict[int, str] = {c.id: "pending" for c in plan.cells}
+        for r in previous:
+            self.status[r.id] = r.status
         self.write()
 
     def add(self, rec: SampleRecord) -> None:
-        self.records.append(rec)
+        """A cell's record; a cell recorded before (its on_found action never ended, then
+        flown again on resume) keeps its place: one row per cell."""
+        at = next((k for k, r in enumerate(self.records) if r.id == rec.id), None)
+        if at is None:
+            self.records.append(rec)
+        else:
+            self.records[at] = rec
         self.status[rec.id] = rec.status
         self.write()
 
     def replace_last(self, rec: SampleRecord) -> None:
-        """The last record, completed (its on_found action done)."""
-        self.records[-1] = rec
-        self.status[rec.id] = rec.status
-        self.write()
+        """The cell's record, completed (its on_found action done)."""
+        self.add(rec)
 
     def close(self) -> None:
         """The flight is over: cells never reached are ``not_visited``."""
@@ -139,6 +155,7 @@ class SampleLog:
                 "skipped": len(self.plan.skipped),
                 "samples_in_soil": sum(1 for r in self.records
                                        if r.status == "sampled" and r.in_soil),
+                "sorties": self.sorties, "battery": self.battery,
                 "files": ["samples.geojson", "samples.csv", "samples.kml", "cells.geojson"]}
 
     # -- files ---------------------------------------------------------------------------
@@ -237,10 +254,22 @@ async def _land_and_take_off(flight: _Flight, height_m: float) -> tuple[float, f
     """Land on the sample, then take off again to ``height_m`` with the vehicle's own
     phases (the authority's rules hold on the ground too). Returns the vehicle's lat/lon at
     touchdown (its GLOBAL_POSITION_INT once disarmed): where the sample was taken."""
-    v, tel, timeout_s = flight.v, flight.v.tel, flight.m.vehicle.takeoff_timeout_s
+    touchdown = await _land_here(flight)
+    await _take_off_again(flight, height_m)
+    return touchdown
+
+
+async def _land_here(flight: _Flight) -> tuple[float, float]:
+    """Land where the vehicle is and wait until disarmed (expected, not a takeover)."""
+    v, tel = flight.v, flight.v.tel
     flight.phase = "landing"
-    await v.land_to_sample(timeout_s)
-    touchdown = _vehicle_latlon(flight, tel.north_m, tel.east_m)
+    await v.land_to_sample(flight.m.vehicle.takeoff_timeout_s)
+    return _vehicle_latlon(flight, tel.north_m, tel.east_m)
+
+
+async def _take_off_again(flight: _Flight, height_m: float) -> None:
+    """Arm and climb to ``height_m`` where the vehicle stands, then stream setpoints."""
+    v, tel, timeout_s = flight.v, flight.v.tel, flight.m.vehicle.takeoff_timeout_s
     flight.phase = "takeoff"
     # The stream still holds the found point's height; an autopilot that follows targets as
     # soon as it flies (ArduPilot GUIDED) would stop the climb there: aim it at the take-off.
@@ -249,7 +278,6 @@ async def _land_and_take_off(flight: _Flight, height_m: float) -> tuple[float, f
     v.set_target(here)
     await v.arm_and_takeoff(height_m, timeout_s)
     await v.start_setpoints(here)
-    return touchdown
 
 
 async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.Generator,
@@ -288,61 +316,177 @@ def _not_found_record(flight: _Flight, cell: Cell, caps: list[dict[str, float]],
         east_m=round(e, 3), reason=text)
 
 
+@dataclass
+class _Job:
+    """What a sampling flight carries from cell to cell and sortie to sortie."""
+
+    log: SampleLog
+    guard: BatteryGuard
+    transit_h: float
+    budget_steps: int
+    rng: np.random.Generator
+    remembered: list[tuple[float, float]]
+    world: SimWorld | None
+    sortie: int = 1
+    sorties: list[dict[str, Any]] = field(default_factory=list)
+
+
+async def _fly_cell(flight: _Flight, job: _Job, cell: Cell, field_pl: FlightPlanner) -> None:
+    """Transit to a cell, search it, record it (and land on its sample). BatteryLow from
+    the search leaves the cell without a record."""
+    m, log, world = flight.m, job.log, job.world
+    flight.phase = f"to {cell.label}"
+    flight.events.emit("cell_start", id=cell.id, cell=cell.label, north_m=cell.north_m,
+                       east_m=cell.east_m, sortie=job.sortie)
+    await _transit(flight, field_pl, (cell.north_m, cell.east_m), job.transit_h)
+    flight.phase = f"cell {cell.label}"
+    first = len(flight.stats.captures)
+    job.guard.cell_id = cell.id
+    try:
+        found = await _search_cell(flight, cell, job.budget_steps, job.rng, job.remembered,
+                                   job.transit_h)
+    finally:
+        job.guard.cell_id = 0
+    caps = flight.stats.captures[first:]
+    cap = flight.stats.last_capture
+    if found and cap is not None:
+        d = flight.stats.last_decision
+        assert d is not None and d.found
+        action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
+        # The vehicle's own GLOBAL_POSITION_INT over the found point, not a conversion
+        # through a frame that could differ from the autopilot's.
+        lat, lon = _vehicle_latlon(flight, cap.north_m, cap.east_m)
+        rec = SampleRecord(
+            id=cell.id, cell=cell.label, status="found", lat=lat,
+            lon=lon, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
+            soil_fraction=round(d.soil_fraction, 4),
+            steps=len(caps),
+            in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
+            north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
+            reason=f"found; {m.on_found} started", sortie=job.sortie)
+        log.add(rec)  # on disk before the on_found action: never lost
+        if m.on_found == "hover":
+            await _hold(flight, HOVER_S)
+        elif m.on_found == "land":
+            touchdown = await _land_and_take_off(flight, job.transit_h)
+            rec = replace(rec, lat=touchdown[0], lon=touchdown[1])
+        rec = replace(rec, status="sampled", reason=f"found; {action}")
+        log.replace_last(rec)
+    else:
+        rec = replace(_not_found_record(flight, cell, caps, world, job.transit_h),
+                      sortie=job.sortie)
+        log.add(rec)
+    flight.events.emit("cell_end", **asdict(rec))
+
+
+async def _fly_sortie(flight: _Flight, job: _Job, plan: SamplingPlan, ids: tuple[int, ...],
+                      field_pl: FlightPlanner) -> list[int]:
+    """The cells ``ids`` of one battery, in order, until the battery says go back; returns
+    the cells recorded."""
+    done: list[int] = []
+    for cid in ids:
+        cell = plan.cells[cid - 1]
+        fits, left, need = job.guard.covers_cell(cid)
+        if not fits:
+            job.guard.early_returns += 1
+            flight.events.emit("battery_return", sortie=job.sortie, before=cell.label,
+                               left_s=left, needed_s=need,
+                               battery_pct=flight.v.tel.battery_pct)
+            break
+        try:
+            await _fly_cell(flight, job, cell, field_pl)
+        except BatteryLow as exc:
+            job.guard.early_returns += 1
+            flight.events.emit("battery_return", sortie=job.sortie, during=cell.label,
+                               reason=str(exc), battery_pct=flight.v.tel.battery_pct)
+            break
+        done.append(cid)
+    return done
+
+
 async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
-                       world: SimWorld | None) -> str:
-    """Fly every cell of ``plan``; ``sampled`` when at least one sample was taken, else
-    ``not_found``. The vehicle is left at the last cell for the agent's RTL."""
+                       world: SimWorld | None, *, resume: ResumeState | None = None,
+                       confirm_swap: bool = True) -> str:
+    """Fly the cells of ``plan`` (on resume, those without a final record) in battery
+    sorties; ``sampled`` when at least one sample was taken, else ``not_found``;
+    ``swap_timeout`` when a battery swap did not come. One battery: the vehicle is left
+    at the last cell for the agent's RTL; several: each sortie, the last too, ends landed at
+    the take-off point (``flight.landed``)."""
+    from uav_soil.field.budget import split_sorties
+    from uav_soil.plan import sampling_budget, worst_step_s
+
     m = flight.m
     field_pl = flight.pl
+    budget = sampling_budget(m)
+    done = resume.done if resume is not None else frozenset()
+    todo = [c.id for c in plan.cells if c.id not in done]
+    planned, unreachable = split_sorties(plan, budget, tuple(todo)) if todo else ((), ())
+    if unreachable:  # refused before the flight; a resumed mission copy is checked again
+        raise ConfigError(f"cells {[plan.cells[i - 1].label for i in unreachable]} cannot be "
+                          "reached within one battery")
+    multi = len(planned) > 1 or resume is not None
     await flight.take_off()
     v = flight.v
     assert v.frame is not None
-    log = SampleLog(run_dir, plan, v.frame, world)
+    log = SampleLog(run_dir, plan, v.frame, world,
+                    previous=resume.records if resume is not None else ())
     flight.sampling = log
     band = m.altitude
-    transit_h = band.altitude(band.start_level)
-    budget = m.sampling.max_steps_per_sample or m.search.max_steps
-    rng = np.random.default_rng(m.search.seed)  # one stream for the whole flight
-    remembered: list[tuple[float, float]] = []
+    job = _Job(log=log, guard=BatteryGuard(flight, plan, budget, worst_step_s(m)),
+               transit_h=band.altitude(band.start_level),
+               budget_steps=m.sampling.max_steps_per_sample or m.search.max_steps,
+               rng=np.random.default_rng(m.search.seed),  # one stream for the whole flight
+               remembered=[], world=world,
+               sortie=(resume.last_sortie + 1) if resume is not None else 1)
+    log.sorties = job.sorties
+    v.link.add_listener(job.guard.on_message)
+    flight.between_steps = job.guard.check_step
+    status = ""
     try:
-        for cell in plan.cells:
-            flight.phase = f"to {cell.label}"
-            flight.events.emit("cell_start", id=cell.id, cell=cell.label,
-                               north_m=cell.north_m, east_m=cell.east_m)
-            await _transit(flight, field_pl, (cell.north_m, cell.east_m), transit_h)
-            flight.phase = f"cell {cell.label}"
-            first = len(flight.stats.captures)
-            found = await _search_cell(flight, cell, budget, rng, remembered, transit_h)
-            caps = flight.stats.captures[first:]
-            cap = flight.stats.last_capture
-            if found and cap is not None:
-                d = flight.stats.last_decision
-                assert d is not None and d.found
-                action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
-                # The vehicle's own GLOBAL_POSITION_INT over the found point, not a conversion
-                # through a frame that could differ from the autopilot's.
-                lat, lon = _vehicle_latlon(flight, cap.north_m, cap.east_m)
-                rec = SampleRecord(
-                    id=cell.id, cell=cell.label, status="found", lat=lat,
-                    lon=lon, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
-                    soil_fraction=round(d.soil_fraction, 4),
-                    steps=len(caps),
-                    in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
-                    north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
-                    reason=f"found; {m.on_found} started")
-                log.add(rec)  # on disk before the on_found action: never lost
-                if m.on_found == "hover":
-                    await _hold(flight, HOVER_S)
-                elif m.on_found == "land":
-                    touchdown = await _land_and_take_off(flight, transit_h)
-                    rec = replace(rec, lat=touchdown[0], lon=touchdown[1])
-                rec = replace(rec, status="sampled", reason=f"found; {action}")
-                log.replace_last(rec)
-            else:
-                rec = _not_found_record(flight, cell, caps, world, transit_h)
-                log.add(rec)
-            flight.events.emit("cell_end", **asdict(rec))
+        first = True
+        while todo:
+            so, _ = split_sorties(plan, budget, tuple(todo))
+            ids = so[0].cells
+            if not first:
+                flight.phase = "battery swap"
+                swap = await wait_swap(flight, confirm=confirm_swap, sortie=job.sortie - 1)
+                job.sorties[-1]["swap"] = swap
+                await _take_off_again(flight, job.transit_h)
+            first = False
+            flight.events.emit("sortie_start", sortie=job.sortie, cells=list(ids),
+                               labels=[plan.cells[i - 1].label for i in ids],
+                               worst_case_s=so[0].worst_case_s,
+                               battery_pct=v.tel.battery_pct)
+            flown = await _fly_sortie(flight, job, plan, ids, field_pl)
+            todo = [i for i in todo if i not in flown]
+            rec = {"sortie": job.sortie, "cells": flown, "planned": list(ids),
+                   "battery_end_pct": None}
+            job.sorties.append(rec)
+            if not flown:  # a fresh battery that covers no cell: nothing more to gain
+                flight.events.emit("sortie_empty", sortie=job.sortie,
+                                   battery_pct=v.tel.battery_pct)
+                todo = []
+            if multi or todo:
+                await _transit(flight, field_pl, plan.start_ne, job.transit_h)
+                await _land_here(flight)
+                flight.landed = True
+            rec["battery_end_pct"] = v.tel.battery_pct
+            job.guard.left_s()
+            flight.events.emit("sortie_end", **rec, battery_min_pct=job.guard.min_pct)
+            job.sortie += 1
+            if todo:
+                flight.landed = None
+    except SwapTimeout as exc:
+        flight.events.emit("battery_swap_timeout", error=str(exc))
+        flight.landed = True
+        status = "swap_timeout"
     finally:
+        flight.between_steps = None
         flight.pl = field_pl
+        log.battery = {"min_pct": job.guard.min_pct if math.isfinite(job.guard.min_pct)
+                       else None, "reserve_pct": 100.0 * m.vehicle.reserve_fraction,
+                       "early_returns": job.guard.early_returns}
         log.close()
+    if status:
+        return status
     return "sampled" if any(r.status == "sampled" for r in log.records) else "not_found"

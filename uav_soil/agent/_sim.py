@@ -178,7 +178,9 @@ class SimProcess:
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
                 "--home", f"{c.lat_deg!r},{c.lon_deg!r},{c.alt_m!r}",
                 # the simulated battery lasts the mission vehicle's endurance in hover
-                "--param", f"SIM_BAT_DRAIN={1.0 / m.vehicle.endurance_s!r}"]
+                "--param", f"SIM_BAT_DRAIN={s.battery_wear / m.vehicle.endurance_s!r}",
+                # a person swaps the battery between sorties (fly's sortie wait)
+                "--param", f"SIM_BAT_SWAP_S={s.battery_swap_s!r}"]
         if (t.lat_deg, t.lon_deg) != (c.lat_deg, c.lon_deg):
             args += ["--takeoff", f"{t.lat_deg!r},{t.lon_deg!r}"]
         if s.image_mode != "gray":

@@ -125,6 +125,9 @@ class TelemetryDecoder:
             self.ready.sys_status = ok
             if m.battery_remaining >= 0:
                 tel.battery_pct = float(m.battery_remaining)
+        elif t == "BATTERY_STATUS":
+            if m.battery_remaining >= 0:
+                tel.battery_pct = float(m.battery_remaining)
         elif t == "EKF_STATUS_REPORT":
             f = m.flags
             self.ready.ekf = bool(f & mavlink.EKF_POS_HORIZ_ABS

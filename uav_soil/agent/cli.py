@@ -134,6 +134,10 @@ def register(sub: Any) -> None:
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
                    help="one-line live status on stderr (default: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="go on with an interrupted sampling job in RUN_DIR: its own copy of "
+                        "the mission, only the cells without a record, records appended "
+                        "(docs/sampling.md)")
     p.set_defaults(func=run)
 
 
@@ -181,8 +185,10 @@ def _print_plan(plan: dict[str, Any]) -> None:
         lines.append(
             f"sampling     {smp['cells']} cells, tour {smp['tour_length_m']:.0f} m; worst case "
             f"{smp['worst_case_time_s']:.0f} s of usable {smp['usable_s']:.0f} s -> "
-            + ("fits" if smp["fits_endurance"] else
-               f"DOES NOT FIT ({smp['cells_that_fit']} of {smp['cells']} cells fit)"))
+            + ("fits one battery" if smp["fits_endurance"] else
+               f"{smp['batteries']} sorties (batteries)" if smp["fits_sorties"] else
+               f"DOES NOT FIT (out of reach of one battery: "
+               f"{', '.join(smp['out_of_reach'])})"))
     if "fence" in plan:  # --upload-fence
         from uav_soil.agent._fence import describe_preview
         fence = describe_preview(plan["fence"], plan["fence_field_vertices"])
@@ -240,14 +246,16 @@ def _sampling_check(mission: Mission) -> dict[str, Any]:
 
 
 def _refuse_sampling(mission: Mission, check: dict[str, Any]) -> None:
-    """A sampling mission whose worst case does not fit the endurance is refused before
-    take-off, saying how many cells (in tour order, with the way home) would fit."""
-    if not check["fits_endurance"]:
+    """A sampling mission is flown in as many battery sorties as it needs; one with a cell
+    that no battery reaches (alone, there and back, over the usable endurance) is refused
+    before take-off, naming the cells."""
+    if not check["fits_sorties"]:
+        out = check["out_of_reach"]
         raise MissionError(mission.path, "vehicle.endurance_s",
-                           f"the sampling worst case ({check['worst_case_time_s']:.0f} s for "
-                           f"{check['cells']} cells) exceeds the usable endurance "
-                           f"({check['usable_s']:.0f} s); {check['cells_that_fit']} of "
-                           f"{check['cells']} cells fit: lower "
+                           f"{len(out)} of {check['cells']} cells cannot be sampled within one "
+                           f"battery (the worst case there and back exceeds the usable "
+                           f"endurance, {check['usable_s']:.0f} s): {', '.join(out[:8])}"
+                           + (" ..." if len(out) > 8 else "") + ": lower "
                            "sampling.max_steps_per_sample, raise cell_m or the endurance")
 
 
@@ -258,7 +266,19 @@ def run(args: argparse.Namespace) -> int:
     from uav_soil.agent._sim import SimProcess
     from uav_soil.search.policy import MethodSpec
 
-    mission = load_mission(_resolve_mission(args.mission))
+    resume = None
+    if args.resume is not None:
+        from uav_soil.agent._sortie import load_resume
+        if args.mission != DEFAULT_MISSION or args.out is not None or args.dry_run:
+            raise ConfigError("--resume flies the run's own copy of its mission into its own "
+                              "folder: leave out --mission, --out and --dry-run")
+        resume = load_resume(args.resume)
+        mission = load_mission(str(resume.mission_file))
+        if mission.sampling.scheme == "single":
+            raise ConfigError(f"--resume {args.resume}: a single search has no cells to go on "
+                              "with; fly it again")
+    else:
+        mission = load_mission(_resolve_mission(args.mission))
     if args.method:
         try:
             MethodSpec.parse(args.method)
@@ -339,7 +359,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("fly needs --sim or --connect URL (or --dry-run)")
     run_dir = Path(args.out) if args.out else Path("runs") / time.strftime(
         "%Y%m%dT%H%M%SZ", time.gmtime())
-    if args.out is None and run_dir.exists():
+    if resume is not None:
+        run_dir = resume.run_dir
+    elif args.out is None and run_dir.exists():
         run_dir = run_dir.with_name(run_dir.name + f"-{time.monotonic_ns() % 10**6}")
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -352,7 +374,9 @@ def run(args: argparse.Namespace) -> int:
 
         def factory(port: int) -> SimProcess:
             return SimProcess(mission, out_port=port, seed=args.seed, speedup=speedup,
-                              autopilot=args.autopilot, loss=args.loss, log_dir=run_dir,
+                              autopilot=args.autopilot, loss=args.loss,
+                              log_dir=run_dir if resume is None else run_dir / (
+                                  f"sim-resume{resume.resumes + 1}"),
                               gcs=tuple(args.gcs), takeoff=args.sim_takeoff)
         factory(0).check_takeoff()  # before anything starts: exit 2 naming both points
     else:
@@ -362,7 +386,7 @@ def run(args: argparse.Namespace) -> int:
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory,
                                      web=args.web, upload_fence=args.upload_fence,
-                                     basemap=basemap))
+                                     basemap=basemap, resume=resume))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))
