@@ -215,17 +215,21 @@ def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
                                                                                  "rtl"]
 
 
-def test_a_plan_that_does_not_fit_the_endurance_is_refused_before_take_off(
-        tmp_path: Path) -> None:
-    mission_path = _mission(tmp_path, endurance_s=500.0)
+def test_a_cell_no_battery_reaches_is_refused_before_take_off(tmp_path: Path) -> None:
+    # 150 s of endurance, 120 s usable: not even one cell's worst case (about 160 s) fits
+    mission_path = _mission(tmp_path, endurance_s=150.0)
     out = tmp_path / "run"
     r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=60)
     assert r.returncode == 2, r.stdout + r.stderr
-    assert "vehicle.endurance_s" in r.stderr and "of 3 cells fit" in r.stderr
+    assert "vehicle.endurance_s" in r.stderr and "3 of 3 cells cannot be sampled" in r.stderr
+    assert "G001, G002, G003" in r.stderr
     assert not (out / "flight.tlog").exists()  # nothing was started
     dry = run_fly("--dry-run", "--mission", str(mission_path), timeout=60)
     assert dry.returncode == 0, dry.stderr
-    assert "DOES NOT FIT" in dry.stdout and "of 3 cells fit" in dry.stdout
+    assert "DOES NOT FIT" in dry.stdout and "G001, G002, G003" in dry.stdout
+    split = run_fly("--dry-run", "--mission", str(_mission(tmp_path, endurance_s=500.0)),
+                    timeout=60)  # over one battery: flown in sorties, not refused
+    assert "2 sorties (batteries)" in split.stdout or "3 sorties (batteries)" in split.stdout
     ok = run_fly("--dry-run", "--json", "--mission", str(_mission(tmp_path)), timeout=60)
     assert json.loads(ok.stdout)["sampling"]["fits_endurance"] is True
 

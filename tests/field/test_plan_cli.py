@@ -98,7 +98,8 @@ def test_zone_mission_plans_from_kml(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert doc["boundary"].endswith("demo-farm.kml")
 
 
-def test_plan_says_how_many_cells_fit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_plan_says_how_many_cells_fit_and_splits_the_sorties(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     text = (MISSIONS / "grid-sampling.toml").read_text().replace(
         "endurance_s = 3000.0", "endurance_s = 900.0").replace(
         'boundary = "fields/demo-farm.geojson"', f'boundary = "{FIELDS / "demo-farm.geojson"}"')
@@ -106,7 +107,14 @@ def test_plan_says_how_many_cells_fit(tmp_path: Path, capsys: pytest.CaptureFixt
     m.write_text(text)
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
-    assert "DOES NOT FIT" in out and "cells fit" in out
+    assert "over one battery" in out and "cells fit one" in out
+    doc = json.loads((tmp_path / "o" / "plan.json").read_text())["endurance"]
+    n = doc["batteries"]
+    assert n >= 2 and f"batteries    {n} sorties" in out
+    lines = [ln for ln in out.splitlines() if ln.startswith("sortie ")]
+    assert len(lines) == n and all("worst case" in ln for ln in lines)
+    assert sum(len(s["cells"]) for s in doc["sorties"]) == doc["cells"]
+    assert all(s["worst_case_s"] <= doc["usable_s"] for s in doc["sorties"])
 
 
 def test_a_protocol_the_field_cannot_hold_is_exit_2_naming_the_mission(
