@@ -46,6 +46,8 @@ class Control:
     proceed: asyncio.Event = field(default_factory=asyncio.Event)
     """The operator's go-ahead for the next sortie (MQTT ``continue``, Enter at the
     terminal), cleared when a sortie starts."""
+    sample_done: asyncio.Event = field(default_factory=asyncio.Event)
+    """MQTT ``sample_done``: the sampler or operator says the sample is taken."""
 
 
 @dataclass

@@ -234,6 +234,28 @@ class SimSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SamplerSpec:
+    """The sampler's time at a found point (``[on_found]`` besides ``action``)."""
+
+    dwell_s: float = 0.0
+    """Vehicle-clock seconds on the ground after landing to sample (``hover``: over the
+    point, instead of the 3 s default)."""
+    command: str = ""
+    """A shell command run at each sample: the sample's record as JSON on stdin, exit 0 when
+    the sample is taken. Empty: none."""
+    command_timeout_s: float = 120.0
+    """Wall seconds the command may take; then it is killed and counts as not done."""
+    confirm: Literal["none", "mqtt"] = "none"
+    """``mqtt``: wait for the MQTT command ``sample_done`` before taking off again."""
+    confirm_timeout_s: float = 300.0
+    """Wall seconds to wait for that confirmation."""
+    on_timeout: Literal["continue", "rtl"] = "continue"
+    """A sample not confirmed (command failed or timed out, no confirmation): record the cell
+    ``not_confirmed`` and go on (``continue``; a resume flies it again), or end the job and
+    return (``rtl``)."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class Mission:
     """A whole mission."""
 
@@ -267,6 +289,8 @@ class Mission:
     """Home given in the file (needed for a lat/lon polygon); None = the vehicle's."""
     sampling: SamplingSpec = field(default_factory=SamplingSpec)
     """The sampling protocol (``[sampling]``): one search (default), a grid or zones."""
+    sampler: SamplerSpec = field(default_factory=SamplerSpec)
+    """The sampler's time at each found point (``[on_found]`` dwell, command, confirmation)."""
 
     @property
     def res_m(self) -> float:
@@ -414,8 +438,17 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
                                                 hi=1.0))
 
     o = r.section("on_found")
-    r.check_keys("on_found", o, ("action",))
+    r.check_keys("on_found", o, ("action", "dwell_s", "command", "command_timeout_s",
+                                 "confirm", "confirm_timeout_s", "on_timeout"))
     on_found = r.str_("on_found", o, "action", "hover", ("hover", "land", "rtl"))
+    sampler = SamplerSpec(
+        dwell_s=r.num("on_found", o, "dwell_s", 0.0, lo=0.0, hi=3600.0),
+        command=r.str_("on_found", o, "command", ""),
+        command_timeout_s=r.num("on_found", o, "command_timeout_s", 120.0, lo=0.1, hi=3600.0),
+        confirm=r.str_("on_found", o, "confirm", "none", ("none", "mqtt")),  # type: ignore[arg-type]
+        confirm_timeout_s=r.num("on_found", o, "confirm_timeout_s", 300.0, lo=0.1, hi=86400.0),
+        on_timeout=r.str_("on_found", o, "on_timeout", "continue",  # type: ignore[arg-type]
+                          ("continue", "rtl")))
 
     sp = r.section("speeds")
     r.check_keys("speeds", sp, ("horizontal_m_s", "vertical_m_s", "arrive_tolerance_m"))
@@ -497,7 +530,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,
                    on_found=on_found, speeds=speeds, vehicle=vehicle,  # type: ignore[arg-type]
-                   safety=safety, sim=sim, home=home, sampling=sampling)
+                   safety=safety, sim=sim, home=home, sampling=sampling, sampler=sampler)
 
 
 def load_mission(path: str | Path) -> Mission:

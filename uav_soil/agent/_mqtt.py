@@ -276,6 +276,8 @@ class MqttBridge:
                 self.control.paused = False
             elif cmd == "continue":  # the battery is swapped: fly the next sortie
                 self.control.proceed.set()
+            elif cmd == "sample_done":  # [on_found] confirm = "mqtt"
+                self.control.sample_done.set()
             else:
                 ok = False
             self.commands.append(cmd)

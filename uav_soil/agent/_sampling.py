@@ -30,7 +30,6 @@ import datetime as dt
 import json
 import math
 import os
-import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -39,6 +38,15 @@ import numpy as np
 
 from uav_soil.agent._planner import FlightPlanner, Setpoint
 from uav_soil.agent._route import in_field_path, split_path
+from uav_soil.agent._sampler import (
+    EndJob,
+    hold,
+    land_here,
+    no_dwell,
+    sampler_time,
+    take_off_again,
+    vehicle_latlon,
+)
 from uav_soil.agent._sortie import BatteryGuard, BatteryLow, ResumeState, SwapTimeout, wait_swap
 from uav_soil.errors import ConfigError
 from uav_soil.field.sampling import Cell, SamplingPlan
@@ -59,8 +67,6 @@ __all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
 
 HOVER_S = 3.0
 """``on_found = "hover"``: vehicle-clock seconds held over a sample before the next cell."""
-_HOVER_WALL_S = 60.0
-"""Upper bound of that hold in wall seconds (a vehicle clock that does not advance)."""
 COLUMNS = ("id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
            "steps", "sortie", "in_soil", "north_m", "east_m", "reason")
 """The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order."""
@@ -75,8 +81,9 @@ class SampleRecord:
     cell: str
     """The cell's label (``G003``, ``Z02``)."""
     status: str
-    """``sampled``, ``not_found``, or ``found`` (soil found, the on_found action not
-    completed: the flight ended during it)."""
+    """``sampled``, ``not_found``, ``found`` (soil found, the on_found action not
+    completed: the flight ended during it), or ``not_confirmed`` (the sampler's command or
+    confirmation said no or timed out)."""
     lat: float
     """WGS84 latitude of the sample, degrees: the vehicle's own GLOBAL_POSITION_INT over the
     found point (at touchdown for a landing); ``not_found``: the best image's position."""
@@ -150,6 +157,7 @@ class SampleLog:
         sts = list(self.status.values())
         return {"scheme": self.plan.spec.scheme, "cells": len(self.plan.cells),
                 "sampled": sts.count("sampled"), "not_found": sts.count("not_found"),
+                "not_confirmed": sts.count("not_confirmed"),
                 "found_action_not_done": sts.count("found"),
                 "not_visited": sts.count("not_visited") + sts.count("pending"),
                 "skipped": len(self.plan.skipped),
@@ -229,57 +237,6 @@ async def _transit(flight: _Flight, field_pl: FlightPlanner, target_ne: tuple[fl
         await flight.move_to(Setpoint(n, e, -height_m, yaw))
 
 
-async def _hold(flight: _Flight, seconds: float) -> None:
-    """Hold the current target for ``seconds`` of the vehicle's clock (bounded in wall)."""
-    tel, v = flight.v.tel, flight.v
-    t0 = tel.time_boot_ms
-    end = time.monotonic() + _HOVER_WALL_S
-    while (tel.time_boot_ms - t0) & 0xFFFFFFFF < seconds * 1000.0 and time.monotonic() < end:
-        await v.sleep(0.05)  # its guard raises on Ctrl-C, an abort or a takeover
-
-
-def _vehicle_latlon(flight: _Flight, north_m: float, east_m: float) -> tuple[float, float]:
-    """The vehicle's last GLOBAL_POSITION_INT; the field-frame point converted only when the
-    vehicle has sent none (it always has once ready)."""
-    tel = flight.v.tel
-    if math.isfinite(tel.lat_deg) and math.isfinite(tel.lon_deg):
-        return tel.lat_deg, tel.lon_deg
-    frame = flight.v.frame
-    assert frame is not None
-    g = frame.to_geodetic(north_m, east_m)
-    return g.lat_deg, g.lon_deg
-
-
-async def _land_and_take_off(flight: _Flight, height_m: float) -> tuple[float, float]:
-    """Land on the sample, then take off again to ``height_m`` with the vehicle's own
-    phases (the authority's rules hold on the ground too). Returns the vehicle's lat/lon at
-    touchdown (its GLOBAL_POSITION_INT once disarmed): where the sample was taken."""
-    touchdown = await _land_here(flight)
-    await _take_off_again(flight, height_m)
-    return touchdown
-
-
-async def _land_here(flight: _Flight) -> tuple[float, float]:
-    """Land where the vehicle is and wait until disarmed (expected, not a takeover)."""
-    v, tel = flight.v, flight.v.tel
-    flight.phase = "landing"
-    await v.land_to_sample(flight.m.vehicle.takeoff_timeout_s)
-    return _vehicle_latlon(flight, tel.north_m, tel.east_m)
-
-
-async def _take_off_again(flight: _Flight, height_m: float) -> None:
-    """Arm and climb to ``height_m`` where the vehicle stands, then stream setpoints."""
-    v, tel, timeout_s = flight.v, flight.v.tel, flight.m.vehicle.takeoff_timeout_s
-    flight.phase = "takeoff"
-    # The stream still holds the found point's height; an autopilot that follows targets as
-    # soon as it flies (ArduPilot GUIDED) would stop the climb there: aim it at the take-off.
-    here = flight.pl.clamp(Setpoint(tel.north_m, tel.east_m, -height_m,
-                                    flight.m.search.yaw_deg))[0]
-    v.set_target(here)
-    await v.arm_and_takeoff(height_m, timeout_s)
-    await v.start_setpoints(here)
-
-
 async def _search_cell(flight: _Flight, cell: Cell, budget: int, rng: np.random.Generator,
                        remembered: list[tuple[float, float]], height_m: float) -> bool:
     """One cell's search from its sample point; remembered blobs grow with this cell's."""
@@ -355,7 +312,7 @@ async def _fly_cell(flight: _Flight, job: _Job, cell: Cell, field_pl: FlightPlan
         action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
         # The vehicle's own GLOBAL_POSITION_INT over the found point, not a conversion
         # through a frame that could differ from the autopilot's.
-        lat, lon = _vehicle_latlon(flight, cap.north_m, cap.east_m)
+        lat, lon = vehicle_latlon(flight, cap.north_m, cap.east_m)
         rec = SampleRecord(
             id=cell.id, cell=cell.label, status="found", lat=lat,
             lon=lon, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
@@ -365,13 +322,23 @@ async def _fly_cell(flight: _Flight, job: _Job, cell: Cell, field_pl: FlightPlan
             north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
             reason=f"found; {m.on_found} started", sortie=job.sortie)
         log.add(rec)  # on disk before the on_found action: never lost
+        why = None
         if m.on_found == "hover":
-            await _hold(flight, HOVER_S)
+            await hold(flight, m.sampler.dwell_s or HOVER_S)
+            why = await sampler_time(flight, rec, no_dwell)
         elif m.on_found == "land":
-            touchdown = await _land_and_take_off(flight, job.transit_h)
+            touchdown = await land_here(flight)
             rec = replace(rec, lat=touchdown[0], lon=touchdown[1])
-        rec = replace(rec, status="sampled", reason=f"found; {action}")
+            why = await sampler_time(flight, rec, hold)
+            await take_off_again(flight, job.transit_h)
+        if why is None:
+            rec = replace(rec, status="sampled", reason=f"found; {action}")
+        else:
+            rec = replace(rec, status="not_confirmed", reason=f"found; {action}; {why}")
         log.replace_last(rec)
+        if why is not None and m.sampler.on_timeout == "rtl":
+            flight.events.emit("cell_end", **asdict(rec))
+            raise EndJob(why)
     else:
         rec = replace(_not_found_record(flight, cell, caps, world, job.transit_h),
                       sortie=job.sortie)
@@ -451,7 +418,7 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 flight.phase = "battery swap"
                 swap = await wait_swap(flight, confirm=confirm_swap, sortie=job.sortie - 1)
                 job.sorties[-1]["swap"] = swap
-                await _take_off_again(flight, job.transit_h)
+                await take_off_again(flight, job.transit_h)
             first = False
             flight.events.emit("sortie_start", sortie=job.sortie, cells=list(ids),
                                labels=[plan.cells[i - 1].label for i in ids],
@@ -468,7 +435,7 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
                 todo = []
             if multi or todo:
                 await _transit(flight, field_pl, plan.start_ne, job.transit_h)
-                await _land_here(flight)
+                await land_here(flight)
                 flight.landed = True
             rec["battery_end_pct"] = v.tel.battery_pct
             job.guard.left_s()
@@ -476,6 +443,8 @@ async def fly_sampling(flight: _Flight, plan: SamplingPlan, run_dir: Path,
             job.sortie += 1
             if todo:
                 flight.landed = None
+    except EndJob as exc:
+        flight.events.emit("job_ended", reason=str(exc))
     except SwapTimeout as exc:
         flight.events.emit("battery_swap_timeout", error=str(exc))
         flight.landed = True

@@ -297,6 +297,9 @@ def run(args: argparse.Namespace) -> int:
     if args.mqtt:
         from uav_soil.agent._mqtt import parse_mqtt_url
         parse_mqtt_url(args.mqtt)
+    elif mission.sampler.confirm == "mqtt" and not args.dry_run:
+        raise MissionError(mission.path, "on_found.confirm",
+                           '"mqtt" waits for an MQTT sample_done: give --mqtt URL')
     if args.web is not None:
         from uav_soil.web import parse_web_address
         parse_web_address(args.web)
