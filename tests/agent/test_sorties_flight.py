@@ -167,3 +167,59 @@ def test_ctrl_c_in_the_second_sortie_then_resume(tmp_path: Path) -> None:
     rows = _check_job(out)
     assert rows[0] == before["G001"]
     assert [int(r["sortie"]) for r in rows[1:]] == [2, 3]  # sortie numbers go on
+
+
+def test_on_a_vehicle_the_operator_confirms_the_swap(tmp_path: Path, mqtt_broker: Any) -> None:
+    """``--confirm-swap`` (a vehicle's default) with the simulator: the charged battery is not
+    enough, the next sortie waits for MQTT ``continue``; without it the swap times out and
+    the run ends on the ground, to be resumed."""
+    import asyncio
+
+    import aiomqtt
+
+    mission = _tuned(tmp_path, endurance_s=250.0)
+    mission.write_text(mission.read_text().replace("takeoff_timeout_s = 90.0",
+                                                   "takeoff_timeout_s = 90.0\n"
+                                                   "swap_timeout_s = 6.0"))
+    out = tmp_path / "run"
+
+    async def main() -> tuple[int, list[str]]:
+        seen: list[str] = []
+        async with aiomqtt.Client(mqtt_broker.host, mqtt_broker.port) as c:
+            await c.subscribe("uav-soil/field1/event", qos=1)
+            proc = await asyncio.create_subprocess_exec(
+                *fly_cmd("--sim", "--confirm-swap", "--mission", str(mission), "--mqtt",
+                         mqtt_broker.url, "--out", str(out), "--no-live"),
+                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL)
+            try:
+                async with asyncio.timeout(150):
+                    async for m in c.messages:
+                        p = json.loads(m.payload)
+                        seen.append(p.get("event"))
+                        if p.get("event") == "battery_swap_wait" and p["sortie"] == 1:
+                            await asyncio.sleep(2.0)  # the battery is swapped by then
+                            await c.publish("uav-soil/field1/cmd", b"continue", qos=1)
+                        if p.get("event") == "battery_swap_timeout":
+                            break
+                stdout, _ = await asyncio.wait_for(proc.communicate(), 60)
+                seen.append(stdout.decode())
+                return proc.returncode or 0, seen
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+
+    code, seen = asyncio.run(main())
+    assert code == 1
+    assert f"--resume {out}" in seen[-1]  # the report says how to go on
+    ev = _events(out)
+    [sw] = [e for e in ev if e["event"] == "battery_swapped"]
+    assert sw["confirmed"] is True and sw["waited_wall_s"] >= 2.0
+    assert sum(e["event"] == "battery_swap_wait" for e in ev) == 2
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "swap_timeout" and s["landed"] is True
+    rows = _rows(out)
+    assert [r["cell"] for r in rows] == ["G001", "G002"]
+    r = run_fly("--sim", "--resume", str(out), "--no-live", timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert [x["cell"] for x in _check_job(out)] == ["G001", "G002", "G003"]

@@ -78,14 +78,15 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                       control: Control | None = None, sysid: int = 0, web: str | None = None,
                       sim_factory: Callable[[int], SimProcess] | None = None,
                       upload_fence: bool = False, basemap: Any = None,
-                      resume: Any = None) -> FlightResult:
+                      resume: Any = None, confirm_swap: bool | None = None) -> FlightResult:
     """Fly one mission over ``url``; artefacts go to ``run_dir``. With ``sim_factory`` the
     link is opened first (``udpin://127.0.0.1:0``) and the simulator is started with its
     port. ``sysid`` selects the autopilot (0: the first heard). With ``web`` ([HOST:]PORT)
     the mission view is served (uav_soil.web), over ``basemap`` (a
     :class:`uav_soil.web._basemap.Basemap`) when given. With ``resume`` (a
     :class:`._sortie.ResumeState` of ``run_dir``) a sampling job goes on from its records:
-    the files are appended to, the mission is the run's own copy."""
+    the files are appended to, the mission is the run's own copy. ``confirm_swap``: wait for
+    the operator between sorties (default: on a vehicle, not with the simulator)."""
     sim_context: dict[str, Any] | None = {} if sim_factory is not None else None
     run_dir.mkdir(parents=True, exist_ok=True)
     control = control or Control()
@@ -176,7 +177,8 @@ async def fly_mission(mission: Mission, url: str, run_dir: Path, *, started_by_u
                             status = await fly_sampling(
                                 flight, sampling_plan(mission), run_dir,
                                 (sim_context or {}).get("world"), resume=resume,
-                                confirm_swap=sim_factory is None)
+                                confirm_swap=(sim_factory is None if confirm_swap is None
+                                              else confirm_swap))
                         flight.phase = "ending"
                         if status in ("sampled", "not_found", "swap_timeout") and flight.landed:
                             # a job of sorties ends landed at the take-off point

@@ -134,6 +134,10 @@ def register(sub: Any) -> None:
     p.add_argument("--live", action=argparse.BooleanOptionalAction, default=None,
                    help="one-line live status on stderr (default: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--confirm-swap", action=argparse.BooleanOptionalAction, default=None,
+                   help="between battery sorties wait for the operator's go-ahead (Enter, or "
+                        "MQTT continue) besides a charged battery (default: with --connect; "
+                        "with --sim the simulator's swap is enough)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="go on with an interrupted sampling job in RUN_DIR: its own copy of "
                         "the mission, only the cells without a record, records appended "
@@ -234,6 +238,11 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
     mq = summary.get("mqtt")
     if mq:
         print(f"mqtt         {mq['text']}")
+    smp = summary.get("sampling") or {}
+    if smp.get("not_visited") and st in ("interrupted", "swap_timeout", "link_lost",
+                                         "vehicle_error", "pilot_override", "aborted"):
+        print(f"resume       uav-soil fly {'--sim ' if summary.get('sim') else ''}--resume "
+              f"{run_dir}  ({smp['not_visited']} cells left)")
     print(f"artefacts    {run_dir}")
 
 
@@ -389,7 +398,9 @@ def run(args: argparse.Namespace) -> int:
                                      allow_arm=args.allow_arm, camera_source=args.camera,
                                      mqtt_url=args.mqtt, live=live, sim_factory=factory,
                                      web=args.web, upload_fence=args.upload_fence,
-                                     basemap=basemap, resume=resume))
+                                     basemap=basemap, resume=resume,
+                                     confirm_swap=(args.confirm_swap if args.confirm_swap
+                                                   is not None else not args.sim)))
     try:
         if args.json:
             print(json.dumps(result.summary, indent=2))
