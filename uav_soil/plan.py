@@ -65,9 +65,10 @@ def sampling_budget(mission: Mission) -> SamplingBudget:
     # mark); then the next leg at the start height
     found_s = ((found_m + start_m) / v if mission.on_found == "land"
                else max(0.0, start_m - found_m) / v) + 1.0
+    cores = mission.sampling.cores_per_sample  # each core its own search and landing
     return SamplingBudget(
-        takeoff_s=start_m / v, search_s_per_cell=steps * worst_step_s(mission),
-        found_s_per_cell=found_s, horizontal_m_s=mission.speeds.horizontal_m_s,
+        takeoff_s=start_m / v, search_s_per_cell=cores * steps * worst_step_s(mission),
+        found_s_per_cell=cores * found_s, horizontal_m_s=mission.speeds.horizontal_m_s,
         landing_s=start_m / v,
         usable_s=mission.vehicle.endurance_s * (1.0 - mission.vehicle.reserve_fraction))
 

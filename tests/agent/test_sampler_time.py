@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from tests.agent.conftest import fly_cmd, run_fly
 from tests.agent.test_sampling_flight import _mission
 
@@ -109,3 +111,39 @@ def test_mqtt_confirmation_given_then_missing_ends_the_job(tmp_path: Path,
     ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "job_ended" for e in ev)
     assert [e["action"] for e in ev if e["event"] == "end_action"] == ["rtl"]
+
+
+def test_a_composite_of_cores_at_distinct_spots(tmp_path: Path) -> None:
+    import math
+
+    from uav_soil.agent._mission import load_mission
+    from uav_soil.frames import GeoPoint, LocalFrame
+    from uav_soil.plan import sampling_budget
+
+    mission = _mission(tmp_path)
+    text = mission.read_text().replace("max_steps_per_sample = 25",
+                                       "max_steps_per_sample = 25\ncores_per_sample = 2\n"
+                                       "core_spacing_m = 4.0")
+    mission.write_text(text)
+    two = sampling_budget(load_mission(mission))
+    single = tmp_path / "single"
+    single.mkdir()
+    one = sampling_budget(load_mission(_mission(single)))
+    assert two.search_s_per_cell == 2 * one.search_s_per_cell  # every core in the worst case
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(mission), "--out", str(out), "--no-live",
+                timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = _rows(out)
+    frame = LocalFrame(GeoPoint(47.397742, 8.545594, 488.0))
+    for label in ("G002", "G003"):
+        row = rows[label]
+        assert row["status"] == "sampled" and row["cores"] == "2", row
+        pts = [tuple(map(float, p.split())) for p in row["core_points"].split("; ")]
+        assert len(pts) == 2
+        ne = [frame.to_ned(GeoPoint(lat, lon, 488.0))[:2] for lat, lon in pts]
+        assert math.dist(ne[0], ne[1]) >= 4.0 - 0.5  # distinct spots (touchdown drift)
+        assert (float(row["lat"]), float(row["lon"])) == pytest.approx(pts[0], abs=1e-7)
+    ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    assert sum(e["event"] == "landed_to_sample" for e in ev) == 4
+    assert rows["G001"]["status"] == "not_found"

@@ -94,9 +94,13 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["status"] == "sampled" and s["autopilot"] == autopilot
-    assert s["sampling"] | {"files": None} == {
+    assert s["sampling"] | {"files": None, "sorties": None, "battery": None} == {
         "scheme": "grid", "cells": 3, "sampled": 2, "not_found": 1, "not_visited": 0,
-        "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2, "files": None}
+        "not_confirmed": 0, "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2,
+        "files": None, "sorties": None, "battery": None}
+    [sortie] = s["sampling"]["sorties"]  # one battery: the tour ends with the RTL
+    assert sortie["cells"] == [1, 2, 3] and "swap" not in sortie
+    assert s["sampling"]["battery"]["min_pct"] >= s["sampling"]["battery"]["reserve_pct"]
     counters = s["sim"]["final"]["counters"]
     assert counters["setpoints_out_of_fence"] == counters["setpoints_nonfinite"] == 0
     if autopilot == "px4":  # ArduPilot refuses the stream on the ground and in LAND

@@ -247,7 +247,7 @@ def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:
     sec = r.section("sampling")
     r.check_keys("sampling", sec, ("scheme", "cell_m", "min_cell_fraction", "small_cells",
                                    "count", "min_separation_m", "max_steps_per_sample",
-                                   "seed"))
+                                   "seed", "cores_per_sample", "core_spacing_m"))
     scheme = r.str_("sampling", sec, "scheme", "single", SCHEMES)
     for key, needs in (("cell_m", "grid"), ("min_cell_fraction", "grid"),
                        ("small_cells", "grid"), ("count", "zones"),
@@ -266,7 +266,9 @@ def parse_sampling(r: _Reader, max_steps: int) -> SamplingSpec:
             min_separation_m=r.num("sampling", sec, "min_separation_m", 0.0, lo=0.0),
             max_steps_per_sample=r.int_("sampling", sec, "max_steps_per_sample", max_steps,
                                         lo=1, hi=100_000),
-            seed=r.int_("sampling", sec, "seed", 0, lo=0))
+            seed=r.int_("sampling", sec, "seed", 0, lo=0),
+            cores_per_sample=r.int_("sampling", sec, "cores_per_sample", 1, lo=1, hi=50),
+            core_spacing_m=r.num("sampling", sec, "core_spacing_m", 5.0, lo=0.0, hi=1000.0))
     except ConfigError as exc:
         if getattr(exc, "field", None):
             raise

@@ -92,8 +92,14 @@ class FlightPlanner:
 
     def __init__(self, mission: Mission, *, cell: Cell | None = None,
                  rng: np.random.Generator | None = None,
-                 remembered_px: tuple[tuple[float, float], ...] = ()) -> None:
+                 remembered_px: tuple[tuple[float, float], ...] = (),
+                 taken_ne: tuple[tuple[float, float], ...] = (),
+                 spacing_m: float = 0.0) -> None:
         self.mission = mission
+        self.taken_ne = taken_ne
+        """Cores already taken in this cell: a found point nearer than ``spacing_m`` to one
+        is not a new core (a composite sample's cores are distinct spots)."""
+        self.spacing_m = spacing_m
         band, cam = mission.altitude, mission.camera
         self.res_m = mission.res_m
         self.grid = PixelGrid(self.res_m)
@@ -191,7 +197,10 @@ class FlightPlanner:
         height_valid = m.altitude.contains(cap.height_m, slack)
         yaw = cap.yaw_deg if math.isfinite(cap.yaw_deg) else m.search.yaw_deg
         x, y = self.grid.to_px(cap.north_m, cap.east_m)
-        if height_valid and level <= m.found.max_level and frac > m.found.soil_fraction:
+        fresh = all(math.dist((cap.north_m, cap.east_m), t) >= self.spacing_m
+                    for t in self.taken_ne)
+        if height_valid and level <= m.found.max_level and frac > m.found.soil_fraction \
+                and fresh:
             sp, clamped = self.clamp(Setpoint(cap.north_m, cap.east_m, -cap.height_m, yaw))
             return Decision(True, frac, level, None, sp, clamped)
         action = self.policy.act(Observation(x, y, level, binary, yaw), self.rng)

@@ -1,4 +1,5 @@
-"""The sampler's time at a found point: a dwell, a hook command, an MQTT confirmation.
+"""The sampler's time at a found point: a dwell, a hook command, an MQTT confirmation; and
+the further cores of a composite sample (``[sampling] cores_per_sample``).
 
 ``[on_found] dwell_s`` holds on the ground after landing to sample (or over the point when
 hovering) by the vehicle's clock; ``command`` runs a shell command that gets the sample's
@@ -21,13 +22,16 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-from uav_soil.agent._planner import Setpoint
+import numpy as np
+
+from uav_soil.agent._planner import FlightPlanner, Setpoint
 
 if TYPE_CHECKING:
     from uav_soil.agent._flight import _Flight
     from uav_soil.agent._sampling import SampleRecord
+    from uav_soil.field.sampling import Cell
 
-__all__ = ["EndJob", "hold", "land_here", "no_dwell", "run_hook", "sampler_time",
+__all__ = ["EndJob", "hold", "land_here", "next_core", "no_dwell", "run_hook", "sampler_time",
            "take_off_again", "vehicle_latlon"]
 
 _HOVER_WALL_S = 60.0
@@ -150,3 +154,42 @@ async def take_off_again(flight: _Flight, height_m: float) -> None:
     v.set_target(here)
     await v.arm_and_takeoff(height_m, timeout_s)
     await v.start_setpoints(here)
+
+
+# -- the further cores of a composite ---------------------------------------------------
+
+_CORE_BEARINGS_DEG = tuple(range(0, 360, 45))
+
+
+async def next_core(flight: _Flight, cell: Cell, taken: tuple[tuple[float, float], ...],
+                    height_m: float, budget: int, rng: np.random.Generator,
+                    remembered: list[tuple[float, float]]) -> bool:
+    """A further core of a composite: look at spots ``core_spacing_m`` and twice that from
+    the first core (eight bearings each), at the height the first was found, one image each,
+    until one passes the found criteria at least that far from every core taken (the
+    vehicle is then over it), or ``budget`` images are spent."""
+    m = flight.m
+    sp = m.sampling.core_spacing_m
+    pl = FlightPlanner(m, cell=cell, rng=rng, remembered_px=tuple(remembered),
+                       taken_ne=taken, spacing_m=sp)
+    steps0 = flight.stats.steps
+    n0, e0 = taken[0]
+    for ring in (1, 2):
+        for b in _CORE_BEARINGS_DEG:
+            if flight.stats.steps - steps0 >= budget:
+                return False
+            a = math.radians(b)
+            cand = Setpoint(n0 + ring * max(sp, 0.5) * math.cos(a),
+                            e0 + ring * max(sp, 0.5) * math.sin(a), -height_m,
+                            m.search.yaw_deg)
+            if any(math.dist((cand.north_m, cand.east_m), t) < sp for t in taken):
+                continue
+            there, clamped = pl.clamp(cand)
+            if clamped and math.dist((there.north_m, there.east_m),
+                                     (cand.north_m, cand.east_m)) > 0.5:
+                continue  # outside the cell or the margin
+            flight.pl = pl
+            await flight.move_to(there)
+            if await flight.search(1):
+                return True
+    return False

@@ -42,6 +42,7 @@ from uav_soil.agent._sampler import (
     EndJob,
     hold,
     land_here,
+    next_core,
     no_dwell,
     sampler_time,
     take_off_again,
@@ -68,7 +69,8 @@ __all__ = ["COLUMNS", "HOVER_S", "SampleLog", "SampleRecord", "fly_sampling"]
 HOVER_S = 3.0
 """``on_found = "hover"``: vehicle-clock seconds held over a sample before the next cell."""
 COLUMNS = ("id", "cell", "status", "lat", "lon", "time_utc", "height_m", "soil_fraction",
-           "steps", "sortie", "in_soil", "north_m", "east_m", "reason")
+           "steps", "sortie", "cores", "core_points", "in_soil", "north_m", "east_m",
+           "reason")
 """The columns of ``samples.csv`` (and the properties of ``samples.geojson``), in order."""
 
 
@@ -107,6 +109,10 @@ class SampleRecord:
     """``found`` (with the on_found action), or why the cell has no sample."""
     sortie: int = 1
     """The battery sortie that visited the cell (numbering goes on across resumes)."""
+    cores: int = 1
+    """Cores in the composite (``[sampling] cores_per_sample``; 1: a single sample)."""
+    core_points: str = ""
+    """Where each core was taken, ``lat lon`` (degrees) separated by ``; ``."""
 
 
 class SampleLog:
@@ -289,60 +295,87 @@ class _Job:
 
 
 async def _fly_cell(flight: _Flight, job: _Job, cell: Cell, field_pl: FlightPlanner) -> None:
-    """Transit to a cell, search it, record it (and land on its sample). BatteryLow from
-    the search leaves the cell without a record."""
+    """Transit to a cell, search it, record it (and land on its sample); with
+    ``cores_per_sample`` > 1 search again for each further core, at least
+    ``core_spacing_m`` from the cores taken, one composite record. BatteryLow from a search
+    leaves the cell without a final record."""
     m, log, world = flight.m, job.log, job.world
     flight.phase = f"to {cell.label}"
     flight.events.emit("cell_start", id=cell.id, cell=cell.label, north_m=cell.north_m,
                        east_m=cell.east_m, sortie=job.sortie)
     await _transit(flight, field_pl, (cell.north_m, cell.east_m), job.transit_h)
-    flight.phase = f"cell {cell.label}"
     first = len(flight.stats.captures)
-    job.guard.cell_id = cell.id
-    try:
-        found = await _search_cell(flight, cell, job.budget_steps, job.rng, job.remembered,
-                                   job.transit_h)
-    finally:
-        job.guard.cell_id = 0
-    caps = flight.stats.captures[first:]
-    cap = flight.stats.last_capture
-    if found and cap is not None:
-        d = flight.stats.last_decision
-        assert d is not None and d.found
-        action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
+    want = m.sampling.cores_per_sample
+    action = {"hover": "hovered", "land": "landed", "rtl": "marked"}[m.on_found]
+    taken: list[tuple[float, float]] = []  # the cores' found points, field frame
+    points: list[str] = []  # and where each was taken, "lat lon"
+    rec: SampleRecord | None = None
+    why: str | None = None
+    core_h = job.transit_h
+    while len(taken) < want and why is None:
+        flight.phase = f"cell {cell.label}" + (f" core {len(taken) + 1}" if want > 1 else "")
+        job.guard.cell_id = cell.id
+        try:
+            if not taken:
+                found = await _search_cell(flight, cell, job.budget_steps, job.rng,
+                                           job.remembered, job.transit_h)
+            else:
+                found = await next_core(flight, cell, tuple(taken), core_h, job.budget_steps,
+                                        job.rng, job.remembered)
+        finally:
+            job.guard.cell_id = 0
+        cap, d = flight.stats.last_capture, flight.stats.last_decision
+        if not (found and cap is not None and d is not None):
+            break
         # The vehicle's own GLOBAL_POSITION_INT over the found point, not a conversion
         # through a frame that could differ from the autopilot's.
         lat, lon = vehicle_latlon(flight, cap.north_m, cap.east_m)
-        rec = SampleRecord(
+        core = SampleRecord(
             id=cell.id, cell=cell.label, status="found", lat=lat,
             lon=lon, time_utc=_utc_now(), height_m=round(cap.height_m, 3),
             soil_fraction=round(d.soil_fraction, 4),
-            steps=len(caps),
+            steps=len(flight.stats.captures) - first,
             in_soil=world.is_soil_ne(cap.north_m, cap.east_m) if world else None,
             north_m=round(cap.north_m, 3), east_m=round(cap.east_m, 3),
-            reason=f"found; {m.on_found} started", sortie=job.sortie)
+            reason=f"found; {m.on_found} started", sortie=job.sortie,
+            cores=len(taken) + 1, core_points="; ".join(points))
+        rec = core if rec is None else replace(rec, status="found", cores=core.cores,
+                                               steps=core.steps, reason=core.reason)
         log.add(rec)  # on disk before the on_found action: never lost
-        why = None
         if m.on_found == "hover":
             await hold(flight, m.sampler.dwell_s or HOVER_S)
             why = await sampler_time(flight, rec, no_dwell)
         elif m.on_found == "land":
             touchdown = await land_here(flight)
-            rec = replace(rec, lat=touchdown[0], lon=touchdown[1])
+            lat, lon = touchdown
+            if not taken:  # the composite's position is its first core's
+                rec = replace(rec, lat=lat, lon=lon)
             why = await sampler_time(flight, rec, hold)
             await take_off_again(flight, job.transit_h)
+        if not taken:
+            core_h = cap.height_m
+        taken.append((cap.north_m, cap.east_m))
+        points.append(f"{lat:.7f} {lon:.7f}")
+        rec = replace(rec, core_points="; ".join(points))
+        flight.events.emit("core", cell=cell.label, core=len(taken), lat=lat, lon=lon,
+                           north_m=cap.north_m, east_m=cap.east_m)
+    if rec is None:
+        rec = replace(_not_found_record(flight, cell, flight.stats.captures[first:], world,
+                                        job.transit_h), sortie=job.sortie)
+        log.add(rec)
+    else:
+        of = (f"; {len(taken)} of {want} cores" + (
+            "" if len(taken) == want or why else
+            f" (no other soil spot {m.sampling.core_spacing_m:g} m from them within the "
+            "budget)")) if want > 1 else ""
         if why is None:
-            rec = replace(rec, status="sampled", reason=f"found; {action}")
+            rec = replace(rec, status="sampled", reason=f"found; {action}{of}")
         else:
-            rec = replace(rec, status="not_confirmed", reason=f"found; {action}; {why}")
+            rec = replace(rec, status="not_confirmed", reason=f"found; {action}{of}; {why}")
         log.replace_last(rec)
         if why is not None and m.sampler.on_timeout == "rtl":
             flight.events.emit("cell_end", **asdict(rec))
             raise EndJob(why)
-    else:
-        rec = replace(_not_found_record(flight, cell, caps, world, job.transit_h),
-                      sortie=job.sortie)
-        log.add(rec)
     flight.events.emit("cell_end", **asdict(rec))
 
 

@@ -60,6 +60,10 @@ class SamplingSpec:
     ``search.max_steps``."""
     seed: int = 0
     """Seed of the Generator that draws the zones (grids are deterministic)."""
+    cores_per_sample: int = 1
+    """Landings on distinct soil spots per cell, recorded as one composite sample."""
+    core_spacing_m: float = 5.0
+    """The cores of a composite are at least this far apart, metres."""
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -71,6 +75,10 @@ class SamplingSpec:
                               f"{self.min_cell_fraction}")
         if self.small_cells not in ("merge", "skip"):
             raise ConfigError(f"small_cells must be merge or skip, got {self.small_cells!r}")
+        if not 1 <= self.cores_per_sample <= 50:
+            raise ConfigError(f"cores_per_sample must be in 1..50, got {self.cores_per_sample}")
+        if not (math.isfinite(self.core_spacing_m) and self.core_spacing_m >= 0):
+            raise ConfigError(f"core_spacing_m must be >= 0, got {self.core_spacing_m}")
         if not 1 <= self.count <= MAX_CELLS:
             raise ConfigError(f"count must be in 1..{MAX_CELLS}, got {self.count}")
         if not (math.isfinite(self.min_separation_m) and self.min_separation_m >= 0):
