@@ -59,6 +59,7 @@ CELL_OUTCOMES = {
     "sampled": ("#009E73", "-", "cell sampled"),
     "found": ("#E69F00", "-", "cell: soil found, sample not taken"),
     "not_found": ("#D55E00", "-", "cell: no soil found"),
+    "not_confirmed": ("#CC79A7", "-", "cell: sample not confirmed"),
     "not_visited": ("#bbbbbb", "--", "cell not visited"),
     "skipped": ("#bbbbbb", ":", "piece skipped (too small)"),
 }
