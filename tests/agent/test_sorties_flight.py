@@ -223,3 +223,28 @@ def test_on_a_vehicle_the_operator_confirms_the_swap(tmp_path: Path, mqtt_broker
     r = run_fly("--sim", "--resume", str(out), "--no-live", timeout=240)
     assert r.returncode == 0, r.stdout + r.stderr
     assert [x["cell"] for x in _check_job(out)] == ["G001", "G002", "G003"]
+
+
+def test_resume_refuses_what_it_cannot_go_on_with(tmp_path: Path) -> None:
+    r = run_fly("--sim", "--resume", str(tmp_path / "nowhere"), timeout=60)
+    assert r.returncode == 2 and "no such run folder" in r.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = run_fly("--sim", "--resume", str(empty), timeout=60)
+    assert r.returncode == 2 and "no copy of the mission" in r.stderr
+    r = run_fly("--sim", "--resume", str(empty), "--out", str(tmp_path / "x"), timeout=60)
+    assert r.returncode == 2 and "leave out --mission, --out" in r.stderr
+    # a finished job: nothing left, nothing flown
+    mission = _tuned(tmp_path, endurance_s=3000.0)
+    out = tmp_path / "run"
+    assert run_fly("--sim", "--mission", str(mission), "--out", str(out), "--no-live",
+                   timeout=240).returncode == 0
+    before = (out / "samples.csv").read_text()
+    r = run_fly("--sim", "--resume", str(out), timeout=60)
+    assert r.returncode == 2 and "nothing is left to fly" in r.stderr
+    assert (out / "samples.csv").read_text() == before
+    # a record that cannot be read is one clear error, not a traceback
+    (out / "samples.geojson").write_text("{not json")
+    r = run_fly("--sim", "--resume", str(out), timeout=60)
+    assert r.returncode == 2 and "samples.geojson cannot be read" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -286,6 +286,10 @@ def run(args: argparse.Namespace) -> int:
         if mission.sampling.scheme == "single":
             raise ConfigError(f"--resume {args.resume}: a single search has no cells to go on "
                               "with; fly it again")
+        from uav_soil.plan import sampling_plan
+        if all(c.id in resume.done for c in sampling_plan(mission).cells):
+            raise ConfigError(f"--resume {args.resume}: every cell of the plan has a final "
+                              "record (sampled or not_found): nothing is left to fly")
     else:
         mission = load_mission(_resolve_mission(args.mission))
     if args.method:
