@@ -65,9 +65,10 @@ def sampling_budget(mission: Mission) -> SamplingBudget:
     # mark); then the next leg at the start height
     found_s = ((found_m + start_m) / v if mission.on_found == "land"
                else max(0.0, start_m - found_m) / v) + 1.0
+    cores = mission.sampling.cores_per_sample  # each core its own search and landing
     return SamplingBudget(
-        takeoff_s=start_m / v, search_s_per_cell=steps * worst_step_s(mission),
-        found_s_per_cell=found_s, horizontal_m_s=mission.speeds.horizontal_m_s,
+        takeoff_s=start_m / v, search_s_per_cell=cores * steps * worst_step_s(mission),
+        found_s_per_cell=cores * found_s, horizontal_m_s=mission.speeds.horizontal_m_s,
         landing_s=start_m / v,
         usable_s=mission.vehicle.endurance_s * (1.0 - mission.vehicle.reserve_fraction))
 
@@ -170,10 +171,12 @@ def run(args: argparse.Namespace) -> int:
         firmware_type=12 if args.autopilot == "px4" else 3, fence=rings))
     write_json(out / "plan.geojson", plan_geojson(plan, frame))
     (out / "plan.kml").write_text(plan_kml(plan, frame, mission.name))
-    plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
-              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped", basemap=under,
-              fence=rings if fence_doc["simplified"] else None)
     doc = summary(mission, plan)
+    sorties = [s["cells"] for s in doc["endurance"]["sorties"]]
+    plot_plan(plan, out / "plan.png", title=f"{mission.name}: {plan.spec.scheme}, "
+              f"{len(plan.cells)} cells, {len(plan.skipped)} skipped, {len(sorties)} "
+              f"batter{'y' if len(sorties) == 1 else 'ies'}", basemap=under,
+              fence=rings if fence_doc["simplified"] else None, sorties=sorties)
     doc["fence"] = fence_doc
     doc["limits"] = _limits(mission, doc["endurance"])
     doc["home"] = {"lat_deg": frame.home.lat_deg, "lon_deg": frame.home.lon_deg,
@@ -198,16 +201,16 @@ def run(args: argparse.Namespace) -> int:
 def _limits(mission: Mission, e: dict[str, Any]) -> list[str]:
     """Why the job cannot be flown under the mission's limits ([] when it can)."""
     out = []
-    if e["unreachable_cells"]:
-        cells = e["unreachable_cells"]
+    if e["out_of_reach"]:
+        cells = e["out_of_reach"]
         out.append(f"{len(cells)} cells ({', '.join(cells[:8])}{' ...' if len(cells) > 8 else ''}"
                    f") cannot be reached and sampled within one battery ({e['usable_s']:.0f} s "
                    "usable): raise [vehicle] endurance_s, lower max_steps_per_sample, or take "
                    "off nearer")
-    need, most = e["batteries_needed"], mission.vehicle.max_sorties
+    need, most = e["batteries"], mission.vehicle.max_sorties
     if need > most:
-        out.append(f"the worst case {e['worst_case_time_s']:.0f} s needs {need} batteries of "
-                   f"{e['usable_s']:.0f} s usable, over [vehicle] max_sorties = {most}")
+        out.append(f"the tour needs {need} sorties (batteries of {e['usable_s']:.0f} s usable), "
+                   f"over [vehicle] max_sorties = {most}")
     return out
 
 
@@ -215,8 +218,8 @@ def _print(doc: dict[str, Any], out: Path) -> None:
     f, s, e = doc["field"], doc["sampling"], doc["endurance"]
     what = (f"grid of {s['cell_m']:g} m cells" if s["scheme"] == "grid" else
             f"{s['count']} zones" if s["scheme"] == "zones" else "one search")
-    fit = ("fits" if e["fits_endurance"] else
-           f"DOES NOT FIT: {e['cells_that_fit']} of {e['cells']} cells fit")
+    fit = ("fits one battery" if e["fits_endurance"] else
+           f"over one battery: {e['cells_that_fit']} of {e['cells']} cells fit one")
     lines = [
         f"mission      {doc['mission']}  ({doc['file']})",
         f"field        {f['area_ha']:.2f} ha, {f['vertices']} vertices, {f['holes']} holes, "
@@ -232,8 +235,16 @@ def _print(doc: dict[str, Any], out: Path) -> None:
         f"({e['search_s_per_cell']:.0f} s search + {e['found_s_per_cell']:.0f} s on found "
         f"per cell); usable {e['usable_s']:.0f} s -> {fit}",
     ]
-    lines.append(f"batteries    {e['batteries_needed']} (worst case / usable, before the tour "
-                 f"is split into sorties); at most {doc['limits_max_sorties']}")
+    n = e["batteries"]
+    lines.append(f"batteries    {n} sortie{'s' if n != 1 else ''}, each from the take-off point "
+                 f"and back within the usable endurance; at most {doc['limits_max_sorties']}")
+    lines += [f"sortie {so['number']:<5} {len(so['labels'])} cells {so['labels'][0]}"
+              + (f"..{so['labels'][-1]}" if len(so["labels"]) > 1 else "")
+              + f", {so['length_m']:.0f} m, worst case {so['worst_case_s']:.0f} s"
+              for so in e["sorties"]]
+    if e["out_of_reach"]:
+        lines.append(f"OUT OF REACH {len(e['out_of_reach'])} cells no battery reaches "
+                     f"(alone over the usable endurance): {', '.join(e['out_of_reach'])}")
     lines += [f"skipped      {sk['label']}: {sk['reason']} ({sk['area_m2']:.0f} m²)"
               for sk in doc["skipped"]]
     lines += [f"note         {n}" for n in doc["boundary_notes"]]

@@ -13,9 +13,9 @@ import pytest
 import shapely
 
 from uav_soil.agent import FlightPlanner, Setpoint, load_mission
-from uav_soil.flight._sampling import SampleLog, SampleRecord
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.plan import sampling_plan
+from uav_soil.records._samples import SampleLog, SampleRecord
 from uav_soil.vehicle._authority import Authority
 from uav_soil.vehicle._modes import FlightMode
 

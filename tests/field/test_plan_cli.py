@@ -112,22 +112,36 @@ def _short(tmp_path: Path, endurance_s: float, extra: str = "") -> Path:
     return m
 
 
-def test_a_plan_that_does_not_fit_the_endurance_is_exit_2_with_the_batteries_it_needs(
+def test_plan_says_how_many_cells_fit_and_splits_the_sorties(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # issue 19: `plan` exited 0 when the plan did not fit the endurance
     m = _short(tmp_path, 900.0)
+    assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "over one battery" in out and "cells fit one" in out
+    doc = json.loads((tmp_path / "o" / "plan.json").read_text())["endurance"]
+    n = doc["batteries"]
+    assert n >= 2 and f"batteries    {n} sorties" in out
+    lines = [ln for ln in out.splitlines() if ln.startswith("sortie ")]
+    assert len(lines) == n and all("worst case" in ln for ln in lines)
+    assert sum(len(s["cells"]) for s in doc["sorties"]) == doc["cells"]
+    assert all(s["worst_case_s"] <= doc["usable_s"] for s in doc["sorties"])
+
+
+def test_a_plan_over_max_sorties_is_exit_2_with_the_sorties_it_needs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # issue 19: `plan` exited 0 when the job could not be done under the mission's limits
+    m = _short(tmp_path, 900.0, "\nmax_sorties = 1")
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
     cap = capsys.readouterr()
-    assert "DOES NOT FIT" in cap.out and "cells fit" in cap.out
+    assert "over one battery" in cap.out and "cells fit one" in cap.out
     doc = json.loads((tmp_path / "o" / "plan.json").read_text())  # the files are written
-    e = doc["endurance"]
-    assert e["batteries_needed"] == math.ceil(e["worst_case_time_s"] / e["usable_s"]) == 3
-    assert "needs 3 batteries" in cap.err and "max_sorties = 1" in cap.err
+    n = doc["endurance"]["batteries"]
+    assert n >= 2 and f"needs {n} sorties" in cap.err and "max_sorties = 1" in cap.err
     assert len(cap.err.strip().splitlines()) == 1
-    # the same job allowed three batteries can be done
-    m = _short(tmp_path, 900.0, "\nmax_sorties = 3")
+    # the same job allowed that many batteries can be done
+    m = _short(tmp_path, 900.0, f"\nmax_sorties = {n}")
     assert main(["plan", str(m), "--out", str(tmp_path / "p")]) == 0
-    assert "batteries    3" in capsys.readouterr().out
+    assert f"batteries    {n} sorties" in capsys.readouterr().out
 
 
 def test_a_cell_no_battery_can_reach_is_exit_2_naming_it(tmp_path: Path,
@@ -137,7 +151,7 @@ def test_a_cell_no_battery_can_reach_is_exit_2_naming_it(tmp_path: Path,
     assert main(["plan", str(m), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     doc = json.loads((tmp_path / "o" / "plan.json").read_text())
-    far = doc["endurance"]["unreachable_cells"]
+    far = doc["endurance"]["out_of_reach"]
     assert far and f"{len(far)} cells ({far[0]}" in err and "within one battery" in err
 
 

@@ -24,30 +24,26 @@ give one :class:`ConfigError` that names the file and says where.
 
 from __future__ import annotations
 
-import io
 import itertools
 import json
 import math
 import xml.etree.ElementTree as ET
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from struct import error as struct_error
 from typing import Any
 
 import shapely
 from shapely import Polygon
 
 from uav_soil.errors import ConfigError
+from uav_soil.field._packed import MAX_FILE_BYTES, kml_of_kmz, shapefile_features
 from uav_soil.field.geometry import FieldShape, polygon_parts
 from uav_soil.frames import GeoPoint, LocalFrame
 
 __all__ = ["MAX_AREA_HA", "MAX_FILE_BYTES", "MAX_SPAN_M", "MAX_VERTICES", "GeoBoundary",
            "load_boundary", "load_polygons", "parse_boundary"]
 
-MAX_FILE_BYTES = 20_000_000
-"""Largest boundary file read."""
 MAX_VERTICES = 20_000
 """Most vertices (all rings) of a field."""
 MAX_AREA_HA = 1000.0
@@ -109,7 +105,7 @@ def load_boundary(path: str | Path) -> GeoBoundary:
     .shp, .plan). Any problem is one ConfigError naming the file."""
     p = Path(path)
     if p.suffix.lower() == ".shp":
-        poly, notes = _one_polygon(_shapefile(p), [], str(p))
+        poly, notes = _one_polygon(_geojson(shapefile_features(p), str(p)), [], str(p))
         return GeoBoundary(str(p), poly, None, notes)
     return parse_boundary(_read(p), str(p))
 
@@ -130,10 +126,10 @@ def _bare(where: str) -> str:
 def _named(p: Path) -> Named:
     suffix = p.suffix.lower()
     if suffix == ".shp":
-        return _shapefile(p)
+        return _geojson(shapefile_features(p), str(p))
     raw = _read(p)
     if suffix == ".kmz":
-        raw, suffix = _kmz(raw, str(p)), ".kml"
+        raw, suffix = kml_of_kmz(raw, str(p)), ".kml"
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -161,7 +157,7 @@ def parse_boundary(raw: bytes, path: str) -> GeoBoundary:
     """Parse boundary bytes; ``path``'s suffix selects the format and names the file."""
     suffix = Path(path).suffix.lower()
     if suffix == ".kmz":
-        raw, suffix = _kmz(raw, path), ".kml"
+        raw, suffix = kml_of_kmz(raw, path), ".kml"
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -179,84 +175,6 @@ def parse_boundary(raw: bytes, path: str) -> GeoBoundary:
                           ".geojson, .kml, .kmz, .shp or a QGroundControl .plan")
     poly, notes = _one_polygon(parts, holes, path)
     return GeoBoundary(path, poly, home, notes)
-
-
-def _kmz(raw: bytes, path: str) -> bytes:
-    """The KML inside a KMZ: ``doc.kml`` at the top, else the first ``.kml`` member."""
-    try:
-        with zipfile.ZipFile(io.BytesIO(raw)) as z:
-            kmls = [i for i in z.infolist() if i.filename.lower().endswith(".kml")]
-            if not kmls:
-                raise ConfigError(f"{path}: this KMZ holds no .kml file")
-            info = next((i for i in kmls if i.filename.lower() == "doc.kml"), kmls[0])
-            if info.file_size > MAX_FILE_BYTES:
-                raise ConfigError(f"{path}: {info.filename} unpacks to {info.file_size} bytes; "
-                                  f"at most {MAX_FILE_BYTES}")
-            with z.open(info) as f:
-                data = f.read(MAX_FILE_BYTES + 1)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError,
-            NotImplementedError) as exc:
-        raise ConfigError(f"{path}: not a readable KMZ (zip) archive: {exc}") from exc
-    if len(data) > MAX_FILE_BYTES:
-        raise ConfigError(f"{path}: its KML unpacks to more than {MAX_FILE_BYTES} bytes")
-    return data
-
-
-def _shapefile(p: Path) -> Named:
-    """An ESRI Shapefile's polygons (pyshp), named by a ``name`` attribute when it has one,
-    converted to WGS84 from the system its ``.prj`` gives."""
-    import shapefile  # pyshp
-
-    path = str(p)
-    try:
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise ConfigError(f"{path}: a boundary file may have at most {MAX_FILE_BYTES} bytes")
-        with shapefile.Reader(path) as rd:
-            fields = [f[0] for f in rd.fields[1:]]
-            name_key = next((f for f in fields if f.lower() in ("name", "label", "id")), None)
-            items = []
-            for i, sr in enumerate(rd.iterShapeRecords()):
-                geo = sr.shape.__geo_interface__
-                name = str(sr.record[name_key]) if name_key else ""
-                items.append({"type": "Feature", "geometry": geo,
-                              "properties": {"name": name or f"shape {i + 1}"}})
-    except ConfigError:
-        raise
-    except (OSError, shapefile.ShapefileException, ValueError, IndexError, struct_error) as exc:
-        raise ConfigError(f"{path}: not a readable ESRI Shapefile: {exc}") from exc
-    prj = p.with_suffix(".prj")
-    if prj.is_file():
-        items = _to_wgs84(items, prj)
-    if not items:
-        raise ConfigError(f"{path}: the shapefile holds no shape")
-    return _geojson({"type": "FeatureCollection", "features": items}, path)
-
-
-def _to_wgs84(items: list[dict[str, Any]], prj: Path) -> list[dict[str, Any]]:
-    """Features in the system ``prj`` (WKT) names, converted to longitude/latitude."""
-    from pyproj import CRS, Transformer
-    from pyproj.exceptions import CRSError
-
-    try:
-        crs = CRS.from_wkt(prj.read_text("utf-8", errors="replace"))
-    except (CRSError, OSError) as exc:
-        raise ConfigError(f"{prj}: not a coordinate system pyproj reads: {exc}") from exc
-    if crs.is_geographic and crs.equals(CRS.from_epsg(4326), ignore_axis_order=True):
-        return items
-    tr = Transformer.from_crs(crs, CRS.from_epsg(4326), always_xy=True)
-
-    def conv(c: Any) -> Any:
-        if c and isinstance(c[0], int | float):
-            x, y = tr.transform(c[0], c[1])
-            return [x, y]
-        return [conv(v) for v in c]
-
-    out = []
-    for f in items:
-        g = dict(f["geometry"])
-        g["coordinates"] = conv(g.get("coordinates", []))
-        out.append({**f, "geometry": g})
-    return out
 
 
 def _json(text: str, path: str) -> Any:

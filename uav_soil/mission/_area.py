@@ -276,7 +276,7 @@ def parse_sampling(r: _Reader, max_steps: int, home: GeoPoint | None = None) -> 
     r.check_keys("sampling", sec, ("scheme", "cell_m", "min_cell_fraction", "small_cells",
                                    "count", "min_separation_m", "max_steps_per_sample",
                                    "seed", "zones", "max_zone_ha", "depth_cm", "max_offset_m",
-                                   "sample_id"))
+                                   "sample_id", "cores_per_sample", "core_spacing_m"))
     scheme = r.str_("sampling", sec, "scheme", "single", SCHEMES)
     for key, needs in (("cell_m", "grid"), ("min_cell_fraction", "grid"),
                        ("small_cells", "grid"), ("count", "zones"),
@@ -308,7 +308,9 @@ def parse_sampling(r: _Reader, max_steps: int, home: GeoPoint | None = None) -> 
             depth_cm=(r.num("sampling", sec, "depth_cm", None, lo=0.0, lo_open=True, hi=500.0)
                       if "depth_cm" in sec else None),
             max_offset_m=r.num("sampling", sec, "max_offset_m", 0.0, lo=0.0),
-            sample_id=r.str_("sampling", sec, "sample_id", "{field}-{date}-{cell}"))
+            sample_id=r.str_("sampling", sec, "sample_id", "{field}-{date}-{cell}"),
+            cores_per_sample=r.int_("sampling", sec, "cores_per_sample", 1, lo=1, hi=50),
+            core_spacing_m=r.num("sampling", sec, "core_spacing_m", 5.0, lo=0.0, hi=1000.0))
     except ConfigError as exc:
         if getattr(exc, "field", None):
             raise
