@@ -70,8 +70,9 @@ def _events(out: Path) -> list[dict]:
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
+    """The visited cells' rows of samples.csv (it has one per cell of the plan)."""
     with (out / "samples.csv").open() as fh:
-        return list(csv.DictReader(fh))
+        return [r for r in csv.DictReader(fh) if r["status"] not in ("pending", "not_visited")]
 
 
 def report(name: str, out: Path, n_cells: int, wall_s: float) -> dict:

@@ -57,7 +57,7 @@ def test_dwell_and_a_hook_that_says_done_or_not(tmp_path: Path) -> None:
     rows = _rows(out)
     assert rows["G002"]["status"] == "sampled"
     assert rows["G003"]["status"] == "not_confirmed"
-    assert "sampler command exited 3" in rows["G003"]["reason"]
+    assert "sampler command exited 3" in rows["G003"]["notes"]
     assert rows["G001"]["status"] == "not_found"
     # the hook got each sample's record on stdin, once, in the order flown
     assert log.read_text().split("\n")[:-1] == ["G002 found", "G003 found"]
@@ -107,7 +107,7 @@ def test_mqtt_confirmation_given_then_missing_ends_the_job(tmp_path: Path,
     rows = _rows(out)
     assert rows["G002"]["status"] == "sampled"
     assert rows["G003"]["status"] == "not_confirmed"
-    assert "no sample_done confirmation within 3 s" in rows["G003"]["reason"]
+    assert "no sample_done confirmation within 3 s" in rows["G003"]["notes"]
     ev = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "job_ended" for e in ev)
     assert [e["action"] for e in ev if e["event"] == "end_action"] == ["rtl"]

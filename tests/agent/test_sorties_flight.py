@@ -25,8 +25,9 @@ def _events(out: Path) -> list[dict[str, Any]]:
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
+    """The visited cells' rows of samples.csv (it has one per cell of the plan)."""
     with (out / "samples.csv").open() as fh:
-        return list(csv.DictReader(fh))
+        return [r for r in csv.DictReader(fh) if r["status"] not in ("pending", "not_visited")]
 
 
 def _tuned(tmp: Path, *, endurance_s: float, wear: float = 1.0) -> Path:
