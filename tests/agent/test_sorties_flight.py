@@ -63,6 +63,7 @@ def test_three_sorties_with_battery_swaps_in_one_command(tmp_path: Path) -> None
     assert s["landed"] is True and s["sim"]["final"]["armed"] is False
     assert [e["action"] for e in ev if e["event"] == "end_action"] == ["none (landed)"]
     assert sum(r["status"] == "sampled" for r in rows) == 2  # the pond cell has no soil
+    assert "sorties      3 flown, 2 battery swaps, 0 early returns; lowest battery" in r.stdout
 
 
 def test_the_battery_in_flight_ends_a_sortie_early(tmp_path: Path) -> None:

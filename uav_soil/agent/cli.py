@@ -217,6 +217,14 @@ def _report(summary: dict[str, Any], run_dir: Path) -> None:
         print(f"sampling     {smp['sampled']} of {smp['cells']} cells sampled, "
               f"{smp['not_found']} not found, {smp['not_visited']} not visited, "
               f"{smp['skipped']} skipped (samples.geojson, .csv, .kml, cells.geojson)")
+        sorties, bat = smp.get("sorties") or [], smp.get("battery") or {}
+        if len(sorties) > 1 or bat.get("early_returns"):
+            low = bat.get("min_pct")
+            print(f"sorties      {len(sorties)} flown, "
+                  f"{sum(1 for x in sorties if x.get('swap'))} battery swaps, "
+                  f"{bat.get('early_returns', 0)} early returns; lowest battery "
+                  + (f"{low:.0f} %" if low is not None else "not reported")
+                  + f" (reserve {bat.get('reserve_pct', 0):.0f} %)")
     why = summary.get("not_found_reason")
     if why:
         print(f"why          {why['text']}")
