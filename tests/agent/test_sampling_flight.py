@@ -309,6 +309,19 @@ def test_a_cell_no_battery_reaches_is_refused_before_take_off(tmp_path: Path) ->
     assert json.loads(ok.stdout)["sampling"]["fits_endurance"] is True
 
 
+def test_a_job_over_max_sorties_is_refused_before_take_off(tmp_path: Path) -> None:
+    # 250 s of endurance: one cell per battery, three sorties; `plan`'s limit holds for fly
+    mission_path = _mission(tmp_path, endurance_s=250.0)
+    mission_path.write_text(mission_path.read_text().replace(
+        "endurance_s = 250.0", "endurance_s = 250.0\nmax_sorties = 2"))
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "vehicle.max_sorties" in r.stderr and "needs 3 sorties" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (out / "flight.tlog").exists()  # nothing was started
+
+
 PX4_LAND = (4 << 16) | (6 << 24)
 PX4_HOLD = (4 << 16) | (3 << 24)
 
