@@ -41,6 +41,8 @@ def _check_job(out: Path, n_cells: int = 3) -> list[dict[str, str]]:
     rows = _rows(out)
     assert sorted(r["cell"] for r in rows) == [f"G{i:03d}" for i in range(1, n_cells + 1)]
     assert len({r["id"] for r in rows}) == len(rows)  # every cell once, no id twice
+    assert len({r["sample_id"] for r in rows}) == len(rows)  # no bag id twice
+    assert len({r["date"] for r in rows}) == 1  # a resume keeps the job's date
     s = json.loads((out / "summary.json").read_text())["sampling"]
     assert s["battery"]["min_pct"] >= s["battery"]["reserve_pct"]  # never below the reserve
     return rows
