@@ -161,6 +161,9 @@ class Autopilot:
         """The failsafes' latches and the action they delay."""
         self._flown = False
         """Airborne since arming (PX4's disarm delay is COM_DISARM_LAND then)."""
+        self._disarmed_since: float | None = None
+        self.battery_swaps = 0
+        """Batteries swapped on the ground (``SIM_BAT_SWAP_S``)."""
         self._accel_ned = (0.0, 0.0, 0.0)
         self.report_offset_ne_m = (0.0, 0.0)
         """Reported minus estimated horizontal position this tick (the estimate's white
@@ -219,7 +222,8 @@ class Autopilot:
         """A snapshot for logs and tests."""
         return {"sysid": self.sysid, "mode": self.flavour.mode_name(self.mode),
                 "armed": self.armed, "pos_ned_m": list(self.state.pos_ned_m),
-                "battery_frac": self.state.battery_frac, "sim_time_s": self.clock.time_s,
+                "battery_frac": self.state.battery_frac, "battery_swaps": self.battery_swaps,
+                "sim_time_s": self.clock.time_s,
                 "counters": self.counters.as_dict()}
 
     @property
@@ -382,7 +386,9 @@ class Autopilot:
                 g.rtl_phase = "land"
         if not self.armed:
             g.ground_since_s = None
+            self._swap_battery(now)
             return
+        self._disarmed_since = None
         if s.battery_frac <= 0.0 and not s.on_ground:
             return
         if not s.on_ground:
@@ -407,6 +413,22 @@ class Autopilot:
                 text = ("Disarmed by landing" if by_landing
                         else "Disarmed by auto preflight disarming")
             self.disarm(text)
+
+    def _swap_battery(self, now: float) -> None:
+        """A person swaps the battery once the vehicle has stood disarmed on the ground for
+        ``SIM_BAT_SWAP_S`` (0: never); a full one resets the battery failsafes."""
+        swap_s = self.p("bat_swap_s", 0.0)
+        if swap_s <= 0.0 or not self.state.on_ground or self.state.battery_frac >= 1.0:
+            self._disarmed_since = None
+            return
+        if self._disarmed_since is None:
+            self._disarmed_since = now
+        elif now - self._disarmed_since >= swap_s:
+            self.state = replace(self.state, battery_frac=1.0)
+            self.failsafes.bat_low_latched = self.failsafes.bat_crit_latched = False
+            self._disarmed_since = None
+            self.battery_swaps += 1
+            self.text(M.MAV_SEVERITY_INFO, "Battery swapped: 100 %")
 
     # --- inbound (sim_vehicle.inbound) ---------------------------------------------------------
 

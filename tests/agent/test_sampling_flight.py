@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from tests.agent.conftest import REPO, fly_cmd, pid_alive, run_fly
-from uav_soil.flight._sampling import COLUMNS
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.mission._mission import load_mission
+from uav_soil.records._samples import COLUMNS
 
 HOME = (47.397742, 8.545594, 488.0)
 RES_M = 0.25
@@ -101,10 +101,14 @@ def test_grid_flight_samples_cells_and_records_every_one(tmp_path: Path, autopil
     assert r.returncode == 0, r.stdout + r.stderr
     s = _summary(out)
     assert s["status"] == "sampled" and s["autopilot"] == autopilot
-    assert s["sampling"] | {"files": None, "job_date": None} == {
+    assert s["sampling"] | {"files": None, "job_date": None, "sorties": None,
+                            "battery": None} == {
         "scheme": "grid", "cells": 3, "sampled": 2, "not_found": 1, "not_visited": 0,
-        "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2, "files": None,
-        "job_date": None}
+        "not_confirmed": 0, "found_action_not_done": 0, "skipped": 0, "samples_in_soil": 2,
+        "files": None, "job_date": None, "sorties": None, "battery": None}
+    [sortie] = s["sampling"]["sorties"]  # one battery: the tour ends with the RTL
+    assert sortie["cells"] == [1, 2, 3] and "swap" not in sortie
+    assert s["sampling"]["battery"]["min_pct"] >= s["sampling"]["battery"]["reserve_pct"]
     counters = s["sim"]["final"]["counters"]
     assert counters["setpoints_out_of_fence"] == counters["setpoints_nonfinite"] == 0
     if autopilot == "px4":  # ArduPilot refuses the stream on the ground and in LAND
@@ -286,19 +290,36 @@ def test_ctrl_c_mid_field_keeps_the_samples_taken(tmp_path: Path) -> None:
                                                                                  "rtl"]
 
 
-def test_a_plan_that_does_not_fit_the_endurance_is_refused_before_take_off(
-        tmp_path: Path) -> None:
-    mission_path = _mission(tmp_path, endurance_s=500.0)
+def test_a_cell_no_battery_reaches_is_refused_before_take_off(tmp_path: Path) -> None:
+    # 150 s of endurance, 120 s usable: not even one cell's worst case (about 160 s) fits
+    mission_path = _mission(tmp_path, endurance_s=150.0)
     out = tmp_path / "run"
     r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=60)
     assert r.returncode == 2, r.stdout + r.stderr
-    assert "vehicle.endurance_s" in r.stderr and "of 3 cells fit" in r.stderr
+    assert "vehicle.endurance_s" in r.stderr and "3 of 3 cells cannot be sampled" in r.stderr
+    assert "G001, G002, G003" in r.stderr
     assert not (out / "flight.tlog").exists()  # nothing was started
     dry = run_fly("--dry-run", "--mission", str(mission_path), timeout=60)
     assert dry.returncode == 0, dry.stderr
-    assert "DOES NOT FIT" in dry.stdout and "of 3 cells fit" in dry.stdout
+    assert "DOES NOT FIT" in dry.stdout and "G001, G002, G003" in dry.stdout
+    split = run_fly("--dry-run", "--mission", str(_mission(tmp_path, endurance_s=500.0)),
+                    timeout=60)  # over one battery: flown in sorties, not refused
+    assert "2 sorties (batteries)" in split.stdout or "3 sorties (batteries)" in split.stdout
     ok = run_fly("--dry-run", "--json", "--mission", str(_mission(tmp_path)), timeout=60)
     assert json.loads(ok.stdout)["sampling"]["fits_endurance"] is True
+
+
+def test_a_job_over_max_sorties_is_refused_before_take_off(tmp_path: Path) -> None:
+    # 250 s of endurance: one cell per battery, three sorties; `plan`'s limit holds for fly
+    mission_path = _mission(tmp_path, endurance_s=250.0)
+    mission_path.write_text(mission_path.read_text().replace(
+        "endurance_s = 250.0", "endurance_s = 250.0\nmax_sorties = 2"))
+    out = tmp_path / "run"
+    r = run_fly("--sim", "--mission", str(mission_path), "--out", str(out), timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "vehicle.max_sorties" in r.stderr and "needs 3 sorties" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (out / "flight.tlog").exists()  # nothing was started
 
 
 PX4_LAND = (4 << 16) | (6 << 24)

@@ -19,17 +19,17 @@ import shapely
 
 from uav_soil.agent import FlightPlanner, Setpoint, load_mission
 from uav_soil.errors import MissionError
-from uav_soil.flight._sampling import (
+from uav_soil.flight._sampling import _not_found_record
+from uav_soil.frames import GeoPoint, LocalFrame
+from uav_soil.plan import sampling_plan
+from uav_soil.records._samples import (
     COLUMNS,
     SampleLog,
     SampleRecord,
-    _not_found_record,
     job_date_of,
     load_records,
     sample_id,
 )
-from uav_soil.frames import GeoPoint, LocalFrame
-from uav_soil.plan import sampling_plan
 
 REPO = Path(__file__).resolve().parents[2]
 GRID = REPO / "uav_soil/missions/grid-sampling.toml"

@@ -130,7 +130,9 @@ class SimProcess:
                 "--hfov", repr(m.camera.hfov_deg), "--autopilot", self.autopilot,
                 "--home", f"{c.lat_deg!r},{c.lon_deg!r},{c.alt_m!r}",
                 # the simulated battery lasts the mission vehicle's endurance in hover
-                "--param", f"SIM_BAT_DRAIN={1.0 / m.vehicle.endurance_s!r}"]
+                "--param", f"SIM_BAT_DRAIN={s.battery_wear / m.vehicle.endurance_s!r}",
+                # a person swaps the battery between sorties (fly's sortie wait)
+                "--param", f"SIM_BAT_SWAP_S={s.battery_swap_s!r}"]
         if self.lockstep:
             args += ["--lockstep"]
         if s.realism != "off":

@@ -18,6 +18,7 @@ from uav_soil.field.sampling import SamplingSpec
 from uav_soil.field.world import world_size_px
 from uav_soil.frames import GeoPoint, LocalFrame
 from uav_soil.mission._area import Area, parse_area, parse_sampling
+from uav_soil.mission._on_found import SamplerSpec, parse_sampler
 from uav_soil.mission._reader import _Reader
 from uav_soil.search.policy import MethodSpec
 from uav_soil.world.camera import LEVELS, CameraModel
@@ -164,9 +165,15 @@ class VehicleSpec:
     """Mean electrical power in flight, watts (energy = time × power)."""
     takeoff_timeout_s: float = 60.0
     """Time allowed from arming to reaching the start height, seconds."""
-    max_sorties: int = 1
-    """Most batteries (sorties) a job may take; ``uav-soil plan`` exits 2 when the worst case
-    needs more."""
+    max_sorties: int = 10
+    """Most batteries (sorties) a job may take; ``uav-soil plan`` exits 2 and ``fly`` refuses
+    when the tour's split into sorties needs more."""
+    charged_pct: float = 95.0
+    """Between sorties: the battery must read at least this charge (SYS_STATUS /
+    BATTERY_STATUS ``battery_remaining``, percent) before the next take-off."""
+    swap_timeout_s: float = 1800.0
+    """Between sorties: the wall seconds allowed for the battery swap and the operator's
+    go-ahead; then the run ends on the ground (resume it with ``fly --resume``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -225,6 +232,13 @@ class SimSpec:
     image_mode: Literal["gray", "rgb"] = "gray"
     """Simulated camera images: ``gray`` segmentation (the paper's binary view) or ``rgb``
     colour images that the agent segments with its colour segmenter."""
+    battery_swap_s: float = 60.0
+    """Simulated seconds the vehicle stands disarmed on the ground before the simulator swaps
+    its battery for a full one (``SIM_BAT_SWAP_S``; 0: never)."""
+    battery_wear: float = 1.0
+    """The simulated battery drains this many times faster than ``[vehicle] endurance_s``
+    says (an aged battery: the plan's sorties are too long for it, the battery check in
+    flight must bring the vehicle back early)."""
     map_png: str = ""
     """A soil mask PNG (>= 128 is soil, home at its centre pixel) instead of a generated
     map; relative paths are relative to the mission file. Empty = generated from --seed."""
@@ -278,6 +292,8 @@ class Mission:
     """``[mission] crop``: the crop, for the lab record."""
     operator: str = ""
     """``[mission] operator`` (or ``fly --operator``): who flew, for the lab record."""
+    sampler: SamplerSpec = field(default_factory=SamplerSpec)
+    """The sampler's time at each found point (``[on_found]`` dwell, command, confirmation)."""
 
     @property
     def res_m(self) -> float:
@@ -361,8 +377,10 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
                                                 hi=1.0))
 
     o = r.section("on_found")
-    r.check_keys("on_found", o, ("action",))
+    r.check_keys("on_found", o, ("action", "dwell_s", "command", "command_timeout_s",
+                                 "confirm", "confirm_timeout_s", "on_timeout"))
     on_found = r.str_("on_found", o, "action", "hover", ("hover", "land", "rtl"))
+    sampler = parse_sampler(r, o)
 
     sp = r.section("speeds")
     r.check_keys("speeds", sp, ("horizontal_m_s", "vertical_m_s", "arrive_tolerance_m"))
@@ -373,7 +391,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     v = r.section("vehicle")
     r.check_keys("vehicle", v, ("name", "endurance_s", "reserve_fraction", "power_w",
-                                "takeoff_timeout_s", "max_sorties"))
+                                "takeoff_timeout_s", "max_sorties", "charged_pct",
+                                "swap_timeout_s"))
     vname = r.str_("vehicle", v, "name", "uav1")
     if not vname or any(ch in vname for ch in "/#+ ") or len(vname) > 64:
         raise r.fail("vehicle.name", f"must be 1-64 characters without / # + or spaces, "
@@ -384,7 +403,9 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         reserve_fraction=r.num("vehicle", v, "reserve_fraction", 0.2, lo=0.0, hi=0.9),
         power_w=r.num("vehicle", v, "power_w", 250.0, lo=0.0),
         takeoff_timeout_s=r.num("vehicle", v, "takeoff_timeout_s", 60.0, lo=1.0),
-        max_sorties=r.int_("vehicle", v, "max_sorties", 1, lo=1, hi=1000))
+        max_sorties=r.int_("vehicle", v, "max_sorties", 10, lo=1, hi=1000),
+        charged_pct=r.num("vehicle", v, "charged_pct", 95.0, lo=1.0, hi=100.0),
+        swap_timeout_s=r.num("vehicle", v, "swap_timeout_s", 1800.0, lo=1.0, hi=86400.0))
 
     sf = r.section("safety")
     r.check_keys("safety", sf, ("setpoint_rate_hz", "stall_timeout_s", "heartbeat_timeout_s",
@@ -402,7 +423,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
 
     si = r.section("sim")
     r.check_keys("sim", si, ("resolution_m_px", "size_px", "abundance", "theta", "home",
-                             "speedup", "map", "image_mode", "realism", *SIM_EFFECT_KEYS))
+                             "speedup", "map", "image_mode", "realism", "battery_swap_s",
+                             "battery_wear", *SIM_EFFECT_KEYS))
     map_png = r.str_("sim", si, "map", "")
     if map_png:
         mp = Path(map_png)
@@ -429,6 +451,8 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
         home_lat_deg=float(sim_home[0]), home_lon_deg=float(sim_home[1]),
         home_alt_m=float(sim_home[2]), home_from=home_from,  # type: ignore[arg-type]
         speedup=r.num("sim", si, "speedup", 10.0, lo=0.1, hi=1000.0), map_png=map_png,
+        battery_swap_s=r.num("sim", si, "battery_swap_s", 60.0, lo=0.0, hi=3600.0),
+        battery_wear=r.num("sim", si, "battery_wear", 1.0, lo=0.5, hi=10.0),
         image_mode=r.str_("sim", si, "image_mode", "gray", ("gray", "rgb")),  # type: ignore[arg-type]
         realism=r.str_("sim", si, "realism", "off", ("off", "field")),  # type: ignore[arg-type]
         effects=tuple((k, r.num("sim", si, k, None, lo=0.0, hi=hi))
@@ -443,7 +467,7 @@ def parse_mission(data: dict[str, Any], path: str = "<mission>") -> Mission:
     return Mission(path=path, name=name, description=description, area=area,
                    altitude=altitude, camera=camera, search=search, found=found,
                    on_found=on_found, speeds=speeds, vehicle=vehicle,  # type: ignore[arg-type]
-                   safety=safety, sim=sim, home=home, sampling=sampling,
+                   safety=safety, sim=sim, home=home, sampling=sampling, sampler=sampler,
                    field_name=ident["field"] or name, farm=ident["farm"], crop=ident["crop"],
                    operator=ident["operator"])
 
