@@ -13,7 +13,7 @@ def test_battery_swapped_after_standing_disarmed() -> None:
     airborne(ap, wall)
     run(ap, wall, 20)
     assert ap.state.battery_frac < 0.95
-    ap._set_mode(Mode.LAND)
+    ap.set_mode(Mode.LAND)
     run(ap, wall, 60, until=lambda: not ap.armed)
     assert not ap.armed and ap.battery_swaps == 0
     low = ap.state.battery_frac
@@ -27,7 +27,7 @@ def test_battery_swapped_after_standing_disarmed() -> None:
     assert b"Battery swapped" in said
     run(ap, wall, 30)
     assert ap.battery_swaps == 1  # a full battery is not swapped again
-    ap._set_mode(Mode.HOLD)
+    ap.set_mode(Mode.HOLD)
     assert ap.prearm_ok()  # a low battery would refuse the arming
 
 
@@ -35,7 +35,7 @@ def test_no_swap_by_default() -> None:
     ap, wall = make(SIM_BAT_DRAIN=0.005)
     airborne(ap, wall)
     run(ap, wall, 20)
-    ap._set_mode(Mode.LAND)
+    ap.set_mode(Mode.LAND)
     run(ap, wall, 60, until=lambda: not ap.armed)
     low = ap.state.battery_frac
     run(ap, wall, 200)
