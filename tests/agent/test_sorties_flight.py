@@ -71,8 +71,9 @@ def test_three_sorties_with_battery_swaps_in_one_command(tmp_path: Path) -> None
 
 def test_the_battery_in_flight_ends_a_sortie_early(tmp_path: Path) -> None:
     # The plan fits one battery (3 cells, 490 s of 520 s usable), but the simulated battery
-    # is worn: it drains 1.8 times faster. The battery check must bring it back early.
-    mission = _tuned(tmp_path, endurance_s=650.0, wear=1.8)
+    # is worn: it drains 5 times faster (the job takes about 150 s of vehicle time, a worn
+    # battery about 130 s to its reserve). The battery check must bring it back early.
+    mission = _tuned(tmp_path, endurance_s=650.0, wear=5.0)
     ok = run_fly("--mission", str(mission), "--dry-run", "--json")
     assert json.loads(ok.stdout)["sampling"]["batteries"] == 1
     out = tmp_path / "run"
