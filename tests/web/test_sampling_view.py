@@ -230,8 +230,10 @@ def _replay_elsewhere(browser: Any, tmp_path: Path, here: Path, cells: dict[str,
             s = at(frac * dur)
             row = by_ms[s["tel"]["time_boot_ms"]]
             assert s["tel"]["north_m"] == row["north_m"] and s["tel"]["east_m"] == row["east_m"]
-            assert p.page.text_content("#st-ne") == \
-                f"{row['north_m']:.2f} / {row['east_m']:.2f} m"
+            # the panel is drawn on the next animation frame after the seek
+            want = f"{row['north_m']:.2f} / {row['east_m']:.2f} m"
+            poll(lambda want=want: p.page.text_content("#st-ne") == want, 10,
+                 f"the status panel showing {want}")
             seen.append((row["time_boot_ms"], row["north_m"], row["east_m"]))
         assert seen[0][0] < seen[1][0] < seen[2][0]
         assert len({(n, e) for _, n, e in seen}) == 3
