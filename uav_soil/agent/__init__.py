@@ -15,8 +15,9 @@ agent: OpenCV, the search, aiohttp.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from uav_soil._lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from uav_soil.agent._agent import FlightResult, fly_mission
@@ -74,7 +75,4 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module 'uav_soil.agent' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)

@@ -8,8 +8,9 @@ importing one module of the package loads no more than it needs.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from uav_soil._lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from uav_soil.mission._area import Area
@@ -63,7 +64,4 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(f"uav_soil.mission.{_WHERE[name]}"), name)
-    raise AttributeError(f"module 'uav_soil.mission' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)

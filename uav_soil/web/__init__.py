@@ -7,8 +7,9 @@ aiohttp).
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from uav_soil._lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from uav_soil.flight._flight import Control
@@ -36,7 +37,4 @@ _WHERE = {"COMMANDS": "_server", "WebServer": "_server", "parse_web_address": "_
           "ViewState": "_state", "mission_info": "_state"}
 
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(f"uav_soil.web.{_WHERE[name]}"), name)
-    raise AttributeError(f"module 'uav_soil.web' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)
